@@ -1,0 +1,156 @@
+"""Provides decoding of CPPN outputs into a material grid, the validity rules and phenotype keys."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from evolution.config import DecoderConfig, RunConfig
+from evolution.cppn import compile_cppn, grid_inputs
+from evolution.genome import CppnGenome, as_genome
+
+# Grid values (evosoro's numbering): 0 empty, 1 soft, 2 stiff, 3 muscle+ (CTE > 0), 4 muscle- (counter-phase).
+EMPTY, SOFT, STIFF, MUSCLE_POS, MUSCLE_NEG = 0, 1, 2, 3, 4
+
+EVOSORO_OUTPUTS = ("shape", "muscle_or_tissue", "muscle_type", "tissue_type")
+ARGMAX_OUTPUTS = ("presence", "soft", "stiff", "muscle_pos", "muscle_neg")
+
+
+def output_names(decoder: DecoderConfig) -> tuple[str, ...]:
+    """Returns the CPPN output names the configured decoder reads, in order."""
+    names = EVOSORO_OUTPUTS if decoder.kind == "evosoro" else ARGMAX_OUTPUTS
+    return (*names, "phase") if decoder.phase_offset else names
+
+
+@dataclass(frozen=True)
+class Phenotype:
+    """A decoded body.
+
+    Attributes:
+        grid: (X, Y, Z) int8 material indices, 0 empty.
+        phase: (X, Y, Z) float phase offsets (fraction of a period, 0 off the muscles), or None.
+        valid: whether the body may be simulated.
+        reason: why it is invalid, or None.
+    """
+
+    grid: np.ndarray
+    phase: np.ndarray | None
+    valid: bool
+    reason: str | None
+
+    @property
+    def n_voxels(self) -> int:
+        return int(np.count_nonzero(self.grid))
+
+    @property
+    def n_muscle(self) -> int:
+        return int(np.count_nonzero(self.grid >= MUSCLE_POS))
+
+    def key(self) -> str:
+        """Returns a hash of grid and phase: equal keys mean the simulator sees the same robot."""
+        h = hashlib.sha256()
+        h.update(repr(self.grid.shape).encode())
+        h.update(np.ascontiguousarray(self.grid, dtype=np.int8).tobytes())
+        if self.phase is not None:
+            h.update(np.ascontiguousarray(self.phase, dtype=np.float64).tobytes())
+        return h.hexdigest()[:32]
+
+
+def decision_tree(out: dict[str, np.ndarray]) -> np.ndarray:
+    """Evosoro's material tree on output arrays (each thresholded at > 0); returns material indices."""
+    muscle = np.where(out["muscle_type"] > 0, MUSCLE_POS, MUSCLE_NEG)
+    tissue = np.where(out["tissue_type"] > 0, SOFT, STIFF)
+    body = np.where(out["muscle_or_tissue"] > 0, muscle, tissue)
+    return np.where(out["shape"] > 0, body, EMPTY)
+
+
+def argmax_materials(out: dict[str, np.ndarray]) -> np.ndarray:
+    """Cheney et al. 2013: presence > 0 places a voxel, the largest material output picks its material."""
+    scores = np.stack([out["soft"], out["stiff"], out["muscle_pos"], out["muscle_neg"]])
+    material = np.argmax(scores, axis=0) + SOFT  # first maximum wins ties
+    return np.where(out["presence"] > 0, material, EMPTY)
+
+
+def largest_component(filled: np.ndarray) -> np.ndarray:
+    """Returns the mask of the largest 6-connected component of `filled` (ties: first in C order).
+
+    Vectorised min-label propagation: every filled cell repeatedly takes the smallest label among
+    itself and its face neighbours until nothing changes; each component ends labelled by its first cell.
+    """
+    if not filled.any():
+        return filled.copy()
+    big = filled.size
+    labels = np.where(filled, np.arange(big).reshape(filled.shape), big)
+    padded = np.full(tuple(s + 2 for s in filled.shape), big)
+    inner = (slice(1, -1),) * 3
+    while True:
+        padded[inner] = labels
+        nxt = labels.copy()
+        for axis in range(3):
+            for shift in (-1, 1):
+                nxt = np.minimum(nxt, np.roll(padded, shift, axis=axis)[inner])
+        nxt = np.where(filled, nxt, big)
+        if np.array_equal(nxt, labels):
+            break
+        labels = nxt
+    ids, counts = np.unique(labels[filled], return_counts=True)
+    return labels == ids[np.argmax(counts)]
+
+
+def check_validity(grid: np.ndarray, decoder: DecoderConfig) -> str | None:
+    """Returns why a body is invalid (empty, too little fill or muscle), or None if it is valid."""
+    n = grid.size
+    filled = np.count_nonzero(grid) / n
+    muscle = np.count_nonzero(grid >= MUSCLE_POS) / n
+    if filled == 0:
+        return "empty body"
+    if filled < decoder.min_fill:
+        return f"fill {filled:.3f} < min_fill {decoder.min_fill}"
+    if muscle < decoder.min_muscle:
+        return f"muscle {muscle:.3f} < min_muscle {decoder.min_muscle}"
+    return None
+
+
+def decode(cfg: RunConfig, genome: CppnGenome | dict[str, Any]) -> Phenotype:
+    """Decodes a genome to a body and checks it.
+
+    Args:
+        cfg: the run config (grid size and decoder).
+        genome: a CppnGenome or its dict form.
+
+    Returns:
+        The Phenotype; invalid ones carry the reason and are never simulated.
+    """
+    genome = as_genome(genome)
+    shape = cfg.grid.shape
+    names = output_names(cfg.decoder)
+    if genome.output_names != names:
+        raise ValueError(f"genome outputs {genome.output_names} do not match the decoder's {names}")
+    values = compile_cppn(genome).evaluate(grid_inputs(shape))
+    out = {name: v.reshape(shape) for name, v in zip(names, values, strict=True)}
+    if not np.isfinite(values).all():
+        return Phenotype(np.zeros(shape, np.int8), None, False, "CPPN output is not finite")
+    tree = decision_tree if cfg.decoder.kind == "evosoro" else argmax_materials
+    grid = tree(out).astype(np.int8)
+    if cfg.decoder.keep_largest_component:
+        grid = np.where(largest_component(grid > 0), grid, EMPTY).astype(np.int8)
+    phase = None
+    if cfg.decoder.phase_offset:
+        # output in (-1, 1) -> offset in (-0.5, 0.5) of a period, on muscles only
+        phase = np.where(grid >= MUSCLE_POS, 0.5 * out["phase"], 0.0)
+    reason = check_validity(grid, cfg.decoder)
+    return Phenotype(grid, phase, reason is None, reason)
+
+
+def decode_genome(cfg: RunConfig, genome: CppnGenome | dict[str, Any]) -> np.ndarray:
+    """Returns the decoded (X, Y, Z) int8 material grid (largest component only), valid or not."""
+    return decode(cfg, genome).grid
+
+
+def phenotype_key(cfg: RunConfig, genome: CppnGenome | dict[str, Any]) -> str:
+    """Returns a hash of the decoded grid and phase; equal keys may share one evaluation when the
+    task is deterministic (every task here is)."""
+    return decode(cfg, genome).key()
