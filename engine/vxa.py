@@ -1,0 +1,727 @@
+"""Provides the VXA/VXC/VXD reader and writer (VoxCAD, evosoro and voxcraft-sim dialects) and load_scene."""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import copy
+import re
+import xml.etree.ElementTree as ET
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from xml.sax.saxutils import escape, quoteattr
+
+import numpy as np
+
+from engine.errors import SceneError
+from engine.materials import Material
+from engine.mathtree import MathTree, first_stop_time, parse_math_tree
+from engine.scene import DOF_ALL, Actuation, BoundaryCondition, Box, FractionBox, Scene
+
+VOXCRAFT_STEP_CAP = 1_000_000  # voxcraft-sim stops every simulation after this many steps
+DEFAULT_DAMPING = (0.1, 1.0, 1.0)  # BondDampingZ, ColDampingZ, SlowDampingZ when an entry is missing
+STOP_VARIABLES = frozenset({"t", "x", "y", "z"})
+_MODELS = {0: "linear", 1: "linear_failure", 2: "bilinear", 3: "data"}
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+
+
+@dataclass
+class VxaInfo:
+    """What a VXA file says that Scene has no field for (kept so that callers can inspect it)."""
+
+    version: str = "1.0"
+    dialect: str = "1.0"  # "1.0" VoxCAD/evosoro, "1.1" voxcraft-sim
+    compression: str = "ASCII_READABLE"
+    col_system: int | None = None
+    collision_horizon: float | None = None
+    temp_base: float | None = None
+    poissons_ratio: tuple[float, ...] = ()  # as written in the palette, before VolumeEffectsEnabled
+    fitness_function: MathTree | None = None
+    record_step_size: float | None = None
+    voxel_fields: dict[str, np.ndarray] = field(default_factory=dict)  # other per-voxel layers
+
+
+def parse_number(text: str | None, path: str) -> float:
+    """Parses a number like C `atof` does for well-formed input, never consulting the locale.
+
+    Args:
+        text: the element text, e.g. "1e+007", " 0.9 ", "500e+006".
+        path: the element path, for the error message.
+
+    Raises:
+        SceneError: the text is not a decimal number with a '.' point.
+    """
+    s = (text or "").strip()
+    if not _NUMBER.fullmatch(s):
+        raise SceneError(f"{path}: {s!r} is not a number")
+    return float(s)
+
+
+class _Node:
+    """An XML element plus its element path, with typed look-ups of child values."""
+
+    def __init__(self, el: ET.Element, path: str):
+        self.el, self.path = el, path
+
+    def child(self, tag: str) -> _Node | None:
+        el = self.el.find(tag)
+        return None if el is None else _Node(el, f"{self.path}/{tag}")
+
+    def sub(self, tag: str) -> _Node:
+        """Returns the child, or an empty stand-in so that every look-up takes its default."""
+        return self.child(tag) or _Node(ET.Element(tag), f"{self.path}/{tag}")
+
+    def children(self, tag: str) -> list[_Node]:
+        return [_Node(el, f"{self.path}/{tag}[{i}]") for i, el in enumerate(self.el.findall(tag), 1)]
+
+    def has(self, tag: str) -> bool:
+        return self.el.find(tag) is not None
+
+    def text(self, tag: str, default: str) -> str:
+        el = self.el.find(tag)
+        return default if el is None or el.text is None else el.text.strip()
+
+    def num(self, tag: str, default: float) -> float:
+        el = self.el.find(tag)
+        return default if el is None else parse_number(el.text, f"{self.path}/{tag}")
+
+    def int(self, tag: str, default: int) -> int:
+        v = self.num(tag, default)
+        if v != int(v):
+            raise SceneError(f"{self.path}/{tag}: {v!r} is not an integer")
+        return int(v)
+
+    def flag(self, tag: str, default: bool) -> bool:
+        el = self.el.find(tag)
+        if el is None:
+            return default
+        s = (el.text or "").strip().lower()
+        if s in ("true", "false"):
+            return s == "true"
+        return parse_number(s, f"{self.path}/{tag}") != 0
+
+
+@dataclass
+class _Ctx:
+    dialect: str
+    warnings: list[str]
+    info: VxaInfo
+
+    def warn(self, line: str) -> None:
+        self.warnings.append(line)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Public reading API
+
+
+def read_vxa(path, vxd=None) -> Scene:
+    """Reads a VXA (1.0 or 1.1) or bare VXC file, optionally overlaid with voxcraft VXD files.
+
+    Args:
+        path: the .vxa or .vxc file.
+        vxd: a .vxd path or a list of them, applied in order; each direct child with a
+            `replace="VXA.path.to.Node"` attribute replaces that subtree of the base.
+
+    Returns:
+        The validated Scene; settings voxevo does not model are listed in `scene.warnings`.
+
+    Raises:
+        SceneError: one line naming the problem and where.
+    """
+    return read_vxa_info(path, vxd)[0]
+
+
+def read_vxa_info(path, vxd=None) -> tuple[Scene, VxaInfo]:
+    """Like read_vxa, but also returns the VxaInfo of settings Scene has no field for."""
+    path = Path(path)
+    vxds = [] if vxd is None else [vxd] if isinstance(vxd, (str, Path)) else list(vxd)
+    texts = [_read_bytes(Path(p)) for p in vxds]
+    return parse_vxa_info(_read_bytes(path), texts, source=str(path), vxd_sources=[str(p) for p in vxds])
+
+
+def parse_vxa(text, vxd_texts=(), source: str = "<string>") -> Scene:
+    """Parses VXA/VXC text (str or bytes); see read_vxa."""
+    return parse_vxa_info(text, vxd_texts, source)[0]
+
+
+def parse_vxa_info(text, vxd_texts=(), source: str = "<string>", vxd_sources=None) -> tuple[Scene, VxaInfo]:
+    """Parses VXA/VXC text plus VXD overlay texts; returns (Scene, VxaInfo). See read_vxa."""
+    vxd_texts = list(vxd_texts)
+    names = list(vxd_sources or [f"{source} (vxd {i + 1})" for i in range(len(vxd_texts))])
+    root = _parse_xml(text, source)
+    for vxd_text, name in zip(vxd_texts, names, strict=True):
+        overlay = _parse_xml(vxd_text, name)
+        try:
+            _apply_vxd(root, overlay)
+        except SceneError as exc:
+            raise SceneError(f"{name}: {exc}") from None
+    try:
+        return _build_scene(root, Path(source).stem or "scene")
+    except SceneError as exc:
+        raise SceneError(f"{source}: {exc}") from None
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise SceneError(f"{path}: cannot read ({exc.strerror or exc})") from None
+
+
+def _parse_xml(text, source: str) -> ET.Element:
+    try:
+        return ET.fromstring(text)
+    except ET.ParseError as exc:
+        line = exc.position[0] if getattr(exc, "position", None) else "?"
+        raise SceneError(f"{source}:{line}: malformed XML: {exc}") from None
+
+
+def _apply_vxd(root: ET.Element, vxd: ET.Element) -> None:
+    """Replaces the subtrees of `root` named by the `replace` attributes of the VXD's children."""
+    if vxd.tag != "VXD":
+        raise SceneError(f"unknown VXD root <{vxd.tag}> (expected VXD)")
+    for child in vxd:
+        target = child.get("replace")
+        if target is None:
+            continue
+        parts = target.split(".")
+        if len(parts) < 2 or parts[0] != root.tag:
+            raise SceneError(f"<{child.tag} replace={target!r}>: the path must start with '{root.tag}.'")
+        parent = root
+        for tag in parts[1:-1]:
+            found = parent.find(tag)
+            parent = found if found is not None else ET.SubElement(parent, tag)
+        new = copy.deepcopy(child)
+        new.tag = parts[-1]
+        new.attrib.pop("replace", None)
+        old = parent.find(parts[-1])
+        if old is None:
+            parent.append(new)
+        else:
+            parent[list(parent).index(old)] = new
+
+
+# ---------------------------------------------------------------------------------------------------
+# Building the Scene
+
+
+def _build_scene(root: ET.Element, name: str) -> tuple[Scene, VxaInfo]:
+    if root.tag in ("VXC", "DMF"):
+        sim, env, vxc, info = None, None, _Node(root, root.tag), VxaInfo(version="", dialect="1.0")
+    elif root.tag == "VXA":
+        info = _version_info(root)
+        top = _Node(root, "VXA")
+        sim, env, vxc = top.child("Simulator"), top.child("Environment"), top.child("VXC") or top.child("DMF")
+        if vxc is None:
+            raise SceneError("VXA/VXC: missing (the file has no structure)")
+    else:
+        raise SceneError(f"unknown root element <{root.tag}> (expected VXA, VXC or DMF)")
+    ctx = _Ctx(info.dialect, [], info)
+    if info.version and info.version not in ("1.0", "1.1") and info.dialect == "1.1":
+        ctx.warn(f"VXA: Version {info.version} is newer than 1.1; read as voxcraft-sim 1.1")
+    sim_n = sim or _Node(ET.Element("Simulator"), "VXA/Simulator")
+    materials = _read_palette(ctx, vxc, sim_n, sim is not None)
+    grid, phase = _read_structure(ctx, vxc, len(materials))
+    actuation, period = _read_thermal(ctx, env, sim_n)
+    gravity, floor = _read_gravity(ctx, env)
+    stop_time, stop_steps, formula = _read_stop(ctx, sim_n, period)
+    scene = Scene(
+        grid=grid, materials=materials, voxel_size=_read_lattice(vxc), gravity=gravity, floor=floor,
+        collisions=_read_collisions(ctx, sim_n), actuation=actuation, phase_offset=phase,
+        boundary_conditions=_read_bcs(ctx, env, grid.shape), dt_frac=_read_dt_frac(sim_n),
+        stop_time=stop_time, stop_steps=stop_steps, stop_formula=formula, name=name, warnings=ctx.warnings,
+    )
+    _warn_unmodelled(ctx, root)
+    return scene.validate(), info
+
+
+def _version_info(root: ET.Element) -> VxaInfo:
+    version = (root.get("Version") or "1.0").strip()
+    try:
+        newer = tuple(int(p) for p in version.split(".")) >= (1, 1)
+    except ValueError:
+        raise SceneError(f"VXA: Version attribute {version!r} is not a version number") from None
+    return VxaInfo(version=version, dialect="1.1" if newer else "1.0")
+
+
+def _read_lattice(vxc: _Node) -> float:
+    size = vxc.sub("Lattice").num("Lattice_Dim", 0.001)
+    if not size > 0:
+        raise SceneError(f"{vxc.path}/Lattice/Lattice_Dim: {size!r} must be > 0")
+    return size
+
+
+def _read_dt_frac(sim: _Node) -> float:
+    dt_frac = sim.sub("Integration").num("DtFrac", 0.9)
+    if not dt_frac > 0:
+        raise SceneError(f"{sim.path}/Integration/DtFrac: {dt_frac!r} must be > 0")
+    return dt_frac
+
+
+def _read_damping(ctx: _Ctx, sim: _Node, has_sim: bool) -> tuple[float, float, float]:
+    damping = sim.child("Damping")
+    if damping is None:
+        if ctx.dialect == "1.1" and has_sim:
+            ctx.warn(f"{sim.path}/Damping: absent; voxcraft-sim leaves damping uninitialised, "
+                     f"voxevo uses BondDampingZ/ColDampingZ/SlowDampingZ = {DEFAULT_DAMPING}")
+        return DEFAULT_DAMPING
+    values = []
+    for tag, default in zip(("BondDampingZ", "ColDampingZ", "SlowDampingZ"), DEFAULT_DAMPING, strict=True):
+        v = damping.num(tag, default)
+        if v < 0:
+            raise SceneError(f"{damping.path}/{tag}: {v!r} must be >= 0")
+        values.append(v)
+    return values[0], values[1], values[2]
+
+
+# ---------------------------------------------------------------------------------------------------
+# Palette
+
+
+def _read_palette(ctx: _Ctx, vxc: _Node, sim: _Node, has_sim: bool) -> list[Material]:
+    """Reads the palette in order (material index = position; the ID attribute is ignored)."""
+    zeta_int, zeta_col, zeta_glob = _read_damping(ctx, sim, has_sim)
+    volume = sim.sub("Features").flag("VolumeEffectsEnabled", False)
+    materials, nus = [], []
+    for node in vxc.sub("Palette").children("Material"):
+        fields = _read_material(ctx, node)
+        nus.append(fields["poissons_ratio"])
+        if not volume:
+            fields["poissons_ratio"] = 0.0
+        materials.append(Material(zeta_internal=zeta_int, zeta_collision=zeta_col, zeta_global=zeta_glob,
+                                  **fields))
+    ctx.info.poissons_ratio = tuple(nus)
+    if not volume and any(nu != 0 for nu in nus):
+        ctx.warn(f"{sim.path}/Features/VolumeEffectsEnabled: off, so Poissons_Ratio "
+                 f"{sorted(set(nus))} is read as 0 (VoxCAD and voxcraft-sim ignore it without volume effects)")
+    elif volume:
+        ctx.warn(f"{sim.path}/Features/VolumeEffectsEnabled: 1; voxevo simulates Poisson effects as "
+                 "Voxelyze 0.9 does (physics.md 11.3), which VoxCAD/voxcraft-sim do not match exactly")
+    return materials
+
+
+def _read_material(ctx: _Ctx, node: _Node) -> dict:
+    name = node.text("Name", "Default")
+    where = f"{node.path} '{name}'"
+    mech = node.sub("Mechanical")
+    mat_type = node.int("MatType", 0)
+    if mat_type != 0:
+        ctx.warn(f"{node.path}/MatType ('{name}'): {mat_type} (internal, file or dither material) "
+                 "is read as a single material")
+    fields = {
+        "name": name,
+        "youngs_modulus": mech.num("Elastic_Mod", 0.0),
+        "density": mech.num("Density", 0.0),
+        "poissons_ratio": mech.num("Poissons_Ratio", 0.0),
+        "cte": mech.num("CTE", 0.0),
+        "temp_phase": mech.num("MaterialTempPhase", 0.0),
+        "mu_static": mech.num("uStatic", 0.0),
+        "mu_kinetic": mech.num("uDynamic", 0.0),
+        "color": _read_color(node.sub("Display")),
+    }
+    for key, tag in (("youngs_modulus", "Elastic_Mod"), ("density", "Density")):
+        if not fields[key] > 0:
+            raise SceneError(f"{where}: {tag} = {fields[key]!r} must be > 0")
+    fields.update(_read_model(ctx, mech, where, fields["youngs_modulus"]))
+    return fields
+
+
+def _read_color(display: _Node) -> tuple[float, float, float, float]:
+    return tuple(display.num(tag, d) for tag, d in (("Red", 0.5), ("Green", 0.5), ("Blue", 0.5), ("Alpha", 1.0)))
+
+
+def _read_model(ctx: _Ctx, mech: _Node, where: str, modulus: float) -> dict:
+    """Maps MatModel (0 linear, 1 + failure, 2 bilinear, 3 data curve) onto Material fields."""
+    code = mech.int("MatModel", 0)
+    if code not in _MODELS:
+        raise SceneError(f"{mech.path}/MatModel: {code} is not one of 0, 1, 2, 3")
+    out: dict = {"model": _MODELS[code]}
+    if code == 0:
+        return out
+    ctx.warn(f"{mech.path}/MatModel ({where.split(' ', 1)[1]}): {code} ({_MODELS[code]}) is a nonlinear "
+             "model; its parameters are kept in the Material, the linear kernel does not use them yet")
+    if code == 2:
+        out["plastic_modulus"] = mech.num("Plastic_Mod", 0.0)
+        out["yield_stress"] = mech.num("Yield_Stress", 0.0)
+    if code == 3:
+        out["strain_data"], out["stress_data"] = _read_ss_data(mech)
+    by_strain = mech.int("FailModel", 0) == 1
+    fail = mech.num("Fail_Strain", 0.0) if by_strain else mech.num("Fail_Stress", 0.0)
+    if fail > 0:
+        out["fail_stress"] = _stress_at(out, modulus, fail) if by_strain else fail
+    return out
+
+
+def _stress_at(model: dict, modulus: float, strain: float) -> float:
+    """Stress at a failure strain, for FailModel 1 (the thresholds are stored as stress)."""
+    if model["model"] == "bilinear" and modulus > 0 and strain > model["yield_stress"] / modulus:
+        eps_y = model["yield_stress"] / modulus
+        return model["yield_stress"] + model["plastic_modulus"] * (strain - eps_y)
+    if model["model"] == "data" and model["strain_data"]:
+        return float(np.interp(strain, model["strain_data"], model["stress_data"]))
+    return modulus * strain
+
+
+def _read_ss_data(mech: _Node) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    ss = mech.sub("SSData")
+    n = ss.int("NumDataPts", 0)
+    series = []
+    for group, prefix in (("StrainData", "Strain"), ("StressData", "Stress")):
+        node = ss.sub(group)
+        values = tuple(parse_number(el.text, f"{node.path}/{el.tag}") for el in node.el if el.tag.startswith(prefix))
+        if len(values) != n:
+            raise SceneError(f"{node.path}: {len(values)} values, NumDataPts says {n}")
+        series.append(values)
+    return series[0], series[1]
+
+
+# ---------------------------------------------------------------------------------------------------
+# Structure
+
+
+def _read_structure(ctx: _Ctx, vxc: _Node, n_materials: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """Decodes Structure/Data into an (X, Y, Z) grid, plus the PhaseOffset layers if any."""
+    st = vxc.child("Structure")
+    if st is None:
+        raise SceneError(f"{vxc.path}/Structure: missing, the structure is empty")
+    shape = tuple(st.int(tag, 1) for tag in ("X_Voxels", "Y_Voxels", "Z_Voxels"))
+    if min(shape) <= 0:
+        raise SceneError(f"{st.path}: the structure is empty (X, Y, Z voxels = {shape})")
+    compression = (st.el.get("Compression") or "").strip()
+    if compression not in ("ASCII_READABLE", "BASE64", "ZLIB", "QT_ZLIB", "RAW_DATA"):
+        ctx.warn(f"{st.path}: Compression={compression!r} is not recognised; decoded as BASE64 like VoxCAD")
+    ctx.info.compression = compression
+    data = st.child("Data")
+    if data is None:
+        raise SceneError(f"{st.path}/Data: missing, the structure is empty")
+    layers = _layer_texts(data)
+    x, y, z = shape
+    if len(layers) != z:
+        raise SceneError(f"{data.path}: {len(layers)} Layer elements, Z_Voxels says {z}")
+    grid = np.zeros(shape, dtype=np.int64)
+    for k, (path, text) in enumerate(layers):
+        values = _decode_layer(text, compression, path)
+        if values.size != x * y:
+            raise SceneError(f"{path}: expected {x * y} entries (X_Voxels*Y_Voxels = {x}*{y}), got {values.size}")
+        _check_indices(values, n_materials, x, path, k)
+        grid[:, :, k] = values.reshape(y, x).T
+    return grid, _read_voxel_fields(ctx, st, grid)
+
+
+def _layer_texts(data: _Node) -> list[tuple[str, str]]:
+    layers = data.children("Layer")
+    if layers:
+        return [(n.path, n.el.text or "") for n in layers]
+    # Legacy VXC 0.92: one text blob, a line per layer.
+    lines = [ln.strip() for ln in (data.el.text or "").splitlines() if ln.strip()]
+    return [(f"{data.path} line {i}", ln) for i, ln in enumerate(lines, 1)]
+
+
+def _decode_layer(text: str, compression: str, path: str) -> np.ndarray:
+    """Returns one layer's material indices; ASCII_READABLE stores index + ord('0') per char."""
+    s = text.strip()
+    try:
+        if compression == "ASCII_READABLE":
+            raw = np.frombuffer(s.encode("latin-1"), dtype=np.uint8).astype(np.int64) - ord("0")
+            if raw.size and raw.min() < 0:
+                bad = s[int(np.argmax(raw < 0))]
+                raise SceneError(f"{path}: character {bad!r} is not a material index (ASCII_READABLE)")
+            return raw
+        if compression == "RAW_DATA":
+            return np.frombuffer(s.encode("latin-1"), dtype=np.uint8).astype(np.int64)
+        blob = base64.b64decode(s)
+        if compression == "ZLIB":
+            blob = zlib.decompress(blob)
+        elif compression == "QT_ZLIB":
+            blob = zlib.decompress(blob[4:])  # Qt's qCompress puts the length in 4 bytes first
+        return np.frombuffer(blob, dtype=np.uint8).astype(np.int64)
+    except (binascii.Error, zlib.error, UnicodeEncodeError) as exc:
+        raise SceneError(f"{path}: cannot decode {compression or 'BASE64'} layer ({exc})") from None
+
+
+def _check_indices(values: np.ndarray, n_materials: int, x_voxels: int, path: str, z: int) -> None:
+    bad = np.flatnonzero(values > n_materials)
+    if bad.size:
+        p = int(bad[0])
+        raise SceneError(f"{path} (z={z}): voxel (x={p % x_voxels}, y={p // x_voxels}) uses material "
+                         f"{int(values[p])} but the palette has {n_materials}")
+
+
+def _read_voxel_fields(ctx: _Ctx, st: _Node, grid: np.ndarray) -> np.ndarray | None:
+    """Reads per-voxel float layers (siblings of Data); returns the PhaseOffset grid or None."""
+    phase = None
+    for el in st.el:
+        if el.tag in ("X_Voxels", "Y_Voxels", "Z_Voxels", "Data"):
+            continue
+        path = f"{st.path}/{el.tag}"
+        values = _cell_values(_float_list(el, path), grid, path)
+        if el.tag == "PhaseOffset":
+            phase = values
+        else:
+            ctx.info.voxel_fields[el.tag] = values
+            ctx.warn(f"{path}: per-voxel field not modelled by voxevo, ignored")
+    return phase
+
+
+def _float_list(el: ET.Element, path: str) -> list[float]:
+    layers = el.findall("Layer")
+    texts = [(f"{path}/Layer[{i}]", e.text or "") for i, e in enumerate(layers, 1)] or [(path, el.text or "")]
+    out = []
+    for where, text in texts:
+        out.extend(parse_number(tok, where) for tok in text.split(",") if tok.strip())
+    return out
+
+
+def _cell_values(values: list[float], grid: np.ndarray, path: str) -> np.ndarray:
+    """Places values given one per cell (x fastest) or one per non-empty voxel (data order)."""
+    flat_grid = grid.ravel(order="F")  # index = x + X*y + X*Y*z
+    filled = np.flatnonzero(flat_grid > 0)
+    flat = np.zeros(flat_grid.size)
+    if len(values) == flat_grid.size:
+        flat[:] = values
+    elif len(values) == filled.size:
+        flat[filled] = values
+    else:
+        raise SceneError(f"{path}: {len(values)} values, expected {flat_grid.size} (one per cell) "
+                         f"or {filled.size} (one per voxel)")
+    return flat.reshape(grid.shape, order="F")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Environment and simulator settings
+
+
+def _read_gravity(ctx: _Ctx, env: _Node | None) -> tuple[float, bool]:
+    """Returns (gravity m/s^2 along -z, floor). voxcraft ignores GravEnabled and defaults on."""
+    grav = None if env is None else env.child("Gravity")
+    if ctx.dialect == "1.1":
+        if grav is None:
+            return 9.81, True
+        return -grav.num("GravAcc", -9.81), grav.flag("FloorEnabled", True)
+    if grav is None:
+        return 0.0, False
+    g = -grav.num("GravAcc", -9.81) if grav.flag("GravEnabled", False) else 0.0
+    return g + 0.0, grav.flag("FloorEnabled", False)
+
+
+def _read_collisions(ctx: _Ctx, sim: _Node) -> bool:
+    col = sim.sub("Collisions")
+    ctx.info.col_system = col.int("ColSystem", 3) if col.has("ColSystem") else None
+    ctx.info.collision_horizon = col.num("CollisionHorizon", 2.0) if col.has("CollisionHorizon") else None
+    if ctx.info.col_system is not None and ctx.info.col_system not in (0, 1, 2, 3):
+        ctx.warn(f"{col.path}/ColSystem: {ctx.info.col_system} is not a known collision system; "
+                 "voxevo uses its surface-pair scheme")
+    if ctx.dialect == "1.1":
+        return sim.sub("AttachDetach").flag("EnableCollision", True)
+    return col.flag("SelfColEnabled", False)
+
+
+def _read_thermal(ctx: _Ctx, env: _Node | None, sim: _Node) -> tuple[Actuation | None, float]:
+    """Maps Thermal onto Actuation; returns it with TempPeriod (for stop type 3)."""
+    th = (env or _Node(ET.Element("Environment"), "VXA/Environment")).sub("Thermal")
+    base = th.num("TempBase", 25.0)
+    if th.has("TempAmplitude"):
+        amplitude = th.num("TempAmplitude", 0.0)
+    else:  # legacy TempAmp is absolute: the amplitude is measured from TempBase
+        amplitude = th.num("TempAmp", base) - base
+    period = th.num("TempPeriod", 0.1)
+    ctx.info.temp_base = base
+    if not th.flag("TempEnabled", False):
+        return None, period
+    if not period > 0:
+        raise SceneError(f"{th.path}/TempPeriod: {period!r} must be > 0")
+    if ctx.dialect == "1.1":
+        contraction_only = not sim.flag("EnableExpansion", False)
+    else:
+        contraction_only = sim.has("EnableExpansion") and not sim.flag("EnableExpansion", True)
+    start = sim.sub("StopCondition").num("InitCmTime", 0.0)
+    if th.flag("VaryTempEnabled", False):
+        act = Actuation(amplitude=amplitude, period=period, start_time=start, contraction_only=contraction_only)
+    else:  # a static temperature: the voxels take the amplitude as a constant relative temperature
+        act = Actuation(amplitude=0.0, period=period, base=amplitude, start_time=start,
+                        contraction_only=contraction_only)
+    return act, period
+
+
+def _read_stop(ctx: _Ctx, sim: _Node, period: float) -> tuple[float | None, int | None, MathTree | None]:
+    """Returns (stop_time, stop_steps, stop_formula) from StopCondition (and legacy SimStop)."""
+    sc = sim.sub("StopCondition")
+    formula = _read_stop_formula(sc)
+    formula_time = first_stop_time(formula) if formula and formula.variables() <= {"t"} else None
+    if ctx.dialect == "1.1":
+        if sc.has("StopConditionType"):
+            ctx.warn(f"{sc.path}/StopConditionType: voxcraft-sim stops on StopConditionFormula only; ignored")
+        return formula_time, VOXCRAFT_STEP_CAP, formula
+    kind, value = sc.int("StopConditionType", 0), sc.num("StopConditionValue", 0.0)
+    stop_time = stop_steps = None
+    if kind == 1:
+        stop_steps = int(value)
+    elif kind == 2:
+        stop_time = value
+    elif kind == 3:
+        stop_time = value * period
+    elif kind in (4, 5, 6):
+        ctx.warn(f"{sc.path}/StopConditionType: {kind} (energy/motion based) is not modelled; "
+                 "using a time limit if the file gives one")
+    elif kind != 0:
+        raise SceneError(f"{sc.path}/StopConditionType: {kind} is not one of 0-6")
+    legacy = sim.sub("SimStop")
+    if stop_time is None:
+        stop_time = formula_time if formula_time is not None else (
+            legacy.num("SimStopTime", 0.0) if legacy.has("SimStopTime") else None)
+    if stop_steps is None and legacy.has("SimStopStep"):
+        stop_steps = legacy.int("SimStopStep", 0)
+    return stop_time, stop_steps, formula
+
+
+def _read_stop_formula(sc: _Node) -> MathTree | None:
+    node = sc.child("StopConditionFormula")
+    if node is None:
+        return None
+    tree = parse_math_tree(node.el, node.path, parse_number)
+    extra = tree.variables() - STOP_VARIABLES
+    if extra:
+        raise SceneError(f"{node.path}: uses {sorted(extra)}; a stop formula may use only t, x, y, z")
+    return tree
+
+
+# ---------------------------------------------------------------------------------------------------
+# Boundary conditions
+
+
+def _read_bcs(ctx: _Ctx, env: _Node | None, shape: tuple[int, int, int]) -> list[BoundaryCondition]:
+    """Reads Boundary_Conditions (newer) and Fixed_Regions/Forced_Regions (legacy) FRegions."""
+    if env is None:
+        return []
+    out = []
+    for group, count_tag in (("Boundary_Conditions", "NumBCs"), ("Fixed_Regions", "NumFixed"),
+                             ("Forced_Regions", "NumForced")):
+        node = env.child(group)
+        if node is None:
+            continue
+        regions = node.children("FRegion")
+        declared = node.int(count_tag, len(regions))
+        if declared != len(regions):
+            ctx.warn(f"{node.path}/{count_tag}: says {declared} but {len(regions)} FRegion elements follow; "
+                     f"reading {min(declared, len(regions))}")
+        for region in regions[:declared]:
+            bc = _read_fregion(ctx, region, shape)
+            if bc is not None:
+                out.append(bc)
+    return out
+
+
+def _read_fregion(ctx: _Ctx, r: _Node, shape: tuple[int, int, int]) -> BoundaryCondition | None:
+    if not r.has("PrimType"):
+        raise SceneError(f"{r.path}: missing PrimType")
+    prim = r.int("PrimType", 0)
+    pos = tuple(r.num(t, 0.0) for t in ("X", "Y", "Z"))
+    size = tuple(r.num(t, 0.0) for t in ("dX", "dY", "dZ"))
+    if prim == 0:
+        where = FractionBox(*pos, *size)
+    elif prim in (1, 2):
+        where = _round_region_mask(prim, pos, size, r.num("Radius", 0.0), shape)
+    elif prim == 3:
+        ctx.warn(f"{r.path}/PrimType: 3 (mesh region) is not supported; region skipped")
+        return None
+    else:
+        raise SceneError(f"{r.path}/PrimType: {prim} is not one of 0 box, 1 cylinder, 2 sphere, 3 mesh")
+    if r.has("DofFixed"):
+        fixed = r.int("DofFixed", 0)
+        if not 0 <= fixed <= DOF_ALL:
+            raise SceneError(f"{r.path}/DofFixed: {fixed} is not a bitmask in 0-63")
+    else:
+        fixed = DOF_ALL if r.flag("Fixed", False) else 0
+
+    def vec(prefix: str) -> tuple[float, float, float]:
+        return tuple(r.num(f"{prefix}{a}", 0.0) for a in "XYZ")
+
+    return BoundaryCondition(where=where, fixed=fixed, displacement=vec("Displace"),
+                             rotation=vec("AngDisplace"), force=vec("Force"), torque=vec("Torque"), split=True)
+
+
+def _round_region_mask(prim: int, pos, size, radius: float, shape) -> np.ndarray:
+    """Voxels whose centres (workspace fractions) lie in a cylinder (axis pos -> pos + size) or sphere."""
+    centres = np.stack(np.meshgrid(*[(np.arange(n) + 0.5) / n for n in shape], indexing="ij"), axis=-1)
+    rel = centres - np.asarray(pos)
+    eps = 1e-9
+    if prim == 2:
+        return np.linalg.norm(rel, axis=-1) <= radius + eps
+    axis = np.asarray(size, dtype=float)
+    length2 = float(axis @ axis)
+    if length2 == 0:
+        return np.zeros(shape, dtype=bool)
+    s = rel @ axis / length2
+    radial = np.linalg.norm(rel - s[..., None] * axis, axis=-1)
+    return (s >= -eps) & (s <= 1 + eps) & (radial <= radius + eps)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Settings read but not modelled
+
+# Element paths (indices dropped) that voxevo reads or deliberately ignores without a warning.
+_QUIET = {
+    "Simulator/Integration/DtFrac", "Simulator/Damping", "Simulator/Collisions/SelfColEnabled",
+    "Simulator/Collisions/ColSystem", "Simulator/Collisions/CollisionHorizon",
+    "Simulator/Features/VolumeEffectsEnabled", "Simulator/Features/FluidDampEnabled",
+    "Simulator/Features/EnforceLatticeEnabled", "Simulator/Features/PoissonKickBackEnabled",
+    "Simulator/Features/MaxVoxVelLimit", "Simulator/Features/XMixRadius", "Simulator/Features/YMixRadius",
+    "Simulator/Features/ZMixRadius", "Simulator/Features/MixRadius", "Simulator/Features/BlendModel",
+    "Simulator/Features/PolyExp", "Simulator/SurfMesh", "Simulator/SimStop", "Simulator/RecordHistory",
+    "Simulator/StopCondition/StopConditionType", "Simulator/StopCondition/StopConditionValue",
+    "Simulator/StopCondition/StopConditionFormula", "Simulator/StopCondition/InitCmTime",
+    "Simulator/FitnessFunction", "Simulator/EnableExpansion", "Simulator/AttachDetach/EnableCollision",
+    "Simulator/AttachDetach/watchDistance", "Simulator/AttachDetach/boundingRadius",
+    "Simulator/AttachDetach/SafetyGuard", "Simulator/AttachDetach/AttachCondition",
+    "Environment/Boundary_Conditions", "Environment/Fixed_Regions", "Environment/Forced_Regions",
+    "Environment/Gravity/GravEnabled", "Environment/Gravity/GravAcc", "Environment/Gravity/FloorEnabled",
+    "Environment/Thermal", "VXC/Lattice/Lattice_Dim", "VXC/Structure", "VXC/Palette/Material/Name",
+    "VXC/Palette/Material/MatType", "VXC/Palette/Material/Display", "GPU", "RawPrint",
+}
+_MECHANICAL_READ = ("MatModel", "Elastic_Mod", "Plastic_Mod", "Yield_Stress", "FailModel", "Fail_Stress",
+                    "Fail_Strain", "Density", "Poissons_Ratio", "CTE", "MaterialTempPhase", "uStatic",
+                    "uDynamic", "SSData")
+_QUIET.update(f"VXC/Palette/Material/Mechanical/{t}" for t in _MECHANICAL_READ)
+# Values that mean "nothing to model" for elements whose neutral value is not 0.
+_NEUTRAL = {"VXC/Voxel/Vox_Name": "BOX", "VXC/Palette/Material/Mechanical/isMeasured": 1.0}
+_NEUTRAL.update({f"VXC/Lattice/{a}_Dim_Adj": 1.0 for a in "XYZ"})
+_NEUTRAL.update({f"VXC/Voxel/{a}_Squeeze": 1.0 for a in "XYZ"})
+
+
+def _warn_unmodelled(ctx: _Ctx, root: ET.Element) -> None:
+    """Adds one warning per element that asks for something voxevo does not model."""
+    _walk(ctx, root, root.tag, "" if root.tag == "VXA" else "VXC")
+
+
+def _walk(ctx: _Ctx, el: ET.Element, path: str, key: str) -> None:
+    counts: dict[str, int] = {}
+    for child in el:
+        counts[child.tag] = counts.get(child.tag, 0) + 1
+    seen: dict[str, int] = {}
+    for child in el:
+        seen[child.tag] = seen.get(child.tag, 0) + 1
+        label = child.tag if counts[child.tag] == 1 else f"{child.tag}[{seen[child.tag]}]"
+        child_path = f"{path}/{label}" if path else label
+        child_key = f"{key}/{child.tag}" if key else child.tag
+        if child_key == "DMF":
+            child_key = "VXC"
+        if child_key in _QUIET:
+            continue
+        if len(child):
+            _walk(ctx, child, child_path, child_key)
+        elif not _is_neutral(child.text, _NEUTRAL.get(child_key, 0.0)):
+            ctx.warn(f"{child_path} = {(child.text or '').strip()!r}: not modelled by voxevo, ignored")
+
+
+def _is_neutral(text: str | None, neutral) -> bool:
+    s = (text or "").strip()
+    if not s or s.lower() == "false":
+        return True
+    if isinstance(neutral, str):
+        return s == neutral
+    try:
+        return parse_number(s, "") == neutral
+    except SceneError:
+        return False
