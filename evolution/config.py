@@ -143,16 +143,16 @@ class RunConfig(_Frozen):
     """Everything that defines an evolution run; with the seed, a run is reproducible."""
 
     name: str = "run"
-    seed: int = 1
+    seed: NonNegativeInt = 1
     grid: GridConfig = GridConfig()
     palette: PaletteConfig = PaletteConfig()
     cppn: CppnConfig = CppnConfig()
     decoder: DecoderConfig = DecoderConfig()
     algorithm: Literal["afpo", "nsga2", "mu_plus_lambda"] = "afpo"
     population: PositiveInt = 15
-    newcomers: NonNegativeInt = 1  # random individuals added per generation (AFPO)
+    newcomers: NonNegativeInt = 1  # random individuals added per generation (AFPO only)
     generations: NonNegativeInt = 1000  # breeding steps after generation 0
-    max_evaluations: PositiveInt | None = None  # stop once this many simulations ran
+    max_evaluations: PositiveInt | None = None  # stop breeding once this many individuals were evaluated
     objectives: tuple[ObjectiveName, ...] = ("fitness", "age")
     mutation: MutationConfig = MutationConfig()
     task: TaskConfig = TaskConfig()

@@ -1,0 +1,27 @@
+# A small walker run: about two minutes on 2 cores. `voxevo evolve configs/quickstart.yaml --local`
+name: quickstart
+seed: 1
+grid: {x: 5, y: 5, z: 5}
+algorithm: afpo
+population: 10
+newcomers: 1
+generations: 8
+objectives: [fitness, age]
+decoder:
+  kind: evosoro
+  min_fill: 0.3
+  min_muscle: 0.1
+task:
+  kind: locomotion
+  sim_time: 2.0        # s, including settling
+  settle_time: 0.5
+  frequency: 4.0       # Hz
+  amplitude: 14.0      # degC; CTE +-0.01 gives +-14 % muscle size change
+  voxel_size: 0.01
+  record_every: 0.05
+sim:
+  dt_frac: 0.9
+  dt_rule: safe
+fragility_threshold: 0.2
+reevaluate_best: true
+workers: 2

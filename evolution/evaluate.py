@@ -1,0 +1,150 @@
+"""Provides evaluate_batch: genomes -> decoded bodies -> engine batch simulation -> task fitness."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from evolution.config import RunConfig
+from evolution.decode import Phenotype, decode
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """The outcome of evaluating one genome.
+
+    Attributes:
+        status: "ok", "diverged", "invalid" (never simulated) or "failed" (the scene was refused).
+        fitness: task fitness, None unless ok (worst).
+        objectives: objective values from evaluation: fitness, num_voxels, energy (muscle voxels), and
+            fragility when selected against.
+        metrics: fitness, n_voxels, n_muscle, sim_time (s), wall_s, dt (s), steps, status, phenotype.
+        reason: why it is not ok, or None.
+    """
+
+    status: str
+    fitness: float | None
+    objectives: dict[str, float] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+    reason: str | None = None
+
+
+def relative_change(f_full: float | None, f_half: float | None) -> float:
+    """Returns |f_half - f_full| / |f_full| (inf when either is missing, 0 when both are 0)."""
+    if f_full is None or f_half is None:
+        return float("inf")
+    diff = abs(f_half - f_full)
+    if diff == 0.0:
+        return 0.0
+    return diff / abs(f_full) if f_full != 0.0 else float("inf")
+
+
+def is_fragile(f_full: float | None, f_half: float | None, threshold: float = 0.2) -> bool:
+    """True when fitness at half the time step moves by more than `threshold` of the full-step fitness
+    (or one of the two runs has no fitness). Pass cfg.fragility_threshold as the threshold."""
+    return relative_change(f_full, f_half) > threshold
+
+
+def _body_metrics(pheno: Phenotype) -> dict[str, Any]:
+    return {"n_voxels": pheno.n_voxels, "n_muscle": pheno.n_muscle, "phenotype": pheno.key()}
+
+
+def _invalid(pheno: Phenotype, status: str, reason: str) -> EvalResult:
+    metrics = {**_body_metrics(pheno), "status": status, "fitness": None, "reason": reason}
+    return EvalResult(status, None, {}, metrics, reason)
+
+
+def _from_sim(cfg: RunConfig, pheno: Phenotype, res: Any) -> EvalResult:
+    """Turns one engine SimResult into an EvalResult."""
+    from evolution.tasks import task_fitness
+
+    metrics = {**_body_metrics(pheno), "sim_time": float(res.time),
+               "wall_s": float(getattr(res, "wall_seconds", float("nan"))),
+               "dt": float(res.dt), "steps": int(getattr(res, "steps", 0))}
+    if res.status != "ok":
+        reason = res.reason or res.status
+        return EvalResult(res.status, None, {}, {**metrics, "status": res.status, "fitness": None,
+                                                 "reason": reason}, reason)
+    fitness = task_fitness(cfg, res.trace)
+    objectives = {"fitness": fitness, "num_voxels": float(pheno.n_voxels), "energy": float(pheno.n_muscle)}
+    return EvalResult("ok", fitness, objectives, {**metrics, "status": "ok", "fitness": fitness})
+
+
+def _default_simulate_batch() -> Callable[..., list[Any]]:
+    from engine.batch import simulate_batch  # Numba loads only here
+
+    return simulate_batch
+
+
+def _simulate(cfg: RunConfig, phenos: Sequence[Phenotype], dt_scale: float,
+              simulate_batch: Callable[..., list[Any]]) -> list[EvalResult]:
+    """Validates the scenes of valid bodies, simulates them as one batch, scores them."""
+    from engine.errors import SceneError
+    from evolution.tasks import build_scene, sim_settings
+
+    results: list[EvalResult | None] = [None] * len(phenos)
+    scenes, where = [], []
+    for k, p in enumerate(phenos):
+        if not p.valid:
+            results[k] = _invalid(p, "invalid", p.reason or "invalid body")
+            continue
+        try:
+            scenes.append(build_scene(cfg, p.grid, p.phase, dt_scale=dt_scale).validate())
+            where.append(k)
+        except SceneError as exc:
+            results[k] = _invalid(p, "failed", str(exc))
+    if scenes:
+        t0 = time.perf_counter()
+        sims = simulate_batch(scenes, **sim_settings(cfg))
+        batch_wall = time.perf_counter() - t0
+        for k, res in zip(where, sims, strict=True):
+            r = _from_sim(cfg, phenos[k], res)
+            results[k] = replace(r, metrics={**r.metrics, "batch_wall_s": batch_wall, "dt_scale": dt_scale})
+    return [r for r in results if r is not None]
+
+
+def _combine_robust(cfg: RunConfig, full: EvalResult, half: EvalResult) -> EvalResult:
+    """Merges full- and half-step evaluations when selecting against fragility."""
+    if full.status != "ok":
+        return full
+    change = relative_change(full.fitness, half.fitness)
+    metrics = {**full.metrics, "fitness_half": half.fitness, "fragile": is_fragile(
+        full.fitness, half.fitness, cfg.fragility_threshold), "fragility": change}
+    objectives = dict(full.objectives)
+    fitness = full.fitness
+    if cfg.fragility_selection == "objective":
+        objectives["fragility"] = min(change, 1e9)
+    elif cfg.fragility_selection == "min_fitness":
+        fitness = min(full.fitness, half.fitness) if half.fitness is not None else None  # type: ignore[type-var]
+    if fitness is None:
+        return EvalResult("diverged", None, {}, {**metrics, "status": "diverged"}, "diverged at half dt")
+    objectives["fitness"] = fitness
+    return EvalResult("ok", fitness, objectives, {**metrics, "fitness": fitness})
+
+
+def evaluate_batch(cfg: RunConfig, genomes: Sequence[dict[str, Any]], dt_scale: float = 1.0,
+                   simulate_batch: Callable[..., list[Any]] | None = None) -> list[EvalResult]:
+    """Evaluates genomes on the configured task through the engine's batch path.
+
+    Invalid bodies are never simulated. With `fragility_selection` other than "none", each valid body is
+    also simulated at half the time step and the two fitnesses are combined (objective or minimum).
+
+    Args:
+        cfg: the run config.
+        genomes: genome dicts (CppnGenome.to_dict()).
+        dt_scale: multiplies each scene's dt_frac (0.5 for the half-step re-evaluation).
+        simulate_batch: the batch simulator (default engine.batch.simulate_batch, imported lazily);
+            tests pass a fake with the same signature.
+
+    Returns:
+        One EvalResult per genome, in order.
+    """
+    sim = simulate_batch or _default_simulate_batch()
+    phenos = [decode(cfg, g) for g in genomes]
+    results = _simulate(cfg, phenos, dt_scale, sim)
+    if cfg.fragility_selection == "none":
+        return results
+    halves = _simulate(cfg, phenos, dt_scale * 0.5, sim)
+    return [_combine_robust(cfg, f, h) for f, h in zip(results, halves, strict=True)]

@@ -1,0 +1,97 @@
+"""Provides Individual and Evaluated, the records breeding and the service exchange."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from evolution.config import OBJECTIVE_MAXIMISE
+
+STATUSES = ("ok", "diverged", "invalid", "failed")
+
+
+@dataclass(frozen=True)
+class Individual:
+    """One member of a run.
+
+    Attributes:
+        id: unique within the run, assigned in creation order.
+        genome: the genome's JSON form (CppnGenome.to_dict()).
+        parent_ids: the parents' ids; () for a random individual.
+        variation: what made it, e.g. "random" or "mutate_weight(3->7, 0.23)".
+        born: the generation it was created for.
+        age: AFPO age: generations its genetic material has been evolving (inherited by children).
+    """
+
+    id: int
+    genome: dict[str, Any]
+    parent_ids: tuple[int, ...]
+    variation: str
+    born: int
+    age: int
+
+    def aged(self) -> Individual:
+        """Returns the same individual one generation older."""
+        return replace(self, age=self.age + 1)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"id": self.id, "genome": self.genome, "parent_ids": list(self.parent_ids),
+                "variation": self.variation, "born": self.born, "age": self.age}
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> Individual:
+        return Individual(int(d["id"]), d["genome"], tuple(int(p) for p in d["parent_ids"]),
+                          str(d["variation"]), int(d["born"]), int(d["age"]))
+
+
+@dataclass(frozen=True)
+class Evaluated:
+    """An individual with its evaluation.
+
+    Attributes:
+        individual: who was evaluated.
+        status: "ok", "diverged", "invalid" or "failed"; only "ok" has a fitness.
+        fitness: the task's fitness (higher is better), None when not ok (worst).
+        objectives: objective values from evaluation, e.g. {"fitness", "num_voxels", "energy"};
+            "age" is always taken from the individual.
+        metrics: everything else measured (n_voxels, n_muscle, sim_time, wall_s, dt, reason, ...).
+    """
+
+    individual: Individual
+    status: str
+    fitness: float | None
+    objectives: dict[str, float] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def id(self) -> int:
+        return self.individual.id
+
+    @property
+    def is_worst(self) -> bool:
+        return self.status != "ok" or self.fitness is None
+
+    def with_individual(self, individual: Individual) -> Evaluated:
+        """Returns the same evaluation attached to an updated individual (e.g. aged)."""
+        return replace(self, individual=individual)
+
+    def objective(self, name: str) -> float:
+        """Returns one objective value, worst (+-inf) when missing or the individual has no fitness."""
+        worst = -float("inf") if OBJECTIVE_MAXIMISE[name] else float("inf")
+        if name == "age":
+            return float(self.individual.age)
+        if self.is_worst:
+            return worst
+        if name == "fitness":
+            return float(self.fitness)  # type: ignore[arg-type]
+        value = self.objectives.get(name)
+        return worst if value is None else float(value)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"individual": self.individual.to_dict(), "status": self.status, "fitness": self.fitness,
+                "objectives": dict(self.objectives), "metrics": dict(self.metrics)}
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> Evaluated:
+        return Evaluated(Individual.from_dict(d["individual"]), d["status"], d["fitness"],
+                         dict(d.get("objectives", {})), dict(d.get("metrics", {})))
