@@ -609,8 +609,21 @@ def _read_bcs(ctx: _Ctx, env: _Node | None, shape: tuple[int, int, int]) -> list
         for region in regions[:declared]:
             bc = _read_fregion(ctx, region, shape)
             if bc is not None:
+                _check_region_hits(ctx, region.path, bc, shape)
                 out.append(bc)
     return out
+
+
+def _check_region_hits(ctx: _Ctx, path: str, bc: BoundaryCondition, shape) -> None:
+    """Warns when a box holds no voxel centre although it overlaps voxels (a thin slab)."""
+    box = bc.where
+    if not isinstance(box, FractionBox) or bc.mask(shape).any():
+        return
+    overlap = [((np.arange(n) + 1) / n > lo) & (np.arange(n) / n < lo + size)
+               for lo, size, n in zip((box.x, box.y, box.z), (box.dx, box.dy, box.dz), shape, strict=True)]
+    if all(a.any() for a in overlap):
+        ctx.warn(f"{path}: the box contains no voxel centre, so it applies to no voxel (it only overlaps "
+                 "voxels; voxevo selects voxels by centre)")
 
 
 def _read_fregion(ctx: _Ctx, r: _Node, shape: tuple[int, int, int]) -> BoundaryCondition | None:
@@ -725,3 +738,273 @@ def _is_neutral(text: str | None, neutral) -> bool:
         return parse_number(s, "") == neutral
     except SceneError:
         return False
+
+
+# ---------------------------------------------------------------------------------------------------
+# Writing VXA 1.0
+
+
+class _XmlOut:
+    """Collects indented XML lines."""
+
+    def __init__(self):
+        self.lines: list[str] = []
+        self.depth = 0
+
+    def open(self, tag: str, **attrs: str) -> None:
+        attr = "".join(f" {k}={quoteattr(v)}" for k, v in attrs.items())
+        self.lines.append(f"{'  ' * self.depth}<{tag}{attr}>")
+        self.depth += 1
+
+    def close(self, tag: str) -> None:
+        self.depth -= 1
+        self.lines.append(f"{'  ' * self.depth}</{tag}>")
+
+    def leaf(self, tag: str, value) -> None:
+        self.lines.append(f"{'  ' * self.depth}<{tag}>{_fmt(value)}</{tag}>")
+
+    def cdata(self, tag: str, text: str) -> None:
+        self.lines.append(f"{'  ' * self.depth}<{tag}><![CDATA[{text}]]></{tag}>")
+
+    def leaves(self, tag: str, items: dict) -> None:
+        self.open(tag)
+        for k, v in items.items():
+            self.leaf(k, v)
+        self.close(tag)
+
+    def comment(self, text: str) -> None:
+        self.lines.append(f"{'  ' * self.depth}<!-- {text.replace('--', '- -')} -->")
+
+
+def _fmt(value) -> str:
+    """Formats a value locale-independently: floats as repr (always a '.'), bools as 0/1."""
+    if isinstance(value, (bool, np.bool_)):
+        return "1" if value else "0"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value) + 0.0)
+    return escape(str(value))
+
+
+def write_vxa(scene: Scene, path, strict: bool = True) -> None:
+    """Writes a scene as a VXA 1.0 file that VoxCAD and evosoro open; see scene_to_vxa."""
+    Path(path).write_text(scene_to_vxa(scene, strict=strict), encoding="utf-8")
+
+
+def scene_to_vxa(scene: Scene, strict: bool = True) -> str:
+    """Returns a scene as VXA 1.0 text (Simulator, Environment, VXC 0.94).
+
+    Args:
+        scene: the scene; it is validated first.
+        strict: raise when the scene holds something VXA cannot say (materials with different
+            damping, an actuation with both a base and an amplitude, a stop formula that is not a
+            MathTree); with False those are approximated and noted in XML comments.
+
+    Raises:
+        SceneError: the scene is invalid, or (strict) not representable.
+    """
+    scene.validate()
+    out = _XmlOut()
+    out.lines.append('<?xml version="1.0" encoding="UTF-8"?>')
+    out.comment("written by voxevo")
+    out.open("VXA", Version="1.0")
+    lost: list[str] = []
+    _write_simulator(out, scene, lost)
+    _write_environment(out, scene, lost)
+    _write_vxc(out, scene)
+    out.close("VXA")
+    if lost and strict:
+        raise SceneError(f"scene '{scene.name}': cannot be written to VXA exactly: {'; '.join(lost)}")
+    for line in lost:
+        out.lines.insert(2, f"<!-- voxevo: {line.replace('--', '- -')} -->")
+    return "\n".join(out.lines) + "\n"
+
+
+def _write_simulator(out: _XmlOut, scene: Scene, lost: list[str]) -> None:
+    out.open("Simulator")
+    out.leaves("Integration", {"Integrator": 0, "DtFrac": float(scene.dt_frac)})
+    first = scene.materials[0]
+    damping = (first.zeta_internal, first.zeta_collision, first.zeta_global)
+    if any((m.zeta_internal, m.zeta_collision, m.zeta_global) != damping for m in scene.materials):
+        lost.append("materials differ in damping; VXA has one value, material 1's is written")
+    out.leaves("Damping", dict(zip(("BondDampingZ", "ColDampingZ", "SlowDampingZ"),
+                                   map(float, damping), strict=True)))
+    out.leaves("Collisions", {"SelfColEnabled": scene.collisions, "ColSystem": 3, "CollisionHorizon": 2.0})
+    volume = any(m.poissons_ratio != 0 for m in scene.materials)
+    out.leaves("Features", {"VolumeEffectsEnabled": volume, "MaxVelLimitEnabled": 0, "BlendingEnabled": 0})
+    _write_stop(out, scene, lost)
+    if scene.actuation is not None:
+        out.leaf("EnableExpansion", not scene.actuation.contraction_only)
+    out.close("Simulator")
+
+
+def _write_stop(out: _XmlOut, scene: Scene, lost: list[str]) -> None:
+    out.open("StopCondition")
+    if scene.stop_time is not None:
+        out.leaf("StopConditionType", 2)
+        out.leaf("StopConditionValue", float(scene.stop_time))
+    elif scene.stop_steps is not None:
+        out.leaf("StopConditionType", 1)
+        out.leaf("StopConditionValue", int(scene.stop_steps))
+    else:
+        out.leaf("StopConditionType", 0)
+    if scene.actuation is not None and scene.actuation.start_time:
+        out.leaf("InitCmTime", float(scene.actuation.start_time))
+    if isinstance(scene.stop_formula, MathTree):
+        out.open("StopConditionFormula")
+        out.lines.append(scene.stop_formula.to_xml("  " * out.depth))
+        out.close("StopConditionFormula")
+    elif scene.stop_formula is not None:
+        lost.append("stop_formula is a Python callable, not a MathTree; not written")
+    out.close("StopCondition")
+    if scene.stop_time is not None and scene.stop_steps is not None:
+        # VXA has one stop condition; the step limit goes into the legacy SimStop element.
+        out.leaves("SimStop", {"SimStopTime": float(scene.stop_time), "SimStopStep": int(scene.stop_steps)})
+
+
+def _write_environment(out: _XmlOut, scene: Scene, lost: list[str]) -> None:
+    out.open("Environment")
+    regions = [r for bc in scene.boundary_conditions for r in _bc_regions(bc, scene.grid.shape)]
+    out.open("Boundary_Conditions")
+    out.leaf("NumBCs", len(regions))
+    for region in regions:
+        out.leaves("FRegion", region)
+    out.close("Boundary_Conditions")
+    g = float(scene.gravity)
+    out.leaves("Gravity", {"GravEnabled": g != 0, "GravAcc": -g, "FloorEnabled": scene.floor})
+    out.leaves("Thermal", _thermal_fields(scene.actuation, lost))
+    out.close("Environment")
+
+
+def _thermal_fields(act: Actuation | None, lost: list[str]) -> dict:
+    """TempBase is written as 0, so the absolute legacy TempAmp equals TempAmplitude."""
+    if act is None:
+        return {"TempEnabled": 0, "TempAmplitude": 0.0, "TempAmp": 0.0, "TempBase": 0.0,
+                "VaryTempEnabled": 0, "TempPeriod": 0.1}
+    vary = act.amplitude != 0 or act.base == 0
+    if vary and act.base != 0:
+        lost.append(f"actuation base {act.base!r} with amplitude {act.amplitude!r} (VXA has no offset)")
+    amplitude = float(act.amplitude if vary else act.base)
+    return {"TempEnabled": 1, "TempAmplitude": amplitude, "TempAmp": amplitude, "TempBase": 0.0,
+            "VaryTempEnabled": vary, "TempPeriod": float(act.period)}
+
+
+def _bc_regions(bc: BoundaryCondition, shape: tuple[int, int, int]) -> list[dict]:
+    """One FRegion box per box-shaped condition, else one per voxel; forces are region totals."""
+    mask = bc.mask(shape)
+    if isinstance(bc.where, FractionBox):
+        boxes = [tuple(getattr(bc.where, a) for a in ("x", "y", "z", "dx", "dy", "dz"))]
+    elif isinstance(bc.where, Box):
+        lo = [min(max(v, 0), n) for v, n in zip(bc.where.lo, shape, strict=True)]
+        hi = [min(max(v, 0), n) for v, n in zip(bc.where.hi, shape, strict=True)]
+        boxes = [tuple(a / n for a, n in zip(lo, shape, strict=True))
+                 + tuple((b - a) / n for a, b, n in zip(lo, hi, shape, strict=True))]
+    else:
+        boxes = [tuple(i / n for i, n in zip(ijk, shape, strict=True)) + tuple(1.0 / n for n in shape)
+                 for ijk in np.argwhere(mask)]
+    n_voxels = int(mask.sum())
+    per_region = n_voxels / len(boxes) if boxes else 0
+    # VXA splits a region's load among its voxels; scale so each voxel gets what the scene says.
+    scale = (1.0 / len(boxes) if bc.split else per_region) if boxes else 0.0
+    out = []
+    for x, y, z, dx, dy, dz in boxes:
+        region = {"PrimType": 0, "X": x, "Y": y, "Z": z, "dX": dx, "dY": dy, "dZ": dz, "Radius": 0.0,
+                  "DofFixed": int(bc.fixed)}
+        for prefix, vec, k in (("Force", bc.force, scale), ("Torque", bc.torque, scale),
+                               ("Displace", bc.displacement, 1.0), ("AngDisplace", bc.rotation, 1.0)):
+            region.update({f"{prefix}{a}": float(v) * k for a, v in zip("XYZ", vec, strict=True)})
+        out.append(region)
+    return out
+
+
+def _write_vxc(out: _XmlOut, scene: Scene) -> None:
+    out.open("VXC", Version="0.94")
+    lattice = {"Lattice_Dim": float(scene.voxel_size)}
+    lattice.update({f"{a}_Dim_Adj": 1.0 for a in "XYZ"})
+    lattice.update({k: 0.0 for k in ("X_Line_Offset", "Y_Line_Offset", "X_Layer_Offset", "Y_Layer_Offset")})
+    out.leaves("Lattice", lattice)
+    out.leaves("Voxel", {"Vox_Name": "BOX", "X_Squeeze": 1.0, "Y_Squeeze": 1.0, "Z_Squeeze": 1.0})
+    out.open("Palette")
+    for m in scene.materials:
+        _write_material(out, m)
+    out.close("Palette")
+    _write_structure(out, scene)
+    out.close("VXC")
+
+
+def _write_material(out: _XmlOut, m: Material) -> None:
+    out.open("Material")
+    out.leaf("MatType", 0)
+    out.leaf("Name", m.name)
+    out.leaves("Display", dict(zip(("Red", "Green", "Blue", "Alpha"), map(float, m.color), strict=True)))
+    out.open("Mechanical")
+    code = {v: k for k, v in _MODELS.items()}[m.model]
+    mech = {"MatModel": code, "Elastic_Mod": float(m.youngs_modulus),
+            "Plastic_Mod": float(m.plastic_modulus or 0.0), "Yield_Stress": float(m.yield_stress or 0.0),
+            "FailModel": 0, "Fail_Stress": float(m.fail_stress or 0.0), "Density": float(m.density),
+            "Poissons_Ratio": float(m.poissons_ratio), "CTE": float(m.cte),
+            "MaterialTempPhase": float(m.temp_phase), "uStatic": float(m.mu_static),
+            "uDynamic": float(m.mu_kinetic)}
+    for k, v in mech.items():
+        out.leaf(k, v)
+    if m.model == "data":
+        out.open("SSData")
+        out.leaf("NumDataPts", len(m.strain_data))
+        for group, prefix, values in (("StrainData", "Strain", m.strain_data), ("StressData", "Stress", m.stress_data)):
+            out.leaves(group, {f"{prefix}{i}": float(v) for i, v in enumerate(values, 1)})
+        out.close("SSData")
+    out.close("Mechanical")
+    out.close("Material")
+
+
+def _write_structure(out: _XmlOut, scene: Scene) -> None:
+    grid = np.asarray(scene.grid)
+    if int(grid.max()) > 255:
+        raise SceneError(f"scene '{scene.name}': VXA stores material indices in a byte; {int(grid.max())} > 255")
+    ascii_ok = int(grid.max()) <= 9
+    out.open("Structure", Compression="ASCII_READABLE" if ascii_ok else "BASE64")
+    x, y, z = grid.shape
+    out.leaf("X_Voxels", x)
+    out.leaf("Y_Voxels", y)
+    out.leaf("Z_Voxels", z)
+    out.open("Data")
+    for k in range(z):
+        layer = grid[:, :, k].T.ravel().astype(np.uint8)  # x fastest, then y
+        text = (layer + ord("0")).tobytes().decode("ascii") if ascii_ok else base64.b64encode(layer.tobytes()).decode()
+        out.cdata("Layer", text)
+    out.close("Data")
+    if scene.phase_offset is not None:
+        phase = np.asarray(scene.phase_offset, dtype=float)
+        out.open("PhaseOffset")
+        for k in range(z):
+            out.cdata("Layer", ", ".join(repr(float(v)) for v in phase[:, :, k].T.ravel()))
+        out.close("PhaseOffset")
+    out.close("Structure")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Dispatch
+
+
+def load_scene(path, vxd=None) -> Scene:
+    """Loads a scene file, dispatching on its extension.
+
+    Args:
+        path: .vxa/.vxc (read_vxa) or .yaml/.yml/.json (voxevo's own scene format, engine.scenefile).
+        vxd: VXD overlay path(s), for .vxa files only.
+
+    Raises:
+        SceneError: an unknown extension, or any problem in the file.
+    """
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext in (".vxa", ".vxc"):
+        return read_vxa(path, vxd)
+    if vxd is not None:
+        raise SceneError(f"{path}: VXD overlays apply to .vxa files only")
+    if ext in (".yaml", ".yml", ".json"):
+        from engine.scenefile import read_scene_file
+
+        return read_scene_file(path)
+    raise SceneError(f"{path}: unknown scene file type '{ext}' (expected .vxa, .vxc, .yaml, .yml or .json)")
