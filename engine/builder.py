@@ -1,0 +1,272 @@
+"""Provides build_model: turns a Scene into the flat arrays of a Model, and its initial State."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from engine.collision import EXCLUDE_HOPS, MAX_CANDIDATES, _hop_exclusions
+from engine.layout import (
+    LS_COLS, ML_A1, ML_A2, ML_AREA, ML_B1, ML_B2, ML_B3, ML_COLS, ML_E, ML_FAIL_STRAIN, ML_SA1,
+    ML_SA2, ML_SB1, ML_SB2, ML_SB3, MV_C_COLL, MV_C_GLOBAL_LIN, MV_C_GLOBAL_ROT, MV_COLS, MV_CTE,
+    MV_E, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS, MV_K_PEN, MV_MASS, MV_MU_K, MV_MU_S,
+    MV_SQRT_MASS, MV_WEIGHT, MV_ZETA_INT, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
+    RP_COLS, RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_HAS_EXT, RP_HAS_FIXED, RP_PERIOD,
+    RP_START, RP_VOXEL_SIZE, RR_COLS, VE_COLS, VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT,
+)
+from engine.materials import Material
+from engine.scene import Scene
+from engine.timestep import reference_time_step, safe_time_step
+
+F32 = np.float32
+
+
+@dataclass(frozen=True, slots=True)
+class Model:
+    """Static description of one scene; never changes during a rollout."""
+
+    voxel_index: np.ndarray  # (n_voxels, 3) int64, lattice (i, j, k)
+    voxel_rest_pos: np.ndarray  # (n_voxels, 3) float64, m, index * voxel size
+    voxel_mat: np.ndarray  # (n_voxels,) int64, row of mat_voxel (0-based palette index)
+    voxel_links: np.ndarray  # (n_voxels, 6) int64, link per face (+x, -x, +y, -y, +z, -z) or -1
+    voxel_dof: np.ndarray  # (n_voxels,) int64, fixed-DOF bitmask
+    voxel_ext: np.ndarray  # (n_voxels, VE_COLS) float64, force, moment, displacement, rotation
+    voxel_phase: np.ndarray  # (n_voxels,) float64, actuation phase, fraction of a period
+    mat_voxel: np.ndarray  # (n_materials, MV_COLS) float64
+    link_ends: np.ndarray  # (n_links, 3) int64, (neg voxel, pos voxel, axis)
+    link_mat: np.ndarray  # (n_links,) int64, row of mat_link
+    mat_link: np.ndarray  # (n_link_materials, ML_COLS) float64
+    surf_ids: np.ndarray  # (n_surface,) int64, voxels with fewer than 6 links (collisions only)
+    excl_ptr: np.ndarray  # (n_surface + 1,) int64, CSR of hop-excluded surface voxels
+    excl_ids: np.ndarray  # (n_excluded,) int64
+    robot_param: np.ndarray  # (1, RP_COLS) float64: dt, features, actuation
+    dt: float  # s
+    dt_reference: float  # s, Voxelyze's recommendedTimeStep for this scene
+
+    @property
+    def n_voxels(self) -> int:
+        return self.voxel_index.shape[0]
+
+    @property
+    def n_links(self) -> int:
+        return self.link_ends.shape[0]
+
+    @property
+    def robot_range(self) -> np.ndarray:
+        return np.array([[0, self.n_voxels, 0, self.n_links, 0, self.surf_ids.shape[0]]], np.int64)
+
+
+@dataclass(frozen=True, slots=True)
+class State:
+    """Everything that changes during a rollout; kernels mutate the arrays in place."""
+
+    voxel_pos: np.ndarray  # (n_voxels, 3) m
+    voxel_mom: np.ndarray  # (n_voxels, 3) kg m/s
+    voxel_q: np.ndarray  # (n_voxels, 4) orientation (w, x, y, z), local -> global
+    voxel_ang: np.ndarray  # (n_voxels, 3) kg m^2/s, angular momentum
+    voxel_static: np.ndarray  # (n_voxels,) bool, static friction on the floor
+    voxel_temp: np.ndarray  # (n_voxels,) degC, relative temperature
+    voxel_col: np.ndarray  # (n_voxels, 3) N, contact force of this step
+    link_state: np.ndarray  # (n_links, LS_COLS)
+    link_flags: np.ndarray  # (n_links,) int64
+    link_out: np.ndarray  # (n_links, 4, 3): F on neg, F on pos, M on neg, M on pos (local frames)
+    surf_watch: np.ndarray  # (n_surface, 3) m, positions at the last candidate rebuild
+    col_nbr: np.ndarray  # (n_surface, MAX_CANDIDATES) int64, candidate voxels
+    col_count: np.ndarray  # (n_surface,) int64
+
+
+def voxel_material_table(materials: list[Material], s: float, gravity: float) -> np.ndarray:
+    """Derived per-material constants in float32 as Voxelyze keeps them (section 2.1)."""
+    t = np.zeros((len(materials), MV_COLS), np.float64)
+    s32 = F32(s)
+    for r, m in enumerate(materials):
+        e = F32(m.youngs_modulus)
+        mass = F32(float(F32(m.density)) * s**3)
+        inertia = F32(float(mass) * s * s / 6.0)
+        c_m = F32(2.0 * math.sqrt(float(mass) * float(e) * s))
+        c_i = F32(2.0 * math.sqrt(float(inertia) * float(e) * s**3))
+        t[r, MV_MASS] = mass
+        t[r, MV_INV_MASS] = F32(1.0) / mass
+        t[r, MV_INERTIA] = inertia
+        t[r, MV_INV_INERTIA] = F32(1.0) / inertia
+        t[r, MV_SQRT_MASS] = F32(math.sqrt(mass))
+        t[r, MV_ZETA_INT] = F32(m.zeta_internal)
+        t[r, MV_C_GLOBAL_LIN] = F32(F32(m.zeta_global) * c_m)
+        t[r, MV_C_GLOBAL_ROT] = F32(F32(m.zeta_global) * c_i)
+        t[r, MV_K_PEN] = F32(F32(2.0) * e * s32)
+        t[r, MV_C_COLL] = F32(F32(m.zeta_collision) * c_m)
+        t[r, MV_MU_S] = F32(m.mu_static)
+        t[r, MV_MU_K] = F32(m.mu_kinetic)
+        t[r, MV_CTE] = F32(m.cte)
+        t[r, MV_WEIGHT] = F32(mass * F32(gravity))
+        t[r, MV_E] = e
+    return t
+
+
+def link_material_row(a: Material, b: Material, s: float) -> np.ndarray:
+    """Composite beam constants of a link between materials a and b (section 2.2), in float32."""
+    e1, e2 = F32(a.youngs_modulus), F32(b.youngs_modulus)
+    e = F32(F32(2.0) * e1 * e2 / (e1 + e2))
+    if a.poissons_ratio == 0 and b.poissons_ratio == 0:
+        nu = F32(0.0)
+    else:
+        def ehat(m):
+            return F32(m.youngs_modulus) / F32((1 - 2 * m.poissons_ratio) * (1 + m.poissons_ratio))
+        ec = F32(2.0) * ehat(a) * ehat(b) / (ehat(a) + ehat(b))
+        nu = F32(math.sqrt((ec - e) / (2 * ec) + 1.0 / 16.0) - 0.25)
+    L = F32(s)
+    r = np.zeros(ML_COLS, np.float64)
+    r[ML_E] = e
+    r[ML_A1] = F32(e * L)
+    r[ML_A2] = F32(e * L * L * L / (F32(12.0) * (F32(1.0) + nu)))
+    r[ML_B1] = F32(e * L)
+    r[ML_B2] = F32(e * L * L / F32(2.0))
+    r[ML_B3] = F32(e * L * L * L / F32(6.0))
+    r[ML_SA1] = F32(math.sqrt(r[ML_A1]))
+    r[ML_SA2] = F32(math.sqrt(F32(r[ML_A2]) * L * L / F32(6.0)))
+    r[ML_SB1] = F32(math.sqrt(r[ML_B1]))
+    r[ML_SB2] = F32(math.sqrt(F32(r[ML_B2]) * L / F32(2.0)))
+    r[ML_SB3] = F32(math.sqrt(F32(r[ML_B3]) * L * L / F32(6.0)))
+    fails = [m.fail_stress for m in (a, b) if m.fail_stress is not None and m.fail_stress > 0]
+    r[ML_FAIL_STRAIN] = F32(min(fails) / e) if fails else -1.0
+    r[ML_AREA] = F32(L * L)
+    return r
+
+
+def _voxels_and_links(grid: np.ndarray):
+    """Voxel order is x fastest, then y, then z (VXA's order); links by axis, neg end first."""
+    occ = grid > 0
+    zyx = np.argwhere(occ.transpose(2, 1, 0))
+    index = zyx[:, ::-1].astype(np.int64)
+    ids = np.full(grid.shape, -1, np.int64)
+    ids[index[:, 0], index[:, 1], index[:, 2]] = np.arange(len(index))
+    n = len(index)
+    voxel_links = np.full((n, 6), -1, np.int64)
+    ends = []
+    for axis in range(3):
+        nb = index.copy()
+        nb[:, axis] += 1
+        inside = nb[:, axis] < grid.shape[axis]
+        neg = np.nonzero(inside)[0]
+        pos = ids[nb[neg, 0], nb[neg, 1], nb[neg, 2]]
+        keep = pos >= 0
+        neg, pos = neg[keep], pos[keep]
+        first = sum(len(e) for e in ends)
+        k = first + np.arange(len(neg))
+        voxel_links[neg, 2 * axis] = k
+        voxel_links[pos, 2 * axis + 1] = k
+        ends.append(np.stack([neg, pos, np.full(len(neg), axis)], axis=1))
+    link_ends = np.concatenate(ends).astype(np.int64) if ends else np.zeros((0, 3), np.int64)
+    return index, ids, voxel_links, link_ends
+
+
+def _link_materials(scene: Scene, voxel_mat, link_ends):
+    """One composite row per unordered material pair used by a link."""
+    pairs = np.sort(np.stack([voxel_mat[link_ends[:, 0]], voxel_mat[link_ends[:, 1]]], axis=1), axis=1)
+    uniq, inverse = np.unique(pairs, axis=0, return_inverse=True) if len(pairs) else (np.zeros((0, 2), int), [])
+    rows = [link_material_row(scene.materials[a], scene.materials[b], scene.voxel_size) for a, b in uniq]
+    table = np.array(rows, np.float64).reshape(len(rows), ML_COLS)
+    return np.asarray(inverse, np.int64).reshape(-1), table
+
+
+def _boundary_arrays(scene: Scene, ids: np.ndarray, n: int):
+    dof = np.zeros(n, np.int64)
+    ext = np.zeros((n, VE_COLS), np.float64)
+    for bc in scene.boundary_conditions:
+        sel = ids[bc.mask(ids.shape) & (ids >= 0)]
+        if len(sel) == 0:
+            continue
+        share = 1.0 / len(sel) if bc.split else 1.0
+        dof[sel] |= int(bc.fixed)
+        if bc.fixed:
+            ext[sel, VE_DISP:VE_DISP + 3] = bc.displacement
+            ext[sel, VE_ROT:VE_ROT + 3] = bc.rotation
+        ext[sel, VE_FORCE:VE_FORCE + 3] += np.asarray(bc.force, float) * share
+        ext[sel, VE_MOMENT:VE_MOMENT + 3] += np.asarray(bc.torque, float) * share
+    return dof, ext
+
+
+def _phases(scene: Scene, index, voxel_mat) -> np.ndarray:
+    phase = np.array([m.temp_phase for m in scene.materials], np.float64)[voxel_mat]
+    if scene.phase_offset is not None:
+        phase = phase + np.asarray(scene.phase_offset, np.float64)[index[:, 0], index[:, 1], index[:, 2]]
+    return phase
+
+
+def _robot_params(scene: Scene, dt: float, dof, ext) -> np.ndarray:
+    p = np.zeros((1, RP_COLS), np.float64)
+    act = scene.actuation
+    p[0, RP_DT] = dt
+    p[0, RP_GRAVITY] = float(scene.gravity != 0.0)
+    p[0, RP_FLOOR] = float(scene.floor)
+    p[0, RP_COLLISIONS] = float(scene.collisions)
+    p[0, RP_VOXEL_SIZE] = scene.voxel_size
+    p[0, RP_HAS_FIXED] = float(dof.any())
+    p[0, RP_HAS_EXT] = float(np.abs(ext[:, :6]).any())
+    if act is not None and (act.amplitude != 0.0 or act.base != 0.0):
+        p[0, RP_ACTUATED] = 1.0
+        p[0, RP_AMPLITUDE] = act.amplitude
+        p[0, RP_PERIOD] = act.period
+        p[0, RP_BASE] = act.base
+        p[0, RP_START] = act.start_time
+        p[0, RP_CONTRACT_ONLY] = float(act.contraction_only)
+    return p
+
+
+def build_model(scene: Scene, dt: float | None = None) -> Model:
+    """Builds the flat arrays of a scene.
+
+    Args:
+        scene: the scene; validated here.
+        dt: an explicit time step (s); by default the scene's rule times its dt_frac.
+
+    Returns:
+        The Model.
+
+    Raises:
+        SceneError: if the scene is not valid.
+    """
+    scene.validate()
+    grid = np.asarray(scene.grid)
+    index, ids, voxel_links, link_ends = _voxels_and_links(grid)
+    voxel_mat = grid[index[:, 0], index[:, 1], index[:, 2]].astype(np.int64) - 1
+    link_mat, mat_link = _link_materials(scene, voxel_mat, link_ends)
+    mat_voxel = voxel_material_table(scene.materials, scene.voxel_size, scene.gravity)
+    dof, ext = _boundary_arrays(scene, ids, len(index))
+    dt_ref = reference_time_step(mat_voxel, mat_link, voxel_mat, link_ends, link_mat)
+    if dt is None:
+        rule = safe_time_step(mat_voxel, mat_link, voxel_mat, voxel_links, link_ends, link_mat, scene)
+        dt = (dt_ref if scene.dt_rule == "reference" else rule) * scene.dt_frac
+    if scene.collisions:
+        surf = np.nonzero((voxel_links >= 0).sum(axis=1) < 6)[0].astype(np.int64)
+    else:
+        surf = np.zeros(0, np.int64)
+    voxel_surf = np.full(len(index), -1, np.int64)
+    voxel_surf[surf] = np.arange(len(surf))
+    excl_ptr, excl_ids = _hop_exclusions(voxel_links, link_ends, surf, voxel_surf, EXCLUDE_HOPS)
+    return Model(
+        voxel_index=index, voxel_rest_pos=index * float(scene.voxel_size), voxel_mat=voxel_mat,
+        voxel_links=voxel_links, voxel_dof=dof, voxel_ext=ext, voxel_phase=_phases(scene, index, voxel_mat),
+        mat_voxel=mat_voxel, link_ends=link_ends, link_mat=link_mat, mat_link=mat_link,
+        surf_ids=surf, excl_ptr=excl_ptr, excl_ids=excl_ids,
+        robot_param=_robot_params(scene, float(dt), dof, ext), dt=float(dt), dt_reference=float(dt_ref),
+    )
+
+
+def initial_state(model: Model) -> State:
+    """The reset state: nominal positions, identity orientations, at rest, static friction set."""
+    n, nl, ns = model.n_voxels, model.n_links, model.surf_ids.shape[0]
+    q = np.zeros((n, 4))
+    q[:, 0] = 1.0
+    return State(
+        voxel_pos=model.voxel_rest_pos.copy(), voxel_mom=np.zeros((n, 3)), voxel_q=q,
+        voxel_ang=np.zeros((n, 3)), voxel_static=np.ones(n, np.bool_), voxel_temp=np.zeros(n),
+        voxel_col=np.zeros((n, 3)), link_state=np.zeros((nl, LS_COLS)), link_flags=np.zeros(nl, np.int64),
+        link_out=np.zeros((nl, 4, 3)), surf_watch=np.full((ns, 3), np.inf),
+        col_nbr=np.zeros((ns, MAX_CANDIDATES), np.int64), col_count=np.zeros(ns, np.int64),
+    )
+
+
+__all__ = ["RR_COLS", "Model", "State", "build_model", "initial_state"]

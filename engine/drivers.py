@@ -1,0 +1,195 @@
+"""Provides the step loops: one scene parallel over its elements, or a batch parallel over robots.
+
+Order of one step (Voxelyze's doTimeStep, physics.md section 3): temperatures for this time, all
+link forces from the previous state, contact forces from the start-of-step state, all voxels.
+"""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from engine.collision import _needs_rebuild, _rebuild_candidates
+from engine.kernels import _contact_force, _link_forces, _set_temperatures, _voxel_step
+from engine.layout import (
+    LS_STRAIN, MV_INV_MASS, MV_MASS, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
+    RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_PERIOD, RP_START, RP_VOXEL_SIZE, RR_L0,
+    RR_L1, RR_S0, RR_S1, RR_V0, RR_V1,
+)
+
+_NJ = {"cache": True, "error_model": "numpy"}
+
+# Divergence codes returned by the drivers.
+OK, NON_FINITE, STRAIN_LIMIT, RUNAWAY = 0, 1, 2, 3
+
+
+@njit(**_NJ)
+def _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_mat, mat_voxel, link_state, link_ends, dt,
+           voxel_size, strain_limit):
+    """Cheap divergence test: non-finite state, a link strained past the limit, or a voxel moving
+    more than a quarter voxel in one step (no stable explicit step does that). Returns (code, voxel)."""
+    step_limit = 0.25 * voxel_size
+    for i in range(v0, v1):
+        s = voxel_pos[i, 0] + voxel_pos[i, 1] + voxel_pos[i, 2] + voxel_mom[i, 0] + voxel_mom[i, 1] + voxel_mom[i, 2]
+        if not math.isfinite(s):
+            return NON_FINITE, i
+        im = mat_voxel[voxel_mat[i], MV_INV_MASS] * dt
+        sp2 = (voxel_mom[i, 0] ** 2 + voxel_mom[i, 1] ** 2 + voxel_mom[i, 2] ** 2) * im * im
+        if sp2 > step_limit * step_limit:
+            return RUNAWAY, i
+    for k in range(l0, l1):
+        if abs(link_state[k, LS_STRAIN]) > strain_limit:
+            return STRAIN_LIMIT, link_ends[k, 0]
+    return OK, -1
+
+
+@njit(**_NJ)
+def _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel):
+    """Mass-weighted centre of mass (m) and kinetic energy (J, translation + rotation)."""
+    mt = 0.0
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    ke = 0.0
+    for i in range(v0, v1):
+        mv = mat_voxel[voxel_mat[i]]
+        m = mv[MV_MASS]
+        mt += m
+        cx += m * voxel_pos[i, 0]
+        cy += m * voxel_pos[i, 1]
+        cz += m * voxel_pos[i, 2]
+        ke += 0.5 * mv[MV_INV_MASS] * (voxel_mom[i, 0] ** 2 + voxel_mom[i, 1] ** 2 + voxel_mom[i, 2] ** 2)
+        ke += 0.5 * mv[3] * (voxel_ang[i, 0] ** 2 + voxel_ang[i, 1] ** 2 + voxel_ang[i, 2] ** 2)
+    return cx / mt, cy / mt, cz / mt, ke
+
+
+@njit(parallel=True, **_NJ)
+def _advance_parallel(n_steps, step0, robot_param, robot_range, check_every, strain_limit,
+                      voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext,
+                      voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
+                      # outputs (state)
+                      voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
+                      link_state, link_flags, link_out, surf_watch, col_nbr, col_count):
+    """Advances one scene (robot 0 of the tables) by up to n_steps, parallel over links and voxels.
+
+    Returns (steps taken, divergence code, voxel).
+    """
+    p = robot_param[0]
+    dt = p[RP_DT]
+    s = p[RP_VOXEL_SIZE]
+    gravity = p[RP_GRAVITY] != 0.0
+    floor = p[RP_FLOOR] != 0.0
+    collide = p[RP_COLLISIONS] != 0.0
+    actuated = p[RP_ACTUATED] != 0.0
+    nv = voxel_pos.shape[0]
+    nl = link_ends.shape[0]
+    ns = surf_ids.shape[0]
+    for n in range(n_steps):
+        step = step0 + n
+        dt_prev = dt if step > 0 else 0.0
+        if actuated:
+            _set_temperatures(0, nv, step * dt, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START],
+                              p[RP_CONTRACT_ONLY] != 0.0, voxel_phase, voxel_temp)
+        for k in prange(nl):
+            _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
+                         mat_link, s, dt_prev, link_state, link_flags, link_out)
+        if collide and ns > 0:
+            if _needs_rebuild(0, ns, surf_ids, surf_watch, voxel_pos, 0.5 * s):
+                _rebuild_candidates(0, ns, surf_ids, voxel_pos, excl_ptr, excl_ids, 2.5 * s,
+                                    surf_watch, col_nbr, col_count)
+            for si in prange(ns):
+                i = surf_ids[si]
+                voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
+                    si, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
+                    mat_voxel, s)
+        for i in prange(nv):
+            _voxel_step(i, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
+                        voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col,
+                        voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
+        if (n + 1) % check_every == 0 or n + 1 == n_steps:
+            code, bad = _check(0, nv, 0, nl, voxel_pos, voxel_mom, voxel_mat, mat_voxel, link_state,
+                               link_ends, dt, s, strain_limit)
+            if code != OK:
+                return n + 1, code, bad
+    return n_steps, OK, -1
+
+
+@njit(**_NJ)
+def _step_robot(r, step, robot_param, robot_range, voxel_mat, mat_voxel, voxel_links, voxel_rest_pos,
+                voxel_dof, voxel_ext, voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr,
+                excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
+                link_state, link_flags, link_out, surf_watch, col_nbr, col_count):
+    """One step of robot r, serially over its own voxel, link and surface ranges."""
+    p = robot_param[r]
+    v0, v1 = robot_range[r, RR_V0], robot_range[r, RR_V1]
+    l0, l1 = robot_range[r, RR_L0], robot_range[r, RR_L1]
+    s0, s1 = robot_range[r, RR_S0], robot_range[r, RR_S1]
+    dt = p[RP_DT]
+    s = p[RP_VOXEL_SIZE]
+    dt_prev = dt if step > 0 else 0.0
+    if p[RP_ACTUATED] != 0.0:
+        _set_temperatures(v0, v1, step * dt, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START],
+                          p[RP_CONTRACT_ONLY] != 0.0, voxel_phase, voxel_temp)
+    for k in range(l0, l1):
+        _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
+                     mat_link, s, dt_prev, link_state, link_flags, link_out)
+    if p[RP_COLLISIONS] != 0.0 and s1 > s0:
+        if _needs_rebuild(s0, s1, surf_ids, surf_watch, voxel_pos, 0.5 * s):
+            _rebuild_candidates(s0, s1, surf_ids, voxel_pos, excl_ptr, excl_ids, 2.5 * s,
+                                surf_watch, col_nbr, col_count)
+        for si in range(s0, s1):
+            i = surf_ids[si]
+            voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
+                si, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat, mat_voxel, s)
+    gravity = p[RP_GRAVITY] != 0.0
+    floor = p[RP_FLOOR] != 0.0
+    for i in range(v0, v1):
+        _voxel_step(i, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
+                    voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col,
+                    voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
+
+
+@njit(parallel=True, **_NJ)
+def _run_batch(robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
+               voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase,
+               link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
+               voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
+               link_state, link_flags, link_out, surf_watch, col_nbr, col_count,
+               # outputs
+               sample_t, sample_com, sample_ke, sample_count, robot_status):
+    """Runs every robot to its own step count, robots in parallel; samples COM and KE.
+
+    robot_status[r] = (steps taken, divergence code, voxel).
+    """
+    for r in prange(robot_steps.shape[0]):
+        v0, v1 = robot_range[r, RR_V0], robot_range[r, RR_V1]
+        l0, l1 = robot_range[r, RR_L0], robot_range[r, RR_L1]
+        dt = robot_param[r, RP_DT]
+        every = robot_sample_every[r]
+        n_steps = robot_steps[r]
+        cx, cy, cz, ke = _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel)
+        sample_t[r, 0] = 0.0
+        sample_com[r, 0, 0], sample_com[r, 0, 1], sample_com[r, 0, 2] = cx, cy, cz
+        sample_ke[r, 0] = ke
+        ns = 1
+        robot_status[r, 0], robot_status[r, 1], robot_status[r, 2] = n_steps, OK, -1
+        for step in range(n_steps):
+            _step_robot(r, step, robot_param, robot_range, voxel_mat, mat_voxel, voxel_links,
+                        voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase, link_ends, link_mat, mat_link,
+                        surf_ids, excl_ptr, excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang,
+                        voxel_static, voxel_temp, voxel_col, link_state, link_flags, link_out,
+                        surf_watch, col_nbr, col_count)
+            done = step + 1
+            if done % check_every == 0 or done == n_steps:
+                code, bad = _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_mat, mat_voxel,
+                                   link_state, link_ends, dt, robot_param[r, RP_VOXEL_SIZE], strain_limit)
+                if code != OK:
+                    robot_status[r, 0], robot_status[r, 1], robot_status[r, 2] = done, code, bad
+                    break
+            if done % every == 0 or done == n_steps:
+                cx, cy, cz, ke = _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel)
+                sample_t[r, ns] = done * dt
+                sample_com[r, ns, 0], sample_com[r, ns, 1], sample_com[r, ns, 2] = cx, cy, cz
+                sample_ke[r, ns] = ke
+                ns += 1
+        sample_count[r] = ns

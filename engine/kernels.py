@@ -1,0 +1,327 @@
+"""Provides the Numba kernels of one time step: links, temperatures, contacts and voxels.
+
+Kernels follow Voxelyze's doTimeStep (physics.md section 3): every link computes its forces from the
+state at the end of the previous step; then every voxel gathers the forces of its own <= 6 links and
+integrates. Nothing writes another element's data, so the loops can run in `prange` without races.
+Element functions (`_link_forces`, `_voxel_step`) are shared by the single-scene driver, which runs
+them in parallel over elements, and the batch driver, which runs whole robots in parallel.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from engine.layout import (
+    LF_FAILED, LF_LARGE, LF_VEL_VALID, LS_ANG1, LS_ANG2, LS_MAX_STRAIN, LS_POS2, LS_STRAIN,
+    ML_A1, ML_A2, ML_AREA, ML_B1, ML_B2, ML_B3, ML_E, ML_FAIL_STRAIN, ML_SA1, ML_SA2, ML_SB1,
+    ML_SB2, ML_SB3, MV_C_COLL, MV_C_GLOBAL_LIN, MV_C_GLOBAL_ROT, MV_CTE, MV_INV_INERTIA,
+    MV_INV_MASS, MV_K_PEN, MV_MASS, MV_MU_K, MV_MU_S, MV_SQRT_MASS, MV_WEIGHT, MV_ZETA_INT,
+    VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT,
+)
+from engine.quat import align_to_x, from_rotvec, qmul, qrot, qrot_inv, to_axis_original, to_axis_x, to_rotvec
+
+_NJ = {"cache": True, "error_model": "numpy"}
+TWO_PI = 2.0 * math.pi
+
+
+def _f32(x):
+    return np.float32(x)
+
+
+f32 = njit(inline="always", cache=True)(_f32)
+
+
+@njit(**_NJ)
+def _set_temperatures(v0, v1, t, amplitude, period, base, start, contraction_only, voxel_phase,
+                      # outputs
+                      voxel_temp):
+    """T_v = base + A sin(2 pi ((t - start) / P + phase_v)), T = base before `start` (section 11)."""
+    for i in range(v0, v1):
+        if t < start:
+            temp = base
+        else:
+            temp = base + amplitude * math.sin(TWO_PI * ((t - start) / period + voxel_phase[i]))
+        if contraction_only and temp > 0.0:
+            temp = 0.0
+        voxel_temp[i] = temp
+
+
+@njit(inline="always", **_NJ)
+def _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
+                 mat_link, voxel_size, dt_prev,
+                 # outputs
+                 link_state, link_flags, link_out):
+    """Beam forces and moments of link k in each end's local frame (sections 4.1-4.6).
+
+    link_out[k] rows: force on neg, force on pos, moment on neg, moment on pos.
+    """
+    n, p, axis = link_ends[k, 0], link_ends[k, 1], link_ends[k, 2]
+    ml = link_mat[k]
+    mn, mp = voxel_mat[n], voxel_mat[p]
+    # thermal rest length L0 = (b_neg + b_pos) / 2, b = s (1 + cte T) with the factor in float
+    rest = 0.5 * voxel_size * (f32(1.0 + mat_voxel[mn, MV_CTE] * voxel_temp[n])
+                               + f32(1.0 + mat_voxel[mp, MV_CTE] * voxel_temp[p]))
+    # into the bond frame (section 4.1)
+    dx, dy, dz = to_axis_x(axis, voxel_pos[p, 0] - voxel_pos[n, 0], voxel_pos[p, 1] - voxel_pos[n, 1],
+                           voxel_pos[p, 2] - voxel_pos[n, 2])
+    ax, ay, az = to_axis_x(axis, voxel_q[n, 1], voxel_q[n, 2], voxel_q[n, 3])
+    bx, by, bz = to_axis_x(axis, voxel_q[p, 1], voxel_q[p, 2], voxel_q[p, 3])
+    aw, bw = voxel_q[n, 0], voxel_q[p, 0]
+    dx, dy, dz = qrot_inv(aw, ax, ay, az, dx, dy, dz)
+    q2w, q2x, q2y, q2z = qmul(aw, -ax, -ay, -az, bw, bx, by, bz)
+    flags = link_flags[k]
+    large = (flags & LF_LARGE) != 0
+    turn = f32((abs(dz) + abs(dy)) / dx)  # no abs on dx: an inverted link reads as small (section 17)
+    ext = f32(abs(1.0 - dx / rest))
+    if large and turn < 0.05 and ext < 0.5:
+        large = False
+        flags = flags & ~(LF_LARGE | LF_VEL_VALID)
+    elif (not large) and (turn > 0.06 or ext > 0.6):
+        large = True
+        flags = (flags | LF_LARGE) & ~LF_VEL_VALID
+    if large:
+        q1w, q1x, q1y, q1z = align_to_x(dx, dy, dz)
+        q2w, q2x, q2y, q2z = qmul(q1w, q1x, q1y, q1z, q2w, q2x, q2y, q2z)
+        x = math.sqrt(dx * dx + dy * dy + dz * dz) - rest
+        y = 0.0
+        z = 0.0
+        t1x, t1y, t1z = to_rotvec(q1w, q1x, q1y, q1z)
+    else:
+        q1w, q1x, q1y, q1z = 1.0, 0.0, 0.0, 0.0
+        x, y, z = dx - rest, dy, dz
+        t1x, t1y, t1z = 0.0, 0.0, 0.0
+    t2x, t2y, t2z = to_rotvec(q2w, q2x, q2y, q2z)
+    st = link_state[k]
+    # half finite differences: the velocity at the link centre (section 4.2)
+    ddx, ddy, ddz = 0.5 * (x - st[LS_POS2]), 0.5 * (y - st[LS_POS2 + 1]), 0.5 * (z - st[LS_POS2 + 2])
+    d1x, d1y, d1z = 0.5 * (t1x - st[LS_ANG1]), 0.5 * (t1y - st[LS_ANG1 + 1]), 0.5 * (t1z - st[LS_ANG1 + 2])
+    d2x, d2y, d2z = 0.5 * (t2x - st[LS_ANG2]), 0.5 * (t2y - st[LS_ANG2 + 1]), 0.5 * (t2z - st[LS_ANG2 + 2])
+    st[LS_POS2], st[LS_POS2 + 1], st[LS_POS2 + 2] = x, y, z
+    st[LS_ANG1], st[LS_ANG1 + 1], st[LS_ANG1 + 2] = t1x, t1y, t1z
+    st[LS_ANG2], st[LS_ANG2 + 1], st[LS_ANG2 + 2] = t2x, t2y, t2z
+    strain = float(f32(x / rest))
+    st[LS_STRAIN] = strain
+    if strain > st[LS_MAX_STRAIN]:
+        st[LS_MAX_STRAIN] = strain
+    fail = mat_link[ml, ML_FAIL_STRAIN]
+    out = link_out[k]
+    if (flags & LF_FAILED) != 0 or (fail >= 0.0 and st[LS_MAX_STRAIN] > fail):
+        link_flags[k] = flags | LF_FAILED
+        out[:, :] = 0.0
+        return
+    m = mat_link[ml]
+    fx = float(f32(f32(m[ML_E] * strain) * m[ML_AREA]))  # sigma(eps) A, not a1 * delta (section 4.3)
+    fy = m[ML_B1] * y - m[ML_B2] * (t1z + t2z)
+    fz = m[ML_B1] * z + m[ML_B2] * (t1y + t2y)
+    fpx, fpy, fpz = -fx, -fy, -fz
+    mnx = m[ML_A2] * (t2x - t1x)
+    mny = -m[ML_B2] * z - m[ML_B3] * (2.0 * t1y + t2y)
+    mnz = m[ML_B2] * y - m[ML_B3] * (2.0 * t1z + t2z)
+    mpx = m[ML_A2] * (t1x - t2x)
+    mpy = -m[ML_B2] * z - m[ML_B3] * (t1y + 2.0 * t2y)
+    mpz = m[ML_B2] * y - m[ML_B3] * (t1z + 2.0 * t2z)
+    if (flags & LF_VEL_VALID) != 0:
+        # bond damping from the bond-frame differences, each end with its own sqrt(m) and zeta (4.5)
+        cn = float(f32(2.0 * mat_voxel[mn, MV_SQRT_MASS] * mat_voxel[mn, MV_ZETA_INT] / dt_prev))
+        cp = float(f32(2.0 * mat_voxel[mp, MV_SQRT_MASS] * mat_voxel[mp, MV_ZETA_INT] / dt_prev))
+        ux = m[ML_SA1] * ddx
+        uy = m[ML_SB1] * ddy - m[ML_SB2] * (d1z + d2z)
+        uz = m[ML_SB1] * ddz + m[ML_SB2] * (d1y + d2y)
+        fx += cn * ux
+        fy += cn * uy
+        fz += cn * uz
+        fpx -= cp * ux
+        fpy -= cp * uy
+        fpz -= cp * uz
+        tors = m[ML_SA2] * (d2x - d1x)
+        hn, hp = 0.5 * cn, 0.5 * cp
+        mnx -= hn * -tors
+        mny -= hn * (m[ML_SB2] * ddz + m[ML_SB3] * (2.0 * d1y + d2y))
+        mnz -= hn * (-m[ML_SB2] * ddy + m[ML_SB3] * (2.0 * d1z + d2z))
+        mpx -= hp * tors
+        mpy -= hp * (m[ML_SB2] * ddz + m[ML_SB3] * (d1y + 2.0 * d2y))
+        mpz -= hp * (-m[ML_SB2] * ddy + m[ML_SB3] * (d1z + 2.0 * d2z))
+    else:
+        flags = flags | LF_VEL_VALID
+    link_flags[k] = flags
+    # back to each end's frame: neg only in large-angle mode, pos always (4.6)
+    if large:
+        fx, fy, fz = qrot_inv(q1w, q1x, q1y, q1z, fx, fy, fz)
+        mnx, mny, mnz = qrot_inv(q1w, q1x, q1y, q1z, mnx, mny, mnz)
+    fpx, fpy, fpz = qrot_inv(q2w, q2x, q2y, q2z, fpx, fpy, fpz)
+    mpx, mpy, mpz = qrot_inv(q2w, q2x, q2y, q2z, mpx, mpy, mpz)
+    out[0, 0], out[0, 1], out[0, 2] = to_axis_original(axis, fx, fy, fz)
+    out[1, 0], out[1, 1], out[1, 2] = to_axis_original(axis, fpx, fpy, fpz)
+    out[2, 0], out[2, 1], out[2, 2] = to_axis_original(axis, mnx, mny, mnz)
+    out[3, 0], out[3, 1], out[3, 2] = to_axis_original(axis, mpx, mpy, mpz)
+
+
+@njit(inline="always", **_NJ)
+def _contact_force(si, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
+                   mat_voxel, voxel_size):
+    """Sum of the self-contact forces on surface voxel `si` from its candidate list (section 8.3)."""
+    i = surf_ids[si]
+    mi = voxel_mat[i]
+    bi = voxel_size * f32(1.0 + mat_voxel[mi, MV_CTE] * voxel_temp[i])
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    for c in range(col_count[si]):
+        j = col_nbr[si, c]
+        mj = voxel_mat[j]
+        rx = voxel_pos[j, 0] - voxel_pos[i, 0]
+        ry = voxel_pos[j, 1] - voxel_pos[i, 1]
+        rz = voxel_pos[j, 2] - voxel_pos[i, 2]
+        dist = math.sqrt(rx * rx + ry * ry + rz * rz)
+        bj = voxel_size * f32(1.0 + mat_voxel[mj, MV_CTE] * voxel_temp[j])
+        overlap = 0.625 * (bi + bj) - dist
+        if overlap <= 0.0 or dist == 0.0:
+            continue
+        nx, ny, nz = rx / dist, ry / dist, rz / dist
+        vapp = ((voxel_mom[i, 0] * mat_voxel[mi, MV_INV_MASS] - voxel_mom[j, 0] * mat_voxel[mj, MV_INV_MASS]) * nx
+                + (voxel_mom[i, 1] * mat_voxel[mi, MV_INV_MASS] - voxel_mom[j, 1] * mat_voxel[mj, MV_INV_MASS]) * ny
+                + (voxel_mom[i, 2] * mat_voxel[mi, MV_INV_MASS] - voxel_mom[j, 2] * mat_voxel[mj, MV_INV_MASS]) * nz)
+        k = 2.0 / (1.0 / mat_voxel[mi, MV_K_PEN] + 1.0 / mat_voxel[mj, MV_K_PEN])
+        c = 0.5 * (mat_voxel[mi, MV_C_COLL] + mat_voxel[mj, MV_C_COLL])
+        f = k * overlap + c * vapp
+        sx -= nx * f  # voxel 1 of the pair receives -f
+        sy -= ny * f
+        sz -= nz * f
+    return sx, sy, sz
+
+
+@njit(inline="always", **_NJ)
+def _voxel_step(i, dt, voxel_size, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
+                voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col,
+                # outputs
+                voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static):
+    """Semi-implicit Euler for voxel i: momentum first, then position; floor and friction (5-9)."""
+    mt = mat_voxel[voxel_mat[i]]
+    dof = voxel_dof[i]
+    ext = voxel_ext[i]
+    if dof == 63:  # fully fixed: jump to the prescribed pose, no forces evaluated
+        for a in range(3):
+            voxel_pos[i, a] = voxel_rest_pos[i, a] + ext[VE_DISP + a]
+            voxel_mom[i, a] = 0.0
+            voxel_ang[i, a] = 0.0
+        voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3] = from_rotvec(
+            ext[VE_ROT], ext[VE_ROT + 1], ext[VE_ROT + 2])
+        return
+    # gather the link outputs for this voxel's end: F+ on links in the negative direction (d odd)
+    flx = 0.0
+    fly = 0.0
+    flz = 0.0
+    mlx = 0.0
+    mly = 0.0
+    mlz = 0.0
+    for d in range(6):
+        k = voxel_links[i, d]
+        if k >= 0:
+            e = d & 1
+            flx += link_out[k, e, 0]
+            fly += link_out[k, e, 1]
+            flz += link_out[k, e, 2]
+            mlx += link_out[k, 2 + e, 0]
+            mly += link_out[k, 2 + e, 1]
+            mlz += link_out[k, 2 + e, 2]
+    qw, qx, qy, qz = voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3]
+    inv_m = mt[MV_INV_MASS]
+    vx, vy, vz = voxel_mom[i, 0] * inv_m, voxel_mom[i, 1] * inv_m, voxel_mom[i, 2] * inv_m
+    fx, fy, fz = qrot(qw, qx, qy, qz, flx, fly, flz)
+    cg = mt[MV_C_GLOBAL_LIN]
+    fx += ext[VE_FORCE] - cg * vx + voxel_col[i, 0]
+    fy += ext[VE_FORCE + 1] - cg * vy + voxel_col[i, 1]
+    fz += ext[VE_FORCE + 2] - cg * vz + voxel_col[i, 2]
+    if gravity:
+        fz -= mt[MV_WEIGHT]
+    # floor contact and Coulomb friction (section 7)
+    frx = 0.0
+    fry = 0.0
+    pen = 0.0
+    if floor:
+        pen = float(f32(0.5 * voxel_size * f32(1.0 + mt[MV_CTE] * voxel_temp[i]) - 0.5 * voxel_size
+                        - voxel_pos[i, 2]))
+        if pen >= 0.0:
+            normal = float(f32(mt[MV_K_PEN] * pen))
+            fz += normal - mt[MV_C_COLL] * vz
+            if voxel_static[i]:
+                lim = mt[MV_MU_S] * normal
+                if fx * fx + fy * fy > lim * lim:
+                    voxel_static[i] = False
+            else:
+                vh = math.sqrt(vx * vx + vy * vy)
+                if vh > 0.0:
+                    fk = mt[MV_MU_K] * normal
+                    frx = -fk * vx / vh
+                    fry = -fk * vy / vh
+                    fx += frx
+                    fy += fry
+        else:
+            voxel_static[i] = False
+    px = voxel_mom[i, 0] + fx * dt
+    py = voxel_mom[i, 1] + fy * dt
+    pz = voxel_mom[i, 2] + fz * dt
+    tf = float(f32(dt * inv_m))
+    mvx, mvy, mvz = px * tf, py * tf, pz * tf
+    if floor and pen >= 0.0:
+        # work-energy test: friction would reverse the motion -> static (section 7)
+        work = frx * mvx + fry * mvy
+        kin = (px * px + py * py) * 0.5 * inv_m
+        if kin + work <= 0.0:
+            voxel_static[i] = True
+        if voxel_static[i]:
+            px = 0.0
+            py = 0.0
+            mvx = 0.0
+            mvy = 0.0
+    elif floor:
+        voxel_static[i] = False
+    voxel_mom[i, 0], voxel_mom[i, 1], voxel_mom[i, 2] = px, py, pz
+    voxel_pos[i, 0] += mvx
+    voxel_pos[i, 1] += mvy
+    voxel_pos[i, 2] += mvz
+    # rotation: h += M dt; q <- exp(h dt / I) q, a left multiplication (omega is global)
+    inv_i = mt[MV_INV_INERTIA]
+    cr = mt[MV_C_GLOBAL_ROT]
+    mx, my, mz = qrot(qw, qx, qy, qz, mlx, mly, mlz)
+    hx = voxel_ang[i, 0]
+    hy = voxel_ang[i, 1]
+    hz = voxel_ang[i, 2]
+    hx += (mx + ext[VE_MOMENT] - cr * hx * inv_i) * dt
+    hy += (my + ext[VE_MOMENT + 1] - cr * hy * inv_i) * dt
+    hz += (mz + ext[VE_MOMENT + 2] - cr * hz * inv_i) * dt
+    rf = float(f32(dt * inv_i))
+    ew, ex, ey, ez = from_rotvec(hx * rf, hy * rf, hz * rf)
+    qw, qx, qy, qz = qmul(ew, ex, ey, ez, qw, qx, qy, qz)
+    if dof != 0:
+        _apply_partial_fix(i, dof, ext, voxel_rest_pos, voxel_pos, voxel_mom, qw, qx, qy, qz, hx, hy, hz,
+                           voxel_q, voxel_ang)
+        return
+    voxel_ang[i, 0], voxel_ang[i, 1], voxel_ang[i, 2] = hx, hy, hz
+    voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3] = qw, qx, qy, qz
+
+
+@njit(inline="always", **_NJ)
+def _apply_partial_fix(i, dof, ext, voxel_rest_pos, voxel_pos, voxel_mom, qw, qx, qy, qz, hx, hy, hz,
+                       voxel_q, voxel_ang):
+    """Fixed translation axes snap to rest + prescribed; fixed rotation components are zeroed (9.9)."""
+    for a in range(3):
+        if dof & (1 << a):
+            voxel_pos[i, a] = voxel_rest_pos[i, a] + ext[VE_DISP + a]
+            voxel_mom[i, a] = 0.0
+    rot = (dof >> 3) & 7
+    if rot == 7:
+        qw, qx, qy, qz = from_rotvec(ext[VE_ROT], ext[VE_ROT + 1], ext[VE_ROT + 2])
+        hx, hy, hz = 0.0, 0.0, 0.0
+    elif rot != 0:
+        rx, ry, rz = to_rotvec(qw, qx, qy, qz)
+        if rot & 1:
+            rx, hx = 0.0, 0.0
+        if rot & 2:
+            ry, hy = 0.0, 0.0
+        if rot & 4:
+            rz, hz = 0.0, 0.0
+        qw, qx, qy, qz = from_rotvec(rx, ry, rz)
+    voxel_ang[i, 0], voxel_ang[i, 1], voxel_ang[i, 2] = hx, hy, hz
+    voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3] = qw, qx, qy, qz

@@ -1,0 +1,76 @@
+"""Provides the column layouts of the engine's flat tables, shared by the builder and the kernels."""
+
+# Voxel-material table `mat_voxel` (n_materials, MV_COLS), float64 holding float32-rounded values
+# as Voxelyze keeps them (physics.md section 0, "Precision").
+MV_MASS = 0  # kg, rho s^3
+MV_INV_MASS = 1
+MV_INERTIA = 2  # kg m^2, m s^2 / 6
+MV_INV_INERTIA = 3
+MV_SQRT_MASS = 4
+MV_ZETA_INT = 5  # bond damping ratio of this voxel's material
+MV_C_GLOBAL_LIN = 6  # zeta_g * 2 sqrt(m E s)
+MV_C_GLOBAL_ROT = 7  # zeta_g * 2 sqrt(I E s^3)
+MV_K_PEN = 8  # 2 E s, floor and contact stiffness
+MV_C_COLL = 9  # zeta_c * 2 sqrt(m E s)
+MV_MU_S = 10
+MV_MU_K = 11
+MV_CTE = 12
+MV_WEIGHT = 13  # N, m g (float32)
+MV_E = 14
+MV_COLS = 15
+
+# Link-material table `mat_link` (n_link_materials, ML_COLS): the composite of two voxel materials.
+ML_E = 0  # Pa, harmonic mean (springs in series)
+ML_A1 = 1
+ML_A2 = 2
+ML_B1 = 3
+ML_B2 = 4
+ML_B3 = 5
+ML_SA1 = 6  # sqrt(a1)
+ML_SA2 = 7  # sqrt(a2 L^2 / 6)
+ML_SB1 = 8  # sqrt(b1)
+ML_SB2 = 9  # sqrt(b2 L / 2)
+ML_SB3 = 10  # sqrt(b3 L^2 / 6)
+ML_FAIL_STRAIN = 11  # -1 = never fails
+ML_AREA = 12  # m^2, nominal transverse area s^2
+ML_COLS = 13
+
+# Per-link state `link_state` (n_links, LS_COLS): bond-frame kinematics kept from the last step.
+LS_POS2 = 0  # 3 columns: pos2 (x has the rest length subtracted)
+LS_ANG1 = 3  # 3 columns: rotation vector of the neg end
+LS_ANG2 = 6  # 3 columns: rotation vector of the pos end
+LS_STRAIN = 9
+LS_MAX_STRAIN = 10
+LS_COLS = 11
+
+# Link flags `link_flags` (n_links,) int64 bits.
+LF_LARGE = 1  # large-angle mode (links start small)
+LF_VEL_VALID = 2  # damping may use the finite differences
+LF_FAILED = 4
+
+# Per-voxel external data `voxel_ext` (n_voxels, VE_COLS), global frame.
+VE_FORCE = 0  # 3 columns, N
+VE_MOMENT = 3  # 3 columns, N m
+VE_DISP = 6  # 3 columns, m, prescribed translation on fixed DOFs
+VE_ROT = 9  # 3 columns, rad, prescribed rotation vector on fixed DOFs
+VE_COLS = 12
+
+# Per-robot parameters `robot_param` (n_robots, RP_COLS).
+RP_DT = 0
+RP_GRAVITY = 1  # 1 if gravity is on (the weight itself is per material)
+RP_FLOOR = 2
+RP_COLLISIONS = 3
+RP_ACTUATED = 4
+RP_AMPLITUDE = 5
+RP_PERIOD = 6
+RP_BASE = 7
+RP_START = 8
+RP_CONTRACT_ONLY = 9
+RP_VOXEL_SIZE = 10
+RP_HAS_FIXED = 11
+RP_HAS_EXT = 12
+RP_COLS = 13
+
+# Per-robot index ranges `robot_range` (n_robots, RR_COLS), half-open.
+RR_V0, RR_V1, RR_L0, RR_L1, RR_S0, RR_S1 = 0, 1, 2, 3, 4, 5  # voxels, links, surface voxels
+RR_COLS = 6

@@ -1,0 +1,276 @@
+"""Provides Simulation (step a scene, read its state), simulate() and SimResult."""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from engine.builder import Model, State, build_model, initial_state
+from engine.drivers import NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance_parallel
+from engine.errors import SceneError
+from engine.layout import MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS, MV_MASS
+from engine.scene import Scene
+
+MAX_STEPS = 1_000_000  # hard cap when a run is bounded only by a stop formula
+CHECK_EVERY = 16  # steps between divergence checks
+STRAIN_LIMIT_DEFAULT = 10.0  # |engineering strain| beyond which a run has diverged
+
+REASONS = {
+    NON_FINITE: "non-finite state",
+    STRAIN_LIMIT: "link strain beyond the limit",
+    RUNAWAY: "a voxel moved more than a quarter voxel in one step",
+}
+
+
+@dataclass
+class Trace:
+    """Samples of a run: t (T,) s, com (T, 3) m, kinetic_energy (T,) J; optionally the full state."""
+
+    t: list = field(default_factory=list)
+    com: list = field(default_factory=list)
+    kinetic_energy: list = field(default_factory=list)
+    positions: list | None = None
+    orientations: list | None = None
+
+    def as_arrays(self) -> Trace:
+        return Trace(
+            np.asarray(self.t, float), np.asarray(self.com, float).reshape(-1, 3),
+            np.asarray(self.kinetic_energy, float),
+            None if self.positions is None else np.asarray(self.positions),
+            None if self.orientations is None else np.asarray(self.orientations),
+        )
+
+
+@dataclass
+class SimResult:
+    """What a run produced. Arrays are in the order of `voxels`."""
+
+    status: str  # "ok" | "diverged"
+    reason: str | None
+    steps: int
+    time: float  # s
+    dt: float  # s
+    voxels: np.ndarray  # (n, 3) int lattice index
+    final_positions: np.ndarray  # (n, 3) m
+    final_orientations: np.ndarray  # (n, 4) (w, x, y, z)
+    trace: Trace
+    wall_seconds: float
+    diverged_voxel: list | None = None  # lattice index of the voxel that diverged
+    dt_reference: float | None = None
+    retries: list = field(default_factory=list)  # dt fractions tried before this result
+    warnings: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def to_json(self) -> dict:
+        """The JSON document `voxevo simulate` writes (keys documented in the README)."""
+        tr = self.trace
+        return {
+            "status": self.status, "reason": self.reason, "steps": int(self.steps), "time": float(self.time),
+            "dt": float(self.dt), "dt_reference": self.dt_reference,
+            "voxels": np.asarray(self.voxels).tolist(),
+            "final_positions": _finite_list(self.final_positions),
+            "final_orientations": _finite_list(self.final_orientations),
+            "trace": {"t": _finite_list(tr.t), "com": _finite_list(tr.com),
+                      "kinetic_energy": _finite_list(tr.kinetic_energy)},
+            "wall_seconds": float(self.wall_seconds),
+            "diverged_voxel": self.diverged_voxel, "retries": self.retries, "warnings": self.warnings,
+        }
+
+
+def _finite_list(a) -> list:
+    """A JSON-safe list: non-finite numbers become None (JSON has no NaN)."""
+    arr = np.asarray(a, float)
+    out = arr.tolist()
+    if np.isfinite(arr).all():
+        return out
+    return np.where(np.isfinite(arr), arr, None).tolist()
+
+
+class Simulation:
+    """A scene being simulated: build once, then step and read state.
+
+    Args:
+        scene: the scene (validated here).
+        dt: an explicit time step (s); default: the scene's dt rule times its dt_frac.
+        strain_limit: |strain| past which the run is declared diverged.
+    """
+
+    def __init__(self, scene: Scene, dt: float | None = None, strain_limit: float = STRAIN_LIMIT_DEFAULT):
+        self.scene = scene
+        self.model: Model = build_model(scene, dt=dt)
+        self.state: State = initial_state(self.model)
+        self.steps = 0
+        self.strain_limit = float(strain_limit)
+        self.status = "ok"
+        self.reason: str | None = None
+        self.diverged_voxel: list | None = None
+        mv = self.model.mat_voxel[self.model.voxel_mat]
+        self._mass = mv[:, MV_MASS]
+        self._inv_mass = mv[:, MV_INV_MASS]
+        self._inertia = mv[:, MV_INERTIA]
+        self._inv_inertia = mv[:, MV_INV_INERTIA]
+
+    # --- state -----------------------------------------------------------------------------------
+    @property
+    def dt(self) -> float:
+        return self.model.dt
+
+    @property
+    def time(self) -> float:
+        return self.steps * self.model.dt
+
+    @property
+    def voxel_index(self) -> np.ndarray:
+        return self.model.voxel_index
+
+    @property
+    def voxel_material(self) -> np.ndarray:
+        return self.model.voxel_mat + 1
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self.state.voxel_pos
+
+    @property
+    def orientations(self) -> np.ndarray:
+        return self.state.voxel_q
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return self.state.voxel_mom * self._inv_mass[:, None]
+
+    @property
+    def angular_velocities(self) -> np.ndarray:
+        return self.state.voxel_ang * self._inv_inertia[:, None]
+
+    @property
+    def masses(self) -> np.ndarray:
+        return self._mass
+
+    def com(self) -> np.ndarray:
+        """Mass-weighted centre of mass (3,), m."""
+        return (self._mass[:, None] * self.state.voxel_pos).sum(axis=0) / self._mass.sum()
+
+    def kinetic_energy(self) -> float:
+        """Translational plus rotational kinetic energy, J."""
+        s = self.state
+        lin = 0.5 * (self._inv_mass * (s.voxel_mom**2).sum(axis=1)).sum()
+        rot = 0.5 * (self._inv_inertia * (s.voxel_ang**2).sum(axis=1)).sum()
+        return float(lin + rot)
+
+    def set_force(self, voxel: int, force) -> None:
+        """Sets the external global force (N) on voxel `voxel` (an index into the arrays)."""
+        self.model.voxel_ext[voxel, 0:3] = force
+
+    # --- stepping --------------------------------------------------------------------------------
+    def step(self, n: int = 1) -> bool:
+        """Advances n steps; returns False (and stops) if the run diverged."""
+        if self.status != "ok":
+            return False
+        m, s = self.model, self.state
+        done, code, bad = _advance_parallel(
+            int(n), self.steps, m.robot_param, m.robot_range, CHECK_EVERY, self.strain_limit,
+            m.voxel_mat, m.mat_voxel, m.voxel_links, m.voxel_rest_pos, m.voxel_dof, m.voxel_ext,
+            m.voxel_phase, m.link_ends, m.link_mat, m.mat_link, m.surf_ids, m.excl_ptr, m.excl_ids,
+            s.voxel_pos, s.voxel_mom, s.voxel_q, s.voxel_ang, s.voxel_static, s.voxel_temp, s.voxel_col,
+            s.link_state, s.link_flags, s.link_out, s.surf_watch, s.col_nbr, s.col_count,
+        )
+        self.steps += int(done)
+        if code != OK:
+            self.status = "diverged"
+            self.diverged_voxel = [int(v) for v in m.voxel_index[bad]] if bad >= 0 else None
+            self.reason = f"{REASONS[int(code)]} at t = {self.time:.6g} s, voxel {self.diverged_voxel}"
+            return False
+        return True
+
+    def run(self, time: float | None = None, steps: int | None = None, record_every: float | None = None,
+            record_state: bool = False) -> SimResult:
+        """Runs to a time or step count (default: the scene's stop condition) and returns the result.
+
+        Args:
+            time: simulated seconds to run from now.
+            steps: number of steps to run from now (exclusive with time).
+            record_every: sample the trace every this many simulated seconds.
+            record_state: keep positions and orientations at every sample.
+        """
+        n_steps = self._resolve_steps(time, steps)
+        every = n_steps if not record_every else max(1, int(round(record_every / self.dt)))
+        trace = Trace(positions=[] if record_state else None, orientations=[] if record_state else None)
+        start = _time.perf_counter()
+        self._sample(trace)
+        formula = self.scene.stop_formula if time is None and steps is None else None
+        target = self.steps + n_steps
+        while self.steps < target:
+            chunk = min(every - (self.steps % every) if every else target - self.steps, target - self.steps)
+            if formula is not None:
+                chunk = min(chunk, 1000)
+            if not self.step(chunk):
+                break
+            at_sample = self.steps % every == 0 or self.steps == target
+            if at_sample:
+                self._sample(trace)
+            if formula is not None and formula(self.time, *self.com()) > 0:
+                if not at_sample:
+                    self._sample(trace)
+                break
+        if self.status != "ok" or (trace.t and trace.t[-1] != self.time):
+            self._sample(trace)
+        return self._result(trace, _time.perf_counter() - start)
+
+    def _resolve_steps(self, time, steps) -> int:
+        if time is not None and steps is not None:
+            raise SceneError("give either time or steps, not both")
+        if time is None and steps is None:
+            time, steps = self.scene.stop_time, self.scene.stop_steps
+            if time is None and steps is None:
+                if self.scene.stop_formula is None:
+                    raise SceneError(f"scene '{self.scene.name}' has no stop condition: give time or steps")
+                return MAX_STEPS
+        if steps is not None:
+            if steps < 0:
+                raise SceneError(f"steps = {steps} must be >= 0")
+            return int(steps)
+        if not (time >= 0 and math.isfinite(time)):
+            raise SceneError(f"time = {time!r} must be a finite number >= 0")
+        return int(math.ceil(time / self.dt - 1e-9))
+
+    def _sample(self, trace: Trace) -> None:
+        trace.t.append(self.time)
+        trace.com.append(self.com())
+        trace.kinetic_energy.append(self.kinetic_energy())
+        if trace.positions is not None:
+            trace.positions.append(self.state.voxel_pos.copy())
+            trace.orientations.append(self.state.voxel_q.copy())
+
+    def _result(self, trace: Trace, wall: float) -> SimResult:
+        return SimResult(
+            status=self.status, reason=self.reason, steps=self.steps, time=self.time, dt=self.dt,
+            voxels=self.model.voxel_index.copy(), final_positions=self.state.voxel_pos.copy(),
+            final_orientations=self.state.voxel_q.copy(), trace=trace.as_arrays(), wall_seconds=wall,
+            diverged_voxel=self.diverged_voxel, dt_reference=self.model.dt_reference,
+            warnings=list(self.scene.warnings),
+        )
+
+
+def simulate(scene: Scene, time: float | None = None, steps: int | None = None,
+             record_every: float | None = None, record_state: bool = False, dt: float | None = None,
+             retry_fractions: tuple[float, ...] = ()) -> SimResult:
+    """Builds and runs a scene. With `retry_fractions`, a diverged run is retried with dt scaled by
+    each fraction in turn, and the result lists the fractions tried in `retries`."""
+    sim = Simulation(scene, dt=dt)
+    res = sim.run(time=time, steps=steps, record_every=record_every, record_state=record_state)
+    tried = []
+    for frac in retry_fractions:
+        if res.ok:
+            break
+        tried.append(frac)
+        sim = Simulation(scene, dt=sim.model.dt * frac if dt is None else dt * frac)
+        res = sim.run(time=time, steps=steps, record_every=record_every, record_state=record_state)
+    res.retries = tried
+    return res

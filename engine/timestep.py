@@ -1,0 +1,76 @@
+"""Provides the time-step rules: Voxelyze's recommended step and voxevo's safe default (section 10).
+
+The reference rule, 1 / (2 pi max_links sqrt(k_axial / m_min)), looks at axial link stiffness only. It
+leaves almost no margin in 3-D with bond damping and ignores contact stiffness (2 E s against the
+floor and between voxels), so stiff voxels on a floor never settle at 1x. The safe rule bounds the
+highest frequency and the damping of each voxel's degrees of freedom and keeps a margin inside the
+stability limit of semi-implicit Euler with explicit damping.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from engine.layout import ML_A1, MV_C_COLL, MV_K_PEN, MV_MASS, MV_ZETA_INT
+
+F32 = np.float32
+
+# Semi-implicit Euler on x'' = -w^2 x - 2 zeta w x' (damping on the start-of-step velocity) is stable
+# for w dt < 2 (sqrt(1 + zeta^2) - zeta). LATTICE_GAIN bounds a voxel's highest lattice frequency in
+# units of sqrt(k_axial / m) and LATTICE_ZETA its damping ratio per unit bond zeta; both were measured
+# with `voxevo report dt-calibration` (see docs/speed-vs-error.md). SAFETY is the margin kept.
+LATTICE_GAIN = 5.0
+LATTICE_ZETA = 1.0
+SAFETY = 0.5
+
+
+def reference_time_step(mat_voxel, mat_link, voxel_mat, link_ends, link_mat) -> float:
+    """Voxelyze's recommendedTimeStep: per-link max of a1 / min(m_neg, m_pos), in float32."""
+    if len(link_ends) == 0:
+        e_s_over_m = (mat_voxel[:, MV_K_PEN] / 2.0).astype(F32) / mat_voxel[:, MV_MASS].astype(F32)
+        w2 = float(e_s_over_m[voxel_mat].max())
+    else:
+        m_min = np.minimum(mat_voxel[voxel_mat[link_ends[:, 0]], MV_MASS],
+                           mat_voxel[voxel_mat[link_ends[:, 1]], MV_MASS])
+        w2 = float((mat_link[link_mat, ML_A1].astype(F32) / m_min.astype(F32)).max())
+    if w2 <= 0:
+        return 0.0
+    return float(F32(1.0) / (F32(6.283185) * F32(math.sqrt(F32(w2)))))
+
+
+def stable_product(zeta: float) -> float:
+    """Largest w dt for which semi-implicit Euler with explicit damping ratio zeta is stable."""
+    return 2.0 * (math.sqrt(1.0 + zeta * zeta) - zeta)
+
+
+def safe_time_step(mat_voxel, mat_link, voxel_mat, voxel_links, link_ends, link_mat, scene) -> float:
+    """voxevo's default step: each voxel's lattice and contact modes stay inside the stability limit.
+
+    Lattice mode of a voxel: w^2 = LATTICE_GAIN^2 * max over its links of a1 / m, damped with
+    LATTICE_ZETA * zeta_internal. Contact mode (floor or self-collision on): w^2 = (k_pen + the
+    lattice bound) / m with the contact damping ratio zeta_c / sqrt(2).
+    """
+    m = mat_voxel[voxel_mat, MV_MASS]
+    k_link = np.zeros(len(voxel_mat))
+    if len(link_ends):
+        a1 = mat_link[link_mat, ML_A1]
+        np.maximum.at(k_link, link_ends[:, 0], a1)
+        np.maximum.at(k_link, link_ends[:, 1], a1)
+    w2_lattice = LATTICE_GAIN ** 2 * k_link / m
+    zeta_lat = LATTICE_ZETA * mat_voxel[voxel_mat, MV_ZETA_INT]
+    limits = [stable_product(z) / math.sqrt(w2) for z, w2 in _distinct(zeta_lat, w2_lattice) if w2 > 0]
+    if scene.floor or scene.collisions:
+        kpen = mat_voxel[voxel_mat, MV_K_PEN]
+        w2c = kpen / m + w2_lattice
+        zeta_c = mat_voxel[voxel_mat, MV_C_COLL] / (2.0 * np.sqrt(m * kpen))
+        limits += [stable_product(z) / math.sqrt(w2) for z, w2 in _distinct(zeta_c, w2c)]
+    if not limits:
+        return reference_time_step(mat_voxel, mat_link, voxel_mat, link_ends, link_mat)
+    return float(SAFETY * min(limits))
+
+
+def _distinct(a: np.ndarray, b: np.ndarray):
+    """Distinct (a, b) pairs: one limit per material combination, not per voxel."""
+    return {(float(x), float(y)) for x, y in zip(a, b, strict=True)}
