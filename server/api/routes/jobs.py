@@ -1,0 +1,93 @@
+"""Routes for workers: claim a batch with a lease, heartbeat, release, report results and failures."""
+
+from __future__ import annotations
+
+import json
+
+from fastapi import APIRouter
+
+from server.api.deps import OrchestratorDep, SettingsDep, StoreDep, TokenDep
+from server.api.views import job_public
+from server.schemas import (
+    HeartbeatIn,
+    HeartbeatOut,
+    JobAck,
+    JobAnswer,
+    JobAnswers,
+    JobClaim,
+    JobFailureIn,
+    JobReport,
+    JobReportsIn,
+    JobResultIn,
+    JobsClaimed,
+    ReleaseIn,
+    ReleaseOut,
+)
+from server.store import LeaseRef, Outcome
+
+router = APIRouter(prefix="/jobs", tags=["jobs"], dependencies=[TokenDep])
+
+_LOST = {409: {"description": "the worker no longer holds this lease; nothing was written"}}
+
+
+@router.post("/claim")
+def claim_jobs(body: JobClaim, store: StoreDep, settings: SettingsDep) -> JobsClaimed:
+    """Lease up to `limit` queued jobs (of one run and kind) to a worker; an empty list when none."""
+    token, claimed = store.claim(body.worker_id, min(body.limit, settings.max_claim), settings.lease_s)
+    configs: dict[str, dict] = {}
+    data = [job_public(c, token, configs.setdefault(c.config_json, json.loads(c.config_json))) for c in claimed]
+    return JobsClaimed(data=data, count=len(data), lease_s=settings.lease_s)
+
+
+@router.post("/heartbeat")
+def heartbeat(body: HeartbeatIn, store: StoreDep, settings: SettingsDep) -> HeartbeatOut:
+    """Extend the worker's leases; lists the ones it has lost."""
+    refs = [LeaseRef(ref.job_id, ref.lease_token) for ref in body.leases]
+    held = store.heartbeat(body.worker_id, refs, settings.lease_s)
+    lost = [ref.job_id for ref in refs if ref.job_id not in set(held)]
+    return HeartbeatOut(held=held, lost=lost, lease_s=settings.lease_s)
+
+
+@router.post("/release")
+def release_jobs(body: ReleaseIn, store: StoreDep) -> ReleaseOut:
+    """Give held jobs back to the queue unevaluated (a worker shutting down)."""
+    refs = [LeaseRef(ref.job_id, ref.lease_token) for ref in body.leases]
+    return ReleaseOut(released=store.release(body.worker_id, refs))
+
+
+def _outcome(body: JobResultIn) -> Outcome:
+    return Outcome(body.status, body.fitness, body.objectives, body.metrics, body.reason, body.wall_s)
+
+
+@router.post("/{job_id}/result", responses=_LOST)
+def post_result(job_id: int, body: JobResultIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAck:
+    """Record a job's result; 409 when the worker's lease has moved on."""
+    job = store.complete(job_id, body.worker_id, body.lease_token, _outcome(body), orchestrator.judge_fragile)
+    orchestrator.advance(store, job.run_id)
+    return JobAck(job_id=job_id, status=store.get_job(job_id).status)
+
+
+@router.post("/{job_id}/failure", responses=_LOST)
+def post_failure(job_id: int, body: JobFailureIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAck:
+    """Record a failed attempt: the job is queued again, or fails for good at max_attempts."""
+    job = store.fail(job_id, body.worker_id, body.lease_token, body.error)
+    orchestrator.advance(store, job.run_id)
+    return JobAck(job_id=job_id, status=store.get_job(job_id).status)
+
+
+@router.post("/report")
+def post_reports(body: JobReportsIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAnswers:
+    """Record results and failures of several held jobs in one transaction; each lost lease is refused alone."""
+    items = [(LeaseRef(r.job_id, r.lease_token), _report(r)) for r in body.reports]
+    answers = store.report_many(body.worker_id, items, orchestrator.judge_fragile)
+    for run_id in sorted({job.run_id for _, _, job in answers if job is not None}):
+        orchestrator.advance(store, run_id)
+    data = [JobAnswer(job_id=job_id, accepted=refusal is None, detail=refusal) for job_id, refusal, _ in answers]
+    return JobAnswers(data=data, count=len(data))
+
+
+def _report(r: JobReport) -> Outcome | str:
+    """A result as an Outcome, a failed attempt as its reason."""
+    if r.status == "failed":
+        return r.reason or "evaluation failed"
+    return Outcome(r.status, r.fitness, r.objectives, r.metrics, r.reason, r.wall_s)

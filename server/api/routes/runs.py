@@ -1,0 +1,126 @@
+"""Routes for runs: create from YAML or JSON, list, status and progress, control, best, generations."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from pydantic import ValidationError
+
+from server.api.deps import OrchestratorDep, SettingsDep, StoreDep, TokenDep
+from server.api.views import generation_stats, individual_public, run_public
+from server.errors import format_validation
+from server.schemas import GenerationsPublic, IndividualsPublic, RunCreate, RunPublic, RunsPublic
+from server.store import RunStatus
+
+router = APIRouter(prefix="/runs", tags=["runs"])
+
+YAML_TYPES = ("application/yaml", "application/x-yaml", "text/yaml", "text/x-yaml", "text/plain")
+
+_BODY_DOC = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "application/json": {"schema": {"$ref": "#/components/schemas/RunCreate"}},
+            "application/yaml": {"schema": {"type": "string", "description": "the run config as YAML"}},
+        },
+    }
+}
+
+
+async def parse_run_body(request: Request, settings: SettingsDep) -> RunCreate:
+    """Read POST /runs's body: a RunCreate JSON object, or the config itself as YAML text.
+
+    Raises:
+        HTTPException: 413 when the body is too large, 422 when it is not a valid RunCreate.
+    """
+    raw = await request.body()
+    if len(raw) > settings.max_body_bytes:
+        raise HTTPException(413, f"body: {len(raw)} bytes is over the limit {settings.max_body_bytes}")
+    kind = request.headers.get("content-type", "application/json").split(";")[0].strip().lower()
+    if kind in YAML_TYPES:
+        try:
+            return RunCreate(config_yaml=raw.decode("utf-8"), name=request.query_params.get("name"))
+        except UnicodeDecodeError:
+            raise HTTPException(422, "body: the YAML text is not UTF-8") from None
+    if kind != "application/json":
+        raise HTTPException(415, f"content-type: {kind!r} is not accepted; send JSON or YAML")
+    try:
+        data = json.loads(raw or b"null")
+    except json.JSONDecodeError as exc:
+        raise HTTPException(422, f"body: invalid JSON: {exc}") from None
+    try:
+        return RunCreate.model_validate(data)
+    except ValidationError as exc:
+        raise HTTPException(422, format_validation(exc.errors(), prefix="body")) from None
+
+
+RunBodyDep = Annotated[RunCreate, Depends(parse_run_body)]
+
+
+@router.post("", status_code=201, dependencies=[TokenDep], openapi_extra=_BODY_DOC)
+def create_run(body: RunBodyDep, store: StoreDep, orchestrator: OrchestratorDep) -> RunPublic:
+    """Start a run: validate its config, store generation 0 and queue its evaluations."""
+    request = orchestrator.validate(body.config if body.config is not None else body.config_yaml, body.name)
+    run_id = orchestrator.create_run(store, request)
+    return run_public(store, store.get_run(run_id), with_config=True)
+
+
+@router.get("")
+def list_runs(
+    store: StoreDep, limit: Annotated[int, Query(ge=1, le=1000)] = 100, offset: Annotated[int, Query(ge=0)] = 0
+) -> RunsPublic:
+    """List runs, newest first."""
+    runs, count = store.list_runs(limit, offset)
+    return RunsPublic(data=[run_public(store, run) for run in runs], count=count)
+
+
+@router.get("/{run_id}")
+def get_run(run_id: int, store: StoreDep) -> RunPublic:
+    """A run's status, progress and effective config."""
+    return run_public(store, store.get_run(run_id), with_config=True)
+
+
+def _move(store: StoreDep, run_id: int, status: RunStatus, allowed: tuple[str, ...], verb: str) -> None:
+    """Move a run between statuses, or answer 409 naming its current status."""
+    run = store.get_run(run_id)
+    if not store.set_run_status(run_id, status.value, allowed):
+        raise HTTPException(409, f"status: run {run_id} is {run.status}; cannot {verb} it")
+
+
+@router.post("/{run_id}/pause", dependencies=[TokenDep])
+def pause_run(run_id: int, store: StoreDep) -> RunPublic:
+    """Stop handing out this run's jobs; leased ones may still report."""
+    _move(store, run_id, RunStatus.PAUSED, ("running",), "pause")
+    return run_public(store, store.get_run(run_id))
+
+
+@router.post("/{run_id}/resume", dependencies=[TokenDep])
+def resume_run(run_id: int, store: StoreDep, orchestrator: OrchestratorDep) -> RunPublic:
+    """Hand out this run's jobs again, and breed a generation that finished while paused."""
+    _move(store, run_id, RunStatus.RUNNING, ("paused",), "resume")
+    orchestrator.advance(store, run_id)
+    return run_public(store, store.get_run(run_id))
+
+
+@router.post("/{run_id}/cancel", dependencies=[TokenDep])
+def cancel_run(run_id: int, store: StoreDep) -> RunPublic:
+    """End the run now; its queued jobs close as failed ('run cancelled')."""
+    _move(store, run_id, RunStatus.CANCELLED, ("running", "paused"), "cancel")
+    return run_public(store, store.get_run(run_id))
+
+
+@router.get("/{run_id}/best")
+def best_individuals(run_id: int, store: StoreDep, k: Annotated[int, Query(ge=1, le=1000)] = 5) -> IndividualsPublic:
+    """The k fittest evaluated individuals of the run."""
+    found = store.best(run_id, k)
+    data = [individual_public(ind, store.stored_parent_ids(ind.id)) for ind in found]
+    return IndividualsPublic(data=data, count=len(data))
+
+
+@router.get("/{run_id}/generations")
+def generations(run_id: int, store: StoreDep) -> GenerationsPublic:
+    """Per-generation statistics: best, median, mean, evaluated, invalid, diverged, failed."""
+    stats = generation_stats(store.generation_rows(run_id))
+    return GenerationsPublic(data=stats, count=len(stats))

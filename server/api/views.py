@@ -1,0 +1,100 @@
+"""Turns store rows into API schemas: run progress, individuals, lineage and generation statistics."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+
+from server.schemas import (
+    GenerationStats,
+    IndividualPublic,
+    JobPayload,
+    JobPublic,
+    LineageNode,
+    RunProgress,
+    RunPublic,
+)
+from server.store import ClaimedJob, Individual, Run, Store
+
+
+def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
+    """A run with its progress counts."""
+    counts = store.progress(run.id)
+    made = sum(counts.individuals.values())
+    pending = counts.individuals.get("pending", 0)
+    left = 0 if run.bred_final else max(run.generations - run.generation, 0) * counts.last_born
+    progress = RunProgress(
+        generation=run.generation,
+        generations=run.generations,
+        evaluations_done=made - pending,
+        evaluations_total=made + left,
+        jobs_queued=counts.jobs.get("queued", 0),
+        jobs_leased=counts.jobs.get("leased", 0),
+        jobs_failed=counts.jobs.get("failed", 0),
+        best_fitness=run.best_fitness,
+        best_individual_id=run.best_individual_id,
+        fragile=counts.fragile,
+    )
+    return RunPublic(
+        id=run.id, name=run.name, status=run.status, seed=run.seed, error=run.error,
+        created_at=run.created_at, updated_at=run.updated_at, finished_at=run.finished_at,
+        progress=progress, config=run.config if with_config else None,
+    )
+
+
+def individual_public(
+    ind: Individual, parent_ids: list[int], genome: bool = False, grid: list | None = None
+) -> IndividualPublic:
+    """One individual; the genome and decoded grid only when asked for."""
+    return IndividualPublic(
+        id=ind.id, run_id=ind.run_id, local_id=ind.local_id, born=ind.born, age=ind.age,
+        parent_ids=parent_ids, variation=ind.variation, status=ind.status, fitness=ind.fitness,
+        fitness_half=ind.fitness_half, fragile=ind.fragile, objectives=ind.objectives, metrics=ind.metrics,
+        error=ind.error, reused_from=ind.reused_from, worker_id=ind.worker_id, eval_wall_s=ind.eval_wall_s,
+        genome=ind.genome if genome else None, grid=grid,
+    )
+
+
+def lineage_node(ind: Individual, depth: int) -> LineageNode:
+    """One ancestor (parents given as run-local ids, as evolution recorded them)."""
+    return LineageNode(
+        id=ind.id, local_id=ind.local_id, born=ind.born, depth=depth, parent_ids=ind.parent_ids,
+        variation=ind.variation, status=ind.status, fitness=ind.fitness,
+    )
+
+
+def generation_stats(rows: Sequence) -> list[GenerationStats]:
+    """Statistics per generation from (status, fitness, generation, selected) rows."""
+    by_gen: dict[int, list] = defaultdict(list)
+    for row in rows:
+        by_gen[row["generation"]].append(row)
+    return [_one_generation(g, by_gen[g]) for g in sorted(by_gen)]
+
+
+def _one_generation(generation: int, rows: list) -> GenerationStats:
+    fits = [r["fitness"] for r in rows if r["status"] == "ok" and r["fitness"] is not None]
+    statuses = [r["status"] for r in rows]
+    return GenerationStats(
+        generation=generation,
+        candidates=len(rows),
+        evaluated=sum(s != "pending" for s in statuses),
+        selected=sum(bool(r["selected"]) for r in rows),
+        best=max(fits) if fits else None,
+        median=statistics.median(fits) if fits else None,
+        mean=statistics.fmean(fits) if fits else None,
+        invalid=statuses.count("invalid"),
+        diverged=statuses.count("diverged"),
+        failed=statuses.count("failed"),
+    )
+
+
+def job_public(claimed: ClaimedJob, token: str, config: dict) -> JobPublic:
+    """A leased job with its payload."""
+    job = claimed.job
+    return JobPublic(
+        id=job.id, run_id=job.run_id, individual_id=job.individual_id, local_id=claimed.local_id,
+        attempts=job.attempts, lease_token=token, lease_until=job.lease_until or time.time(),
+        payload=JobPayload(config=config, genome=claimed.genome, dt_scale=job.dt_scale, kind=job.kind),
+    )

@@ -1,0 +1,120 @@
+"""Provides create_app, the FastAPI factory: routes, database, orchestrator and the lease sweeper."""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+from server.api import api_router
+from server.api.deps import ConnectionPool
+from server.errors import add_handlers
+from server.evo import EvolutionApi
+from server.orchestrator import Orchestrator
+from server.settings import ServerSettings
+from server.store import Store
+from voxevo import __version__
+
+log = logging.getLogger("voxevo.server")
+
+
+class BodyLimit:
+    """Refuses a request whose declared body is over the limit, before anything reads it."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http":
+            length = dict(scope["headers"]).get(b"content-length")
+            if length is not None and length.isdigit() and int(length) > self.max_bytes:
+                await _refuse(send, f"body: {int(length)} bytes is over the limit {self.max_bytes}")
+                return
+        await self.app(scope, receive, send)
+
+
+async def _refuse(send: Send, detail: str) -> None:
+    body = json.dumps({"detail": detail}).encode()
+    await send({"type": "http.response.start", "status": 413,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+    await send({"type": "http.response.body", "body": body})
+
+
+class Sweeper:
+    """A daemon thread that requeues expired leases every `sweep_s` seconds."""
+
+    def __init__(self, pool: ConnectionPool, orchestrator: Orchestrator, every_s: float) -> None:
+        self._pool = pool
+        self._orchestrator = orchestrator
+        self._every_s = every_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="voxevo-sweeper", daemon=True)
+
+    def start(self) -> None:
+        """Start sweeping."""
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop and wait for the thread."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self._every_s):
+            conn = self._pool.acquire()
+            try:
+                self._orchestrator.sweep(Store(conn))
+            except Exception:  # keep sweeping; the next pass retries
+                log.exception("lease sweep failed")
+            finally:
+                self._pool.give_back(conn)
+
+
+def create_app(settings: ServerSettings | None = None, evolution: EvolutionApi | None = None) -> FastAPI:
+    """Build the service.
+
+    Args:
+        settings: how to run; defaults to ServerSettings() (environment variables).
+        evolution: the evolution functions to breed with; defaults to the `evolution` package, imported
+            on first use.
+
+    Returns:
+        The FastAPI app. The database is migrated here; starting the app (its lifespan) resumes every
+        unfinished run and starts the lease sweeper.
+    """
+    settings = settings or ServerSettings()
+    pool = ConnectionPool(settings.db)
+    orchestrator = Orchestrator(settings, evolution)
+    store = Store.open(settings.db)
+    store.close()
+
+    @asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        conn = pool.acquire()
+        try:
+            orchestrator.resume(Store(conn))
+        finally:
+            pool.give_back(conn)
+        sweeper = Sweeper(pool, orchestrator, min(settings.sweep_s, settings.lease_s / 2))
+        sweeper.start()
+        yield
+        sweeper.stop()
+        pool.close()
+
+    app = FastAPI(
+        title="voxevo", version=__version__, lifespan=lifespan,
+        description="Evolve voxel soft robots: runs, individuals, lineage and the evaluation job queue.",
+    )
+    app.state.settings = settings
+    app.state.pool = pool
+    app.state.orchestrator = orchestrator
+    app.include_router(api_router)
+    add_handlers(app)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    return app

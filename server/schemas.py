@@ -1,0 +1,296 @@
+"""Provides the pydantic request and response models of the REST API (kept apart from the store's rows)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+WorkerId = Field(min_length=1, max_length=200, pattern=r"^[\w.:@/-]+$")
+Token = Field(min_length=1, max_length=64)
+TEXT_LIMIT = 4000
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# -- runs --------------------------------------------------------------------------------------------
+
+
+class RunCreate(_In):
+    """A run to start: its config as a JSON object or as YAML text (exactly one of them)."""
+
+    config: dict[str, Any] | None = None
+    config_yaml: str | None = Field(None, max_length=256 * 1024)
+    name: str | None = Field(None, max_length=200)
+
+    @model_validator(mode="after")
+    def _one_config(self) -> RunCreate:
+        if (self.config is None) == (self.config_yaml is None):
+            raise ValueError("give exactly one of config (JSON object) or config_yaml (YAML text)")
+        return self
+
+
+class RunProgress(BaseModel):
+    """How far a run has got."""
+
+    generation: int = Field(description="the generation being evaluated (or the last one, once bred)")
+    generations: int = Field(description="the last generation of the budget")
+    evaluations_done: int
+    evaluations_total: int = Field(description="individuals so far plus an estimate for the generations left")
+    jobs_queued: int
+    jobs_leased: int
+    jobs_failed: int
+    best_fitness: float | None
+    best_individual_id: int | None
+    fragile: int = Field(description="re-evaluated individuals whose fitness changed too much at half dt")
+
+
+class RunPublic(BaseModel):
+    """A run with its status and progress."""
+
+    id: int
+    name: str
+    status: Literal["running", "paused", "cancelled", "done", "failed"]
+    seed: int
+    error: str | None
+    created_at: float
+    updated_at: float
+    finished_at: float | None
+    progress: RunProgress
+    config: dict[str, Any] | None = None
+
+
+class RunsPublic(BaseModel):
+    """A page of runs."""
+
+    data: list[RunPublic]
+    count: int
+
+
+class GenerationStats(BaseModel):
+    """Statistics over one generation's candidates."""
+
+    generation: int
+    candidates: int
+    evaluated: int
+    selected: int
+    best: float | None
+    median: float | None
+    mean: float | None
+    invalid: int
+    diverged: int
+    failed: int
+
+
+class GenerationsPublic(BaseModel):
+    """Per-generation statistics of a run."""
+
+    data: list[GenerationStats]
+    count: int
+
+
+# -- individuals -------------------------------------------------------------------------------------
+
+
+class IndividualPublic(BaseModel):
+    """One individual; `genome` and `grid` only in the single-individual view."""
+
+    id: int
+    run_id: int
+    local_id: int = Field(description="the id evolution gave it within its run")
+    born: int
+    age: int
+    parent_ids: list[int] = Field(description="stored ids of the parents")
+    variation: str
+    status: Literal["pending", "ok", "diverged", "invalid", "failed"]
+    fitness: float | None
+    fitness_half: float | None = Field(description="fitness re-evaluated at half the time step, if any")
+    fragile: bool | None
+    objectives: dict[str, Any] | None
+    metrics: dict[str, Any] | None
+    error: str | None
+    reused_from: int | None = Field(description="the individual whose identical phenotype's evaluation it shares")
+    worker_id: str | None
+    eval_wall_s: float | None
+    genome: dict[str, Any] | None = None
+    grid: list | None = Field(None, description="decoded (X, Y, Z) material grid, 0 empty")
+
+
+class IndividualsPublic(BaseModel):
+    """A list of individuals."""
+
+    data: list[IndividualPublic]
+    count: int
+
+
+class LineageNode(BaseModel):
+    """One ancestor, `depth` generations of descent away from the individual asked about."""
+
+    id: int
+    local_id: int
+    born: int
+    depth: int
+    parent_ids: list[int]
+    variation: str
+    status: str
+    fitness: float | None
+
+
+class LineagePublic(BaseModel):
+    """An individual and its ancestors back to generation 0, nearest first."""
+
+    data: list[LineageNode]
+    count: int
+
+
+# -- jobs --------------------------------------------------------------------------------------------
+
+
+class JobClaim(_In):
+    """A worker asks for up to `limit` jobs."""
+
+    worker_id: str = WorkerId
+    limit: int = Field(1, ge=1, le=1024)
+
+
+class JobPayload(BaseModel):
+    """Everything needed to evaluate (and later replay) one job."""
+
+    config: dict[str, Any] = Field(description="the run's effective config")
+    genome: dict[str, Any]
+    dt_scale: float
+    kind: Literal["evaluate", "robustness"]
+
+
+class JobPublic(BaseModel):
+    """A leased job."""
+
+    id: int
+    run_id: int
+    individual_id: int
+    local_id: int
+    attempts: int
+    lease_token: str
+    lease_until: float
+    payload: JobPayload
+
+
+class JobsClaimed(BaseModel):
+    """The jobs leased by one claim (possibly none)."""
+
+    data: list[JobPublic]
+    count: int
+    lease_s: float
+
+
+class LeaseIn(_In):
+    """One lease a worker holds."""
+
+    job_id: int
+    lease_token: str = Token
+
+
+class HeartbeatIn(_In):
+    """Extend the leases a worker holds."""
+
+    worker_id: str = WorkerId
+    leases: list[LeaseIn] = Field(max_length=2048)
+
+
+class HeartbeatOut(BaseModel):
+    """Which leases were extended and which are lost."""
+
+    held: list[int]
+    lost: list[int]
+    lease_s: float
+
+
+class ReleaseIn(_In):
+    """Give leased jobs back unevaluated."""
+
+    worker_id: str = WorkerId
+    leases: list[LeaseIn] = Field(max_length=2048)
+
+
+class ReleaseOut(BaseModel):
+    """The jobs that went back to the queue."""
+
+    released: list[int]
+
+
+class _OutcomeFields(_In):
+    status: Literal["ok", "diverged", "invalid"]
+    fitness: float | None = Field(None, allow_inf_nan=False)
+    objectives: dict[str, float] = Field(default_factory=dict, max_length=64)
+    metrics: dict[str, Any] = Field(default_factory=dict, max_length=256)
+    reason: str | None = Field(None, max_length=TEXT_LIMIT)
+    wall_s: float | None = Field(None, ge=0.0, allow_inf_nan=False)
+
+    @model_validator(mode="after")
+    def _ok_has_fitness(self) -> _OutcomeFields:
+        if self.status == "ok" and self.fitness is None:
+            raise ValueError("fitness: required when status is 'ok'")
+        return self
+
+
+class JobResultIn(_OutcomeFields):
+    """A worker's result for one job it holds."""
+
+    worker_id: str = WorkerId
+    lease_token: str = Token
+
+
+class JobFailureIn(_In):
+    """A worker could not evaluate a job it holds."""
+
+    worker_id: str = WorkerId
+    lease_token: str = Token
+    error: str = Field(min_length=1, max_length=TEXT_LIMIT)
+
+
+class JobReport(_OutcomeFields):
+    """One entry of a batch report: a result, or with status 'failed' a failed attempt (`reason`)."""
+
+    job_id: int
+    lease_token: str = Token
+    status: Literal["ok", "diverged", "invalid", "failed"]  # type: ignore[assignment]
+
+
+class JobReportsIn(_In):
+    """Results and failures for several held jobs, recorded in one transaction."""
+
+    worker_id: str = WorkerId
+    reports: list[JobReport] = Field(min_length=1, max_length=2048)
+
+
+class JobAnswer(BaseModel):
+    """What became of one report."""
+
+    job_id: int
+    accepted: bool
+    detail: str | None = None
+
+
+class JobAnswers(BaseModel):
+    """Answers to a batch report, in order."""
+
+    data: list[JobAnswer]
+    count: int
+
+
+class JobAck(BaseModel):
+    """A recorded result or failure."""
+
+    job_id: int
+    status: Literal["queued", "leased", "done", "failed"]
+
+
+class Health(BaseModel):
+    """The service is up."""
+
+    status: Literal["ok"] = "ok"
+    version: str
+    runs: int
+    token_required: bool

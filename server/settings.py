@@ -1,0 +1,57 @@
+"""Provides ServerSettings, read from VOXEVO_* environment variables and the `serve` command line."""
+
+from __future__ import annotations
+
+import ipaddress
+from pathlib import Path
+
+from pydantic import Field, PositiveFloat, PositiveInt
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+LOOPBACK_NAMES = ("localhost",)
+
+
+class ServerSettings(BaseSettings):
+    """How the service runs: database, bind address, token, leases and request limits."""
+
+    model_config = SettingsConfigDict(env_prefix="VOXEVO_", extra="ignore")
+
+    db: Path = Path("runs/voxevo.sqlite")
+    host: str = "127.0.0.1"
+    port: int = Field(8765, ge=0, le=65535)
+    token: str | None = None
+    insecure_public: bool = False  # allow a non-loopback bind without a token
+    lease_s: PositiveFloat = 60.0  # how long a claimed job stays leased without a heartbeat
+    max_attempts: PositiveInt = 3  # attempts before a job (and its individual) fails for good
+    sweep_s: PositiveFloat = 1.0  # how often expired leases are requeued
+    max_claim: PositiveInt = 256  # jobs per claim at most
+    # Request limits: a refused request writes nothing.
+    max_body_bytes: PositiveInt = 256 * 1024
+    max_population: PositiveInt = 10_000
+    max_generations: PositiveInt = 100_000
+    max_grid_axis: PositiveInt = 64  # lattice cells along any axis
+    max_grid_cells: PositiveInt = 32 * 32 * 32  # cells of the bounding lattice (the largest body)
+    evolution: str = "evolution"  # the evolution module; tests and the benchmark use tiny stand-ins
+
+    def check_bind(self) -> None:
+        """Refuse a non-loopback bind without a token unless `insecure_public` is set.
+
+        Raises:
+            ValueError: the bind would expose an unauthenticated service.
+        """
+        if self.token or self.insecure_public or is_loopback(self.host):
+            return
+        raise ValueError(
+            f"host {self.host!r} is not a loopback address: set a token (--token / VOXEVO_TOKEN) "
+            "or pass --insecure-public"
+        )
+
+
+def is_loopback(host: str) -> bool:
+    """Whether `host` names only this machine."""
+    if host in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
