@@ -28,10 +28,10 @@ from engine.scene import (
 )
 
 _LAZY = {
-    "Simulation": "engine.simulate",
-    "SimResult": "engine.simulate",
-    "Trace": "engine.simulate",
-    "simulate": "engine.simulate",
+    "Simulation": "engine.simulation",
+    "SimResult": "engine.simulation",
+    "Trace": "engine.simulation",
+    "simulate": "engine.simulation",
     "simulate_batch": "engine.batch",
     "read_vxa": "engine.vxa",
     "write_vxa": "engine.vxa",
