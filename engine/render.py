@@ -257,7 +257,8 @@ def hex_corners(corners: np.ndarray, mesh: Mesh) -> np.ndarray:
     ids = mesh.node_ids.ravel()
     counts = np.bincount(ids, minlength=mesh.node_count)
     flat = corners.reshape(-1, 3)
-    sums = np.stack([np.bincount(ids, weights=flat[:, a], minlength=mesh.node_count) for a in range(3)], axis=1)
+    sums = np.stack([np.bincount(ids, weights=flat[:, a], minlength=mesh.node_count) for a in range(3)],
+                    axis=1)
     mean = sums / np.maximum(counts, 1)[:, None]
     return mean[ids].reshape(corners.shape)
 
@@ -337,8 +338,8 @@ class FloorCaster:
         width = np.maximum(dist / (self.focal * self.tile * cos_inc), 1e-4)
         fade = np.ones_like(dist) if fog_distance is None else np.exp(-dist / fog_distance)
         fade = np.where(hit, fade, 0.0)[..., None]
-        light, dark, sky = (np.asarray(c, dtype=float) for c in (self.style.floor_light, self.style.floor_dark,
-                                                                 self.style.sky))
+        st = self.style
+        light, dark, sky = (np.asarray(c, dtype=float) for c in (st.floor_light, st.floor_dark, st.sky))
         f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
         self._geometry = (f32(t * self.rays[..., 0] / self.tile), f32(t * self.rays[..., 1] / self.tile),
                           f32(width), f32(sky + fade * (light - sky)), f32(fade * (dark - light)))

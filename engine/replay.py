@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time as _time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -202,7 +203,7 @@ def synthetic_trajectory(shape: tuple[int, int, int] = (10, 5, 5), frames: int =
             "colors": colors, "voxel_size": voxel_size}
 
 
-def bench(out_path: str | Path = "replay_bench.mp4", frames: int = 150, width: int = 640,
+def bench(out_path: str | Path, frames: int = 150, width: int = 640,
           height: int = 480, fps: float = 30) -> dict:
     """Renders and encodes the synthetic 250-voxel robot; returns timings.
 
@@ -222,7 +223,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Command line: `python -m engine.replay --bench [--out FILE]`."""
     parser = argparse.ArgumentParser(prog="python -m engine.replay", description=__doc__)
     parser.add_argument("--bench", action="store_true", help="render 150 frames of a 250-voxel robot")
-    parser.add_argument("--out", default="replay_bench.mp4", help="benchmark output file")
+    parser.add_argument("--out", default=str(Path(tempfile.gettempdir()) / "voxevo_replay_bench.mp4"),
+                        help="benchmark output file (default in the temp folder)")
     parser.add_argument("--frames", type=int, default=150)
     args = parser.parse_args(argv)
     if not args.bench:

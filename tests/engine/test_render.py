@@ -27,7 +27,14 @@ from engine.render import (
     light_direction,
     write_video,
 )
-from engine.replay import bench, frame_samples, infer_lattice, render_trajectory, replay_scene, synthetic_trajectory
+from engine.replay import (
+    bench,
+    frame_samples,
+    infer_lattice,
+    render_trajectory,
+    replay_scene,
+    synthetic_trajectory,
+)
 from engine.scene import Scene
 
 S = 0.01  # voxel size, m
@@ -155,7 +162,8 @@ class TestKnownScene:
     def test_top_face_has_the_shaded_material_colour(self):
         renderer, view, frame = self.render()
         (u, v), _ = view.project(np.array([0.0, 0.0, S / 2]))
-        expected = np.asarray(RED[:3]) * (PLAIN.ambient + PLAIN.diffuse * light_direction(self.camera, PLAIN)[2])
+        lambert = light_direction(self.camera, PLAIN)[2]  # the top face's normal is +z
+        expected = np.asarray(RED[:3]) * (PLAIN.ambient + PLAIN.diffuse * lambert)
         assert np.abs(frame[int(v), int(u)].astype(float) - 255 * expected).max() <= 2
 
     def test_robot_pixels_inside_silhouette_floor_outside(self):
@@ -254,8 +262,8 @@ class FakeSimulation:
 
 def test_replay_scene_uses_the_simulator_contract(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "engine.simulate", types.SimpleNamespace(Simulation=FakeSimulation))
-    scene = Scene(grid=np.array([[[1]], [[2]]]), materials=[Material(color=RED), Material(color=(0.1, 0.2, 0.9, 1))],
-                  voxel_size=S, stop_time=1.0)
+    palette = [Material(color=RED), Material(color=(0.1, 0.2, 0.9, 1))]
+    scene = Scene(grid=np.array([[[1]], [[2]]]), materials=palette, voxel_size=S, stop_time=1.0)
     info = replay_scene(scene, tmp_path / "r.mp4", fps=10, width=96, height=64, label="fitness 1.0")
     assert info["frames"] == 11 and info["status"] == "ok" and info["sim_time"] == pytest.approx(1.0)
     meta, decoded = read_mp4(info["path"])
