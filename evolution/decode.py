@@ -139,8 +139,10 @@ def decode(cfg: RunConfig, genome: CppnGenome | dict[str, Any]) -> Phenotype:
         grid = np.where(largest_component(grid > 0), grid, EMPTY).astype(np.int8)
     phase = None
     if cfg.decoder.phase_offset:
-        # output in (-1, 1) -> offset in (-0.5, 0.5) of a period, on muscles only
-        phase = np.where(grid >= MUSCLE_POS, 0.5 * out["phase"], 0.0)
+        # a sigmoid output in (-1, 1) maps to (-0.5, 0.5) of a period; other output activations can
+        # exceed that range, and the phase is periodic, so wrap into [-0.5, 0.5). Muscles only.
+        wrapped = np.mod(0.5 * out["phase"] + 0.5, 1.0) - 0.5
+        phase = np.where(grid >= MUSCLE_POS, wrapped, 0.0)
     reason = check_validity(grid, cfg.decoder)
     return Phenotype(grid, phase, reason is None, reason)
 
