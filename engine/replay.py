@@ -143,7 +143,7 @@ def replay_scene(scene, out_path, *, duration: float | None = None, fps: float =
         {"path", "frames", "seconds" (wall, total), "sim_seconds", "render_seconds", "status",
         "sim_time" (simulated s), "width", "height", "fps"}.
     """
-    from engine.simulate import Simulation  # the simulator (and Numba) load only when replaying
+    from engine.simulation import Simulation  # the simulator (and Numba) load only when replaying
 
     if duration is None:
         duration = scene.stop_time if scene.stop_time is not None else DEFAULT_DURATION

@@ -243,7 +243,7 @@ class FakeTrace:
 
 
 class FakeSimulation:
-    """Stands in for engine.simulate.Simulation: two voxels sliding along +x at 1 cm/s."""
+    """Stands in for engine.simulation.Simulation: two voxels sliding along +x at 1 cm/s."""
 
     def __init__(self, scene):
         self.voxel_index = np.argwhere(np.asarray(scene.grid) > 0)
@@ -261,7 +261,7 @@ class FakeSimulation:
 
 
 def test_replay_scene_uses_the_simulator_contract(tmp_path, monkeypatch):
-    monkeypatch.setitem(sys.modules, "engine.simulate", types.SimpleNamespace(Simulation=FakeSimulation))
+    monkeypatch.setitem(sys.modules, "engine.simulation", types.SimpleNamespace(Simulation=FakeSimulation))
     palette = [Material(color=RED), Material(color=(0.1, 0.2, 0.9, 1))]
     scene = Scene(grid=np.array([[[1]], [[2]]]), materials=palette, voxel_size=S, stop_time=1.0)
     info = replay_scene(scene, tmp_path / "r.mp4", fps=10, width=96, height=64, label="fitness 1.0")
@@ -272,7 +272,7 @@ def test_replay_scene_uses_the_simulator_contract(tmp_path, monkeypatch):
 
 @pytest.mark.slow
 def test_replay_scene_with_the_real_simulator(tmp_path):
-    pytest.importorskip("engine.simulate")
+    pytest.importorskip("engine.simulation")
     scene = Scene(grid=np.ones((3, 2, 2), int), materials=[Material(color=RED)], voxel_size=S, gravity=9.81,
                   floor=True)
     info = replay_scene(scene, tmp_path / "real.mp4", duration=0.2, fps=20, width=96, height=64)

@@ -1,0 +1,72 @@
+"""Provides the engine's subcommands: `voxevo simulate` (and `voxevo bench`, `voxevo report`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="simulate a scene file (.vxa, .vxc, .yaml, .json)",
+                       description="Simulate a scene and write the result as JSON.")
+    p.add_argument("scene", type=Path, help="a .vxa/.vxc (VoxCAD, evosoro, voxcraft) or our .yaml/.json scene")
+    p.add_argument("--vxd", type=Path, action="append", default=None, help="voxcraft VXD overlay (repeatable)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--time", type=float, help="simulated seconds (default: the file's stop condition)")
+    g.add_argument("--steps", type=int, help="number of time steps")
+    p.add_argument("--record-every", type=float, default=None, metavar="S",
+                   help="trace interval in simulated seconds (default: first and last sample)")
+    p.add_argument("--dt-frac", type=float, default=None, help="override the scene's dt fraction")
+    p.add_argument("--dt-rule", choices=("safe", "reference"), default=None,
+                   help="time-step rule: voxevo's safe default or Voxelyze's recommended step")
+    p.add_argument("--retry", action="store_true", help="on divergence, retry at 1/2 and 1/4 of the step")
+    p.add_argument("--out", type=Path, default=None, help="write the JSON here (default: stdout)")
+    p.set_defaults(func=cmd_simulate)
+
+
+def _load(args):
+    from engine.errors import SceneError
+    from engine.vxa import load_scene, read_vxa
+    from voxevo.cli import CliError
+
+    if not args.scene.exists():
+        raise CliError(f"{args.scene}: no such file")
+    try:
+        scene = read_vxa(args.scene, vxd=args.vxd) if args.vxd else load_scene(args.scene)
+        if args.dt_frac is not None:
+            scene.dt_frac = args.dt_frac
+        if args.dt_rule is not None:
+            scene.dt_rule = args.dt_rule
+        scene.validate()
+    except SceneError as exc:
+        raise CliError(f"{args.scene}: {exc}") from None
+    return scene
+
+
+def cmd_simulate(args) -> int:
+    from engine.errors import SceneError
+    from engine.simulation import simulate
+    from voxevo.cli import CliError
+
+    scene = _load(args)
+    for w in scene.warnings:
+        print(f"voxevo simulate: warning: {w}", file=sys.stderr)
+    try:
+        res = simulate(scene, time=args.time, steps=args.steps, record_every=args.record_every,
+                       retry_fractions=(0.5, 0.25) if args.retry else ())
+    except SceneError as exc:
+        raise CliError(f"{args.scene}: {exc}") from None
+    text = json.dumps(res.to_json())
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+        print(f"{res.status}: {res.steps} steps, {res.time:.4g} s simulated in {res.wall_seconds:.2f} s "
+              f"-> {args.out}", file=sys.stderr)
+    else:
+        print(text)
+    if res.status != "ok":
+        print(f"voxevo simulate: diverged: {res.reason}", file=sys.stderr)
+        return 3
+    return 0
