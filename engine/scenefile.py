@@ -124,7 +124,7 @@ def scene_from_dict(data, default_name: str = "scene") -> Scene:
         collisions=_flag(env.get("collisions", False), env.key("collisions")),
         actuation=_read_actuation(top.get("actuation"), top.key("actuation")),
         phase_offset=_read_phase(top.get("phase_offset"), top.key("phase_offset"), grid.shape),
-        boundary_conditions=_read_bcs(top.get("boundary_conditions", []) or [], top.key("boundary_conditions")),
+        boundary_conditions=_read_bcs(top.get("boundary_conditions") or [], top.key("boundary_conditions")),
     )
     _apply_simulation(scene, sim)
     for obj in (env, sim, top):
@@ -295,7 +295,8 @@ def _read_where(kind: str, value, path: str):
         obj = _Obj(value, path)
         lo, hi = obj.get("lo"), obj.get("hi")
         obj.done()
-        return Box(tuple(int(v) for v in _vec3(lo, f"{path}.lo")), tuple(int(v) for v in _vec3(hi, f"{path}.hi")))
+        lo_ijk = tuple(int(v) for v in _vec3(lo, f"{path}.lo"))
+        return Box(lo_ijk, tuple(int(v) for v in _vec3(hi, f"{path}.hi")))
     if kind == "fraction_box":
         if not isinstance(value, list) or len(value) != 6:
             raise SceneError(f"{path}: expected [x, y, z, dx, dy, dz] in workspace fractions")
@@ -313,7 +314,8 @@ def _read_dofs(value, path: str) -> int:
         return value
     if isinstance(value, list) and all(v in _DOF_NAMES for v in value):
         return sum({_DOF_NAMES[v] for v in value})
-    raise SceneError(f"{path}: expected 'all', a bitmask 0-63 or a list of x, y, z, rx, ry, rz; got {value!r}")
+    raise SceneError(f"{path}: expected 'all', a bitmask 0-63 or a list of x, y, z, rx, ry, rz; "
+                     f"got {value!r}")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -330,10 +332,12 @@ def scene_to_dict(scene: Scene) -> dict:
         raise SceneError(f"scene '{scene.name}': material names must be unique to write a scene file")
     layers = grid.transpose(2, 1, 0)
     if grid.max() <= 9:
-        data["grid"] = {"layers": [["".join(str(v) for v in row) for row in layer] for layer in layers.tolist()]}
+        rows = [["".join(str(v) for v in row) for row in layer] for layer in layers.tolist()]
+        data["grid"] = {"layers": rows}
     else:
         data["grid"] = {"layers": layers.tolist()}
-    data["environment"] = {"gravity": float(scene.gravity), "floor": scene.floor, "collisions": scene.collisions}
+    data["environment"] = {"gravity": float(scene.gravity), "floor": bool(scene.floor),
+                           "collisions": bool(scene.collisions)}
     if scene.actuation is not None:
         data["actuation"] = dataclasses.asdict(scene.actuation)
     if scene.phase_offset is not None:

@@ -295,7 +295,8 @@ def _read_palette(ctx: _Ctx, vxc: _Node, sim: _Node, has_sim: bool) -> list[Mate
     ctx.info.poissons_ratio = tuple(nus)
     if not volume and any(nu != 0 for nu in nus):
         ctx.warn(f"{sim.path}/Features/VolumeEffectsEnabled: off, so Poissons_Ratio "
-                 f"{sorted(set(nus))} is read as 0 (VoxCAD and voxcraft-sim ignore it without volume effects)")
+                 f"{sorted(set(nus))} is read as 0 (VoxCAD and voxcraft-sim ignore it without "
+                 "volume effects)")
     elif volume:
         ctx.warn(f"{sim.path}/Features/VolumeEffectsEnabled: 1; voxevo simulates Poisson effects as "
                  "Voxelyze 0.9 does (physics.md 11.3), which VoxCAD/voxcraft-sim do not match exactly")
@@ -329,7 +330,8 @@ def _read_material(ctx: _Ctx, node: _Node) -> dict:
 
 
 def _read_color(display: _Node) -> tuple[float, float, float, float]:
-    return tuple(display.num(tag, d) for tag, d in (("Red", 0.5), ("Green", 0.5), ("Blue", 0.5), ("Alpha", 1.0)))
+    defaults = (("Red", 0.5), ("Green", 0.5), ("Blue", 0.5), ("Alpha", 1.0))
+    return tuple(display.num(tag, d) for tag, d in defaults)
 
 
 def _read_model(ctx: _Ctx, mech: _Node, where: str, modulus: float) -> dict:
@@ -370,7 +372,8 @@ def _read_ss_data(mech: _Node) -> tuple[tuple[float, ...], tuple[float, ...]]:
     series = []
     for group, prefix in (("StrainData", "Strain"), ("StressData", "Stress")):
         node = ss.sub(group)
-        values = tuple(parse_number(el.text, f"{node.path}/{el.tag}") for el in node.el if el.tag.startswith(prefix))
+        values = tuple(parse_number(el.text, f"{node.path}/{el.tag}")
+                       for el in node.el if el.tag.startswith(prefix))
         if len(values) != n:
             raise SceneError(f"{node.path}: {len(values)} values, NumDataPts says {n}")
         series.append(values)
@@ -404,7 +407,8 @@ def _read_structure(ctx: _Ctx, vxc: _Node, n_materials: int) -> tuple[np.ndarray
     for k, (path, text) in enumerate(layers):
         values = _decode_layer(text, compression, path)
         if values.size != x * y:
-            raise SceneError(f"{path}: expected {x * y} entries (X_Voxels*Y_Voxels = {x}*{y}), got {values.size}")
+            raise SceneError(f"{path}: expected {x * y} entries (X_Voxels*Y_Voxels = {x}*{y}), "
+                             f"got {values.size}")
         _check_indices(values, n_materials, x, path, k)
         grid[:, :, k] = values.reshape(y, x).T
     return grid, _read_voxel_fields(ctx, st, grid)
@@ -538,7 +542,8 @@ def _read_thermal(ctx: _Ctx, env: _Node | None, sim: _Node) -> tuple[Actuation |
         contraction_only = sim.has("EnableExpansion") and not sim.flag("EnableExpansion", True)
     start = sim.sub("StopCondition").num("InitCmTime", 0.0)
     if th.flag("VaryTempEnabled", False):
-        act = Actuation(amplitude=amplitude, period=period, start_time=start, contraction_only=contraction_only)
+        act = Actuation(amplitude=amplitude, period=period, start_time=start,
+                        contraction_only=contraction_only)
     else:  # a static temperature: the voxels take the amplitude as a constant relative temperature
         act = Actuation(amplitude=0.0, period=period, base=amplitude, start_time=start,
                         contraction_only=contraction_only)
@@ -652,7 +657,8 @@ def _read_fregion(ctx: _Ctx, r: _Node, shape: tuple[int, int, int]) -> BoundaryC
         return tuple(r.num(f"{prefix}{a}", 0.0) for a in "XYZ")
 
     return BoundaryCondition(where=where, fixed=fixed, displacement=vec("Displace"),
-                             rotation=vec("AngDisplace"), force=vec("Force"), torque=vec("Torque"), split=True)
+                             rotation=vec("AngDisplace"), force=vec("Force"), torque=vec("Torque"),
+                             split=True)
 
 
 def _round_region_mask(prim: int, pos, size, radius: float, shape) -> np.ndarray:
@@ -951,7 +957,8 @@ def _write_material(out: _XmlOut, m: Material) -> None:
     if m.model == "data":
         out.open("SSData")
         out.leaf("NumDataPts", len(m.strain_data))
-        for group, prefix, values in (("StrainData", "Strain", m.strain_data), ("StressData", "Stress", m.stress_data)):
+        curves = (("StrainData", "Strain", m.strain_data), ("StressData", "Stress", m.stress_data))
+        for group, prefix, values in curves:
             out.leaves(group, {f"{prefix}{i}": float(v) for i, v in enumerate(values, 1)})
         out.close("SSData")
     out.close("Mechanical")
@@ -961,7 +968,8 @@ def _write_material(out: _XmlOut, m: Material) -> None:
 def _write_structure(out: _XmlOut, scene: Scene) -> None:
     grid = np.asarray(scene.grid)
     if int(grid.max()) > 255:
-        raise SceneError(f"scene '{scene.name}': VXA stores material indices in a byte; {int(grid.max())} > 255")
+        raise SceneError(f"scene '{scene.name}': VXA stores material indices in a byte; "
+                         f"{int(grid.max())} > 255")
     ascii_ok = int(grid.max()) <= 9
     out.open("Structure", Compression="ASCII_READABLE" if ascii_ok else "BASE64")
     x, y, z = grid.shape
@@ -971,7 +979,10 @@ def _write_structure(out: _XmlOut, scene: Scene) -> None:
     out.open("Data")
     for k in range(z):
         layer = grid[:, :, k].T.ravel().astype(np.uint8)  # x fastest, then y
-        text = (layer + ord("0")).tobytes().decode("ascii") if ascii_ok else base64.b64encode(layer.tobytes()).decode()
+        if ascii_ok:
+            text = (layer + ord("0")).tobytes().decode("ascii")
+        else:
+            text = base64.b64encode(layer.tobytes()).decode("ascii")
         out.cdata("Layer", text)
     out.close("Data")
     if scene.phase_offset is not None:

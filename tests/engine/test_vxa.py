@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import locale
 import pickle
+import re
 from pathlib import Path
 
 import numpy as np
@@ -69,8 +70,9 @@ def test_example_2_maps_materials_environment_and_legacy_temp_amp():
     assert [m.cte for m in scene.materials] == [0.01, 0.0, -0.01, 0.0]
     assert [m.name for m in scene.materials] == ["Active_+", "Passive_Soft", "Active_-", "Passive_Hard"]
     assert scene.materials[0].color == (1.0, 0.0, 0.0, 1.0)
-    assert {(m.zeta_internal, m.zeta_collision, m.zeta_global) for m in scene.materials} == {(1.0, 0.8, 0.001)}
-    assert (scene.materials[0].mu_static, scene.materials[0].mu_kinetic, scene.materials[0].density) == (1, 0.5, 1e6)
+    assert {(m.zeta_internal, m.zeta_collision, m.zeta_global) for m in scene.materials} == {(1, 0.8, 0.001)}
+    first = scene.materials[0]
+    assert (first.mu_static, first.mu_kinetic, first.density) == (1, 0.5, 1e6)
     assert scene.actuation == Actuation(amplitude=14.0, period=0.025)  # TempAmp 39 - TempBase 25
     assert scene.gravity == pytest.approx(27.468) and scene.floor and scene.collisions
     assert scene.stop_time == 0.25 and scene.stop_steps is None
@@ -141,8 +143,9 @@ def test_vxd_replaces_structure_and_ignores_children_without_replace():
     assert scene.grid.shape == (2, 1, 1) and scene.n_voxels == 2 and scene.voxel_size == 0.01
     assert scene.phase_offset[:, 0, 0].tolist() == [0.25, 0.5]
     one_voxel = vxd.replace("<Layer>11</Layer>", "<Layer>01</Layer>")
-    assert parse_vxa(base, [one_voxel.replace("0.25, 0.5", "0.75")]).phase_offset[:, 0, 0].tolist() == [0, 0.75]
-    with pytest.raises(SceneError, match=r"PhaseOffset: 3 values, expected 2 \(one per cell\) or 1 \(one per"):
+    phase = parse_vxa(base, [one_voxel.replace("0.25, 0.5", "0.75")]).phase_offset
+    assert phase[:, 0, 0].tolist() == [0, 0.75]  # voxcraft style: one value per non-empty voxel
+    with pytest.raises(SceneError, match=r"PhaseOffset: 3 values, expected 2 \(one per cell\) or 1 \(one"):
         parse_vxa(base, [one_voxel.replace("0.25, 0.5", "0.1, 0.2, 0.3")])
 
 
@@ -167,7 +170,8 @@ def test_thermal_static_temperature_and_amplitude_precedence():
 
 
 def test_gravity_dialects():
-    grav = "<Gravity><GravEnabled>0</GravEnabled><GravAcc>-3</GravAcc><FloorEnabled>1</FloorEnabled></Gravity>"
+    grav = ("<Gravity><GravEnabled>0</GravEnabled><GravAcc>-3</GravAcc><FloorEnabled>1</FloorEnabled>"
+            "</Gravity>")
     assert parse_vxa(_vxa(environment=grav)).gravity == 0.0  # VXA 1.0 honours GravEnabled
     assert parse_vxa(_vxa(environment=grav, version="1.1")).gravity == 3.0  # voxcraft: GravAcc wins
     bare = parse_vxa(_vxa())
@@ -217,7 +221,8 @@ def test_boundary_conditions_new_and_legacy_layouts_and_shapes():
            "<Z>0.5</Z><dX>1</dX><Radius>0.1</Radius><Fixed>1</Fixed></FRegion></Forced_Regions>")
     scene = parse_vxa(_vxa(environment=env))
     box, sphere, cyl = scene.boundary_conditions
-    assert (box.fixed, box.force, box.torque, box.rotation, box.split) == (7, (0, 0, -2), (1, 0, 0), (0, 0.1, 0), True)
+    assert (box.fixed, box.force, box.torque, box.rotation) == (7, (0, 0, -2), (1, 0, 0), (0, 0.1, 0))
+    assert box.split
     assert box.mask(scene.grid.shape)[:, :, 0].tolist() == [[True, True], [False, False]]
     assert np.argwhere(sphere.where).tolist() == [[1, 1, 0]]
     assert np.argwhere(cyl.where).tolist() == [[0, 0, 0], [1, 0, 0]] and cyl.fixed == 63
@@ -276,26 +281,28 @@ def test_error_palette_lacks_material(tmp_path):
     st = ('<Structure Compression="ASCII_READABLE"><X_Voxels>2</X_Voxels><Y_Voxels>2</Y_Voxels>'
           "<Z_Voxels>1</Z_Voxels><Data><Layer>1105</Layer></Data></Structure>")
     msg = _error(tmp_path, _vxa(structure=st))
-    assert "VXA/VXC/Structure/Data/Layer[1] (z=0): voxel (x=1, y=1) uses material 5 but the palette has 2" in msg
+    assert "Structure/Data/Layer[1] (z=0): voxel (x=1, y=1) uses material 5 but the palette has 2" in msg
 
 
 def test_error_empty_structure(tmp_path):
     zeros = _vxa().replace("1201", "0000")
     assert "structure is empty" in _error(tmp_path, zeros)
-    assert "VXA/VXC/Structure: the structure is empty" in _error(tmp_path, _vxa().replace(">2</X_Voxels", ">0</X_Voxels"))
+    no_x = _vxa().replace(">2</X_Voxels", ">0</X_Voxels")
+    assert "VXA/VXC/Structure: the structure is empty" in _error(tmp_path, no_x)
 
 
 def test_error_layer_of_wrong_length(tmp_path):
     msg = _error(tmp_path, _vxa().replace("1201", "120"))
     assert "Data/Layer[1]: expected 4 entries (X_Voxels*Y_Voxels = 2*2), got 3" in msg
-    assert "2 Layer elements, Z_Voxels says 1" in _error(tmp_path, _vxa().replace("</Layer>", "</Layer><Layer>1111</Layer>"))
+    extra = _vxa().replace("</Layer>", "</Layer><Layer>1111</Layer>")
+    assert "2 Layer elements, Z_Voxels says 1" in _error(tmp_path, extra)
 
 
 @pytest.mark.parametrize(("field", "value"), [("Elastic_Mod", "0"), ("Density", "-5")])
 def test_error_nonpositive_modulus_or_density(tmp_path, field, value):
-    palette = (f"<Material><Name>soft</Name><Mechanical><Elastic_Mod>1e6</Elastic_Mod><Density>1e3</Density>"
-               f"</Mechanical></Material>" * 2).replace(f"<{field}>1e6</{field}>", f"<{field}>{value}</{field}>")
-    palette = palette.replace(f"<{field}>1e3</{field}>", f"<{field}>{value}</{field}>")
+    palette = ("<Material><Name>soft</Name><Mechanical><Elastic_Mod>1e6</Elastic_Mod><Density>1e3</Density>"
+               "</Mechanical></Material>" * 2)
+    palette = re.sub(f"<{field}>[^<]*</{field}>", f"<{field}>{value}</{field}>", palette)
     msg = _error(tmp_path, _vxa(palette=palette))
     assert f"VXA/VXC/Palette/Material[1] 'soft': {field} = {float(value)!r} must be > 0" in msg
 
@@ -319,8 +326,10 @@ def test_error_vxd_and_region_and_formula(tmp_path):
 # Numbers and locale
 
 
-@pytest.mark.parametrize(("text", "value"), [("1e+007", 1e7), ("500e+006", 5e8), (" 0.9 ", 0.9), ("1e+3", 1e3),
-                                             ("-.5", -0.5), ("7.", 7.0), ("1.7378e-005", 1.7378e-5)])
+@pytest.mark.parametrize(("text", "value"), [
+    ("1e+007", 1e7), ("500e+006", 5e8), (" 0.9 ", 0.9), ("1e+3", 1e3), ("-.5", -0.5), ("7.", 7.0),
+    ("1.7378e-005", 1.7378e-5),
+])
 def test_parse_number_like_atof(text, value):
     assert parse_number(text, "X") == value
 
@@ -423,7 +432,8 @@ def _per_voxel_loads(scene: Scene) -> dict:
         mask = bc.mask(scene.grid.shape)
         share = 1.0 / max(mask.sum(), 1) if bc.split else 1.0
         for ijk in map(tuple, np.argwhere(mask).tolist()):
-            fixed, disp, rot, force, torque = out.get(ijk, (0, (0, 0, 0), (0, 0, 0), np.zeros(3), np.zeros(3)))
+            empty = (0, (0, 0, 0), (0, 0, 0), np.zeros(3), np.zeros(3))
+            fixed, disp, rot, force, torque = out.get(ijk, empty)
             if bc.fixed:
                 disp, rot = bc.displacement, bc.rotation
             out[ijk] = (fixed | bc.fixed, disp, rot, force + np.multiply(bc.force, share),
@@ -443,7 +453,8 @@ def test_round_trip_write_read(tmp_path):
     assert back.actuation == scene.actuation
     assert np.array_equal(back.phase_offset, scene.phase_offset)
     assert _per_voxel_loads(back) == _per_voxel_loads(scene)
-    assert (back.stop_time, back.stop_steps, back.stop_formula, back.dt_frac) == (3.0, 20_000, stop_after(3.0), 0.7)
+    assert (back.stop_time, back.stop_steps, back.dt_frac) == (3.0, 20_000, 0.7)
+    assert back.stop_formula == stop_after(3.0)
     assert back.name == "rich"
 
 
@@ -474,7 +485,8 @@ def test_strict_writer_refuses_what_vxa_cannot_say():
                   actuation=Actuation(amplitude=1.0, base=2.0), stop_formula=lambda t, x, y, z: t - 1)
     with pytest.raises(SceneError, match="cannot be written to VXA exactly") as exc:
         scene_to_vxa(scene)
-    assert "actuation base 2.0 with amplitude 1.0" in str(exc.value) and "stop_formula is a Python" in str(exc.value)
+    assert "actuation base 2.0 with amplitude 1.0" in str(exc.value)
+    assert "stop_formula is a Python" in str(exc.value)
     text = scene_to_vxa(scene, strict=False)
     assert "<!-- voxevo: actuation base" in text and parse_vxa(text).actuation.amplitude == 1.0
 
@@ -514,7 +526,8 @@ def test_yaml_scene_file(tmp_path):
     assert scene.grid[:, :, 0].T.tolist() == [[1, 1, 1], [2, 0, 2]]
     assert scene.grid[:, :, 1].T.tolist() == [[1, 1, 1], [1, 1, 0]]
     assert scene.materials[1].youngs_modulus == 1e8 and scene.materials[0].color == (1.0, 0.0, 0.0, 1.0)
-    assert (scene.gravity, scene.floor, scene.collisions, scene.stop_time, scene.dt_frac) == (9.81, True, True, 2.0, 0.9)
+    assert (scene.gravity, scene.floor, scene.collisions) == (9.81, True, True)
+    assert (scene.stop_time, scene.dt_frac) == (2.0, 0.9)
     assert scene.actuation == Actuation(amplitude=14.0, period=0.25, start_time=0.5)
     assert (scene.phase_offset == 0.25).all()
     assert [bc.fixed for bc in scene.boundary_conditions] == [63, 3, 0]
@@ -526,7 +539,8 @@ def test_yaml_scene_file(tmp_path):
 
 
 @pytest.mark.parametrize(("change", "message"), [
-    (("gravity: 9.81", "gravty: 9.81"), r"walker.yaml: environment.gravty: unknown key \(allowed: collisions, floor, gravity\)"),
+    (("gravity: 9.81", "gravty: 9.81"),
+     r"walker.yaml: environment.gravty: unknown key \(allowed: collisions, floor, gravity\)"),
     (("cte: 0.01", "cte: 0.01, E: 5"), r"materials.soft.E: unknown key"),
     (("s: soft,", "s: sof,"), r"grid.legend.s: unknown material 'sof'"),
     (('"h.h"', '"h.x"'), r"grid.layers\[0\]\[1\]: character 'x' is not in the legend"),
