@@ -1,0 +1,1 @@
+"""voxevo workers: pull evaluation jobs over HTTP, simulate them, report results."""

@@ -1,0 +1,132 @@
+"""Provides ServiceClient, the HTTP client of workers and commands: timeouts, bearer token, back-off."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import httpx
+
+log = logging.getLogger("voxevo.worker")
+
+RETRY_STATUSES = (502, 503, 504)
+
+
+class ServiceError(Exception):
+    """The server refused a request (4xx) or kept failing; the message carries its detail."""
+
+    def __init__(self, message: str, status: int | None = None) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class ServiceClient:
+    """Talks to a voxevo server.
+
+    Args:
+        base_url: e.g. "http://127.0.0.1:8765".
+        token: the bearer token, if the server wants one.
+        timeout_s: per-request timeout.
+        stop: when set, retry loops give up early.
+    """
+
+    def __init__(self, base_url: str, token: str | None = None, timeout_s: float = 30.0,
+                 stop: threading.Event | None = None) -> None:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self.base_url = base_url.rstrip("/")
+        self._http = httpx.Client(base_url=self.base_url, headers=headers, timeout=timeout_s)
+        self._stop = stop or threading.Event()
+
+    def close(self) -> None:
+        """Close the connection pool."""
+        self._http.close()
+
+    def request(self, method: str, path: str, retry_for_s: float = 0.0, **kwargs: Any) -> httpx.Response:
+        """Send a request, retrying with exponential back-off while the server is unreachable.
+
+        Args:
+            method: HTTP method.
+            path: the path under the base URL.
+            retry_for_s: how long to keep retrying connection errors and 502-504 answers (inf: forever,
+                until `stop` is set).
+            **kwargs: passed to httpx.
+
+        Returns:
+            The response (2xx).
+
+        Raises:
+            ServiceError: a 4xx/5xx answer, or the server stayed unreachable.
+        """
+        deadline = time.monotonic() + retry_for_s
+        delay = 0.1
+        while True:
+            try:
+                response = self._http.request(method, path, **kwargs)
+                if response.status_code not in RETRY_STATUSES:
+                    return _checked(response)
+                problem = f"HTTP {response.status_code}"
+            except httpx.TransportError as exc:
+                problem = f"{type(exc).__name__}: {exc}"
+            if time.monotonic() + delay > deadline or self._stop.is_set():
+                raise ServiceError(f"{method} {self.base_url}{path}: {problem}")
+            log.warning("server unreachable (%s); retrying in %.1f s", problem, delay)
+            self._stop.wait(delay)
+            delay = min(delay * 2, 5.0)
+
+    # -- worker calls ---------------------------------------------------------------------------------
+
+    def claim(self, worker_id: str, limit: int, retry_for_s: float = float("inf")) -> dict[str, Any]:
+        """Lease up to `limit` jobs; returns the server's JobsClaimed answer."""
+        return self.request("POST", "/jobs/claim", retry_for_s, json={"worker_id": worker_id, "limit": limit}).json()
+
+    def heartbeat(self, worker_id: str, leases: Sequence[dict]) -> dict[str, Any]:
+        """Extend leases; returns HeartbeatOut (held, lost)."""
+        return self.request("POST", "/jobs/heartbeat", 0.0, json={"worker_id": worker_id, "leases": list(leases)}).json()
+
+    def report(self, worker_id: str, reports: Sequence[dict], retry_for_s: float) -> dict[str, Any]:
+        """Post results and failures in one request; returns JobAnswers."""
+        body = {"worker_id": worker_id, "reports": list(reports)}
+        return self.request("POST", "/jobs/report", retry_for_s, json=body).json()
+
+    def release(self, worker_id: str, leases: Sequence[dict]) -> list[int]:
+        """Give leased jobs back; returns the released ids."""
+        body = {"worker_id": worker_id, "leases": list(leases)}
+        return self.request("POST", "/jobs/release", 5.0, json=body).json()["released"]
+
+    # -- user calls -----------------------------------------------------------------------------------
+
+    def submit(self, config_yaml: str, name: str | None = None) -> dict[str, Any]:
+        """Start a run from YAML text; returns RunPublic."""
+        body: dict[str, Any] = {"config_yaml": config_yaml}
+        if name:
+            body["name"] = name
+        return self.request("POST", "/runs", 10.0, json=body).json()
+
+    def run(self, run_id: int) -> dict[str, Any]:
+        """A run's status and progress."""
+        return self.request("GET", f"/runs/{run_id}", 10.0).json()
+
+    def best(self, run_id: int, k: int) -> list[dict[str, Any]]:
+        """The k best individuals of a run."""
+        return self.request("GET", f"/runs/{run_id}/best", 10.0, params={"k": k}).json()["data"]
+
+    def individual(self, individual_id: int) -> dict[str, Any]:
+        """One individual with genome and grid."""
+        return self.request("GET", f"/individuals/{individual_id}", 10.0).json()
+
+    def health(self, retry_for_s: float = 0.0) -> dict[str, Any]:
+        """The health check."""
+        return self.request("GET", "/health", retry_for_s).json()
+
+
+def _checked(response: httpx.Response) -> httpx.Response:
+    if response.is_success:
+        return response
+    try:
+        detail = response.json().get("detail", response.text)
+    except ValueError:
+        detail = response.text
+    raise ServiceError(f"HTTP {response.status_code}: {detail}", response.status_code)

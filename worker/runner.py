@@ -1,0 +1,184 @@
+"""Evaluates claimed jobs: payload in, report out, no HTTP (so it is testable without a server)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+FAKE_EVAL_ENV = "VOXEVO_FAKE_EVAL"  # seconds per job; selects the physics-free evaluator
+REASON_LIMIT = 3900  # the server accepts 4000 characters
+
+
+@dataclass(frozen=True)
+class Task:
+    """One leased job as the runner sees it."""
+
+    job_id: int
+    lease_token: str
+    config: dict[str, Any]
+    genome: dict[str, Any]
+    dt_scale: float = 1.0
+    kind: str = "evaluate"
+
+    @classmethod
+    def from_json(cls, job: dict[str, Any]) -> Task:
+        """Build from one entry of the server's claim answer."""
+        payload = job["payload"]
+        return cls(job["id"], job["lease_token"], payload["config"], payload["genome"],
+                   float(payload["dt_scale"]), payload["kind"])
+
+
+@dataclass(frozen=True)
+class Report:
+    """What to tell the server about one job: a result, or status "failed" with the reason."""
+
+    job_id: int
+    lease_token: str
+    status: str
+    fitness: float | None = None
+    objectives: dict[str, float] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+    reason: str | None = None
+    wall_s: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The report as the server's JobReport."""
+        return asdict(self)
+
+
+# (config, genomes, dt_scale) -> one result per genome, each with status/fitness/objectives/metrics/reason.
+Evaluator = Callable[[dict[str, Any], list[dict[str, Any]], float], list[Any]]
+
+
+def run_batch(tasks: Sequence[Task], evaluator: Evaluator) -> list[Report]:
+    """Evaluate tasks, one evaluator call per (config, dt scale) group, in task order.
+
+    When a group's call raises, its tasks are retried one by one so a single bad genome fails alone.
+
+    Returns:
+        One report per task, in the order given.
+    """
+    reports: dict[int, Report] = {}
+    for group in _groups(tasks):
+        reports.update(_run_group(group, evaluator))
+    return [reports[t.job_id] for t in tasks]
+
+
+def _groups(tasks: Sequence[Task]) -> list[list[Task]]:
+    by_key: dict[tuple[str, float], list[Task]] = {}
+    for task in tasks:
+        key = (json.dumps(task.config, sort_keys=True), task.dt_scale)
+        by_key.setdefault(key, []).append(task)
+    return list(by_key.values())
+
+
+def _run_group(group: list[Task], evaluator: Evaluator) -> dict[int, Report]:
+    start = time.perf_counter()
+    try:
+        results = evaluator(group[0].config, [t.genome for t in group], group[0].dt_scale)
+        if len(results) != len(group):
+            raise RuntimeError(f"evaluator returned {len(results)} results for {len(group)} genomes")
+    except Exception:
+        if len(group) == 1:
+            return {group[0].job_id: _failed(group[0], traceback.format_exc())}
+        return {k: v for t in group for k, v in _run_group([t], evaluator).items()}
+    wall = (time.perf_counter() - start) / len(group)
+    return {t.job_id: _report(t, r, wall) for t, r in zip(group, results, strict=True)}
+
+
+def _failed(task: Task, reason: str) -> Report:
+    return Report(task.job_id, task.lease_token, "failed", reason=reason[-REASON_LIMIT:])
+
+
+def _report(task: Task, result: Any, wall_s: float) -> Report:
+    """Turn an EvalResult-like object into a JSON-safe report; a non-finite fitness counts as diverged."""
+    status = str(_field(result, "status"))
+    fitness = _number(_field(result, "fitness"))
+    reason = _field(result, "reason")
+    if status == "ok" and fitness is None:
+        status, reason = "diverged", reason or "fitness is not a finite number"
+    if status not in ("ok", "diverged", "invalid"):
+        return _failed(task, reason or f"evaluation status {status!r}")
+    objectives = {str(k): v for k, v in _clean(_field(result, "objectives") or {}).items() if v is not None}
+    return Report(
+        task.job_id, task.lease_token, status, fitness if status == "ok" else None, objectives,
+        _clean(_field(result, "metrics") or {}), None if reason is None else str(reason)[:REASON_LIMIT], wall_s,
+    )
+
+
+def _field(result: Any, name: str) -> Any:
+    return result.get(name) if isinstance(result, dict) else getattr(result, name, None)
+
+
+def _number(value: Any) -> float | None:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return None
+    return number if math.isfinite(number) else None
+
+
+def _clean(value: Any) -> Any:
+    """Make a value JSON-safe: NumPy scalars and arrays to Python, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if hasattr(value, "tolist"):
+        return _clean(value.tolist())
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if value is None or isinstance(value, bool | int | str):
+        return value
+    return str(value)
+
+
+# -- evaluators ---------------------------------------------------------------------------------------
+
+
+def physics_evaluator() -> Evaluator:
+    """The real evaluator: evolution's batch evaluation through the engine (imported here, lazily)."""
+    from evolution.config import load_run_config
+    from evolution.evaluate import evaluate_batch
+
+    configs: dict[str, Any] = {}
+
+    def evaluate(config: dict, genomes: list[dict], dt_scale: float) -> list[Any]:
+        key = json.dumps(config, sort_keys=True)
+        if key not in configs:
+            configs[key] = load_run_config(config)
+        return evaluate_batch(configs[key], genomes, dt_scale=dt_scale)
+
+    return evaluate
+
+
+def fake_evaluator(seconds_per_job: float = 0.0) -> Evaluator:
+    """A physics-free evaluator for queue tests: fitness is a hash of the genome (deterministic)."""
+
+    def evaluate(config: dict, genomes: list[dict], dt_scale: float) -> list[dict]:
+        if seconds_per_job > 0:
+            time.sleep(seconds_per_job * len(genomes))
+        return [{"status": "ok", "fitness": fake_fitness(g), "objectives": {}, "metrics": {"fake": True}}
+                for g in genomes]
+
+    return evaluate
+
+
+def fake_fitness(genome: dict) -> float:
+    """A deterministic fitness in [0, 1) from the genome's canonical JSON."""
+    digest = hashlib.sha256(json.dumps(genome, sort_keys=True).encode()).digest()
+    return int.from_bytes(digest[:6], "big") / 2**48
+
+
+def choose_evaluator(fake_eval_s: float | None = None) -> Evaluator:
+    """The fake evaluator when asked for (argument or VOXEVO_FAKE_EVAL), the physics one otherwise."""
+    if fake_eval_s is None and os.environ.get(FAKE_EVAL_ENV, "") != "":
+        fake_eval_s = float(os.environ[FAKE_EVAL_ENV])
+    return physics_evaluator() if fake_eval_s is None else fake_evaluator(fake_eval_s)
