@@ -793,19 +793,19 @@ def _fmt(value) -> str:
     return escape(str(value))
 
 
-def write_vxa(scene: Scene, path, strict: bool = True) -> None:
+def write_vxa(scene: Scene, path, strict: bool = False) -> None:
     """Writes a scene as a VXA 1.0 file that VoxCAD and evosoro open; see scene_to_vxa."""
     Path(path).write_text(scene_to_vxa(scene, strict=strict), encoding="utf-8")
 
 
-def scene_to_vxa(scene: Scene, strict: bool = True) -> str:
+def scene_to_vxa(scene: Scene, strict: bool = False) -> str:
     """Returns a scene as VXA 1.0 text (Simulator, Environment, VXC 0.94).
 
     Args:
         scene: the scene; it is validated first.
         strict: raise when the scene holds something VXA cannot say (materials with different
             damping, an actuation with both a base and an amplitude, a stop formula that is not a
-            MathTree); with False those are approximated and noted in XML comments.
+            MathTree). By default those are approximated and listed in XML comments at the top.
 
     Raises:
         SceneError: the scene is invalid, or (strict) not representable.

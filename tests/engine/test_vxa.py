@@ -484,10 +484,10 @@ def test_strict_writer_refuses_what_vxa_cannot_say():
     scene = Scene(grid=np.ones((1, 1, 1), dtype=int), materials=[Material()],
                   actuation=Actuation(amplitude=1.0, base=2.0), stop_formula=lambda t, x, y, z: t - 1)
     with pytest.raises(SceneError, match="cannot be written to VXA exactly") as exc:
-        scene_to_vxa(scene)
+        scene_to_vxa(scene, strict=True)
     assert "actuation base 2.0 with amplitude 1.0" in str(exc.value)
     assert "stop_formula is a Python" in str(exc.value)
-    text = scene_to_vxa(scene, strict=False)
+    text = scene_to_vxa(scene)  # the default writes the nearest file and notes the losses
     assert "<!-- voxevo: actuation base" in text and parse_vxa(text).actuation.amplitude == 1.0
 
 
