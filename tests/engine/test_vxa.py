@@ -567,3 +567,20 @@ def test_json_scene_and_nested_lists_and_dispatch_errors(tmp_path):
         parse_scene_text("{", source="x.json", json_format=True)
     with pytest.raises(SceneError, match="unknown scene file type '.txt'"):
         load_scene(tmp_path / "scene.txt")
+
+
+def test_ascii_readable_indices_above_nine_use_characters_after_nine():
+    palette = "".join(f"<Material><Name>m{k}</Name><Mechanical><Elastic_Mod>1e6</Elastic_Mod>"
+                      "<Density>1e3</Density></Mechanical></Material>" for k in range(11))
+    st = ('<Structure Compression="ASCII_READABLE"><X_Voxels>3</X_Voxels><Data><Layer>:;0</Layer>'
+          "</Data></Structure>")
+    assert parse_vxa(_vxa(palette=palette, structure=st)).grid[:, 0, 0].tolist() == [10, 11, 0]
+
+
+def test_importing_the_vxa_modules_does_not_import_numba():
+    import subprocess
+    import sys
+
+    code = "import sys, engine.vxa, engine.scenefile, engine.mathtree; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
