@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from engine.builder import Model, State, build_model, initial_state
-from engine.drivers import NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance_parallel
+from engine.drivers import NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance_parallel, _advance_serial
 from engine.errors import SceneError
 from engine.layout import MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS, MV_MASS
 from engine.scene import Scene
@@ -17,6 +17,7 @@ from engine.scene import Scene
 MAX_STEPS = 1_000_000  # hard cap when a run is bounded only by a stop formula
 CHECK_EVERY = 16  # steps between divergence checks
 STRAIN_LIMIT_DEFAULT = 10.0  # |engineering strain| beyond which a run has diverged
+PARALLEL_MIN_VOXELS = 1000  # below this, one thread beats the cost of waking a second each step
 
 REASONS = {
     NON_FINITE: "non-finite state",
@@ -99,9 +100,12 @@ class Simulation:
         scene: the scene (validated here).
         dt: an explicit time step (s); default: the scene's dt rule times its dt_frac.
         strain_limit: |strain| past which the run is declared diverged.
+        parallel: run each step's loops on all Numba threads; default: for scenes of
+            PARALLEL_MIN_VOXELS voxels or more.
     """
 
-    def __init__(self, scene: Scene, dt: float | None = None, strain_limit: float = STRAIN_LIMIT_DEFAULT):
+    def __init__(self, scene: Scene, dt: float | None = None, strain_limit: float = STRAIN_LIMIT_DEFAULT,
+                 parallel: bool | None = None):
         self.scene = scene
         self.model: Model = build_model(scene, dt=dt)
         self.state: State = initial_state(self.model)
@@ -110,6 +114,9 @@ class Simulation:
         self.status = "ok"
         self.reason: str | None = None
         self.diverged_voxel: list | None = None
+        if parallel is None:
+            parallel = self.model.n_voxels >= PARALLEL_MIN_VOXELS
+        self._advance = _advance_parallel if parallel else _advance_serial
         mv = self.model.mat_voxel[self.model.voxel_mat]
         self._mass = mv[:, MV_MASS]
         self._inv_mass = mv[:, MV_INV_MASS]
@@ -164,6 +171,19 @@ class Simulation:
         rot = 0.5 * (self._inv_inertia * (s.voxel_ang**2).sum(axis=1)).sum()
         return float(lin + rot)
 
+    def set_motion(self, velocity=None, angular_velocity=None) -> None:
+        """Sets voxel velocities (m/s) and/or angular velocities (rad/s): (3,) for all or (n, 3)."""
+        if velocity is not None:
+            self.state.voxel_mom[:] = np.broadcast_to(velocity, (self.model.n_voxels, 3)) * self._mass[:, None]
+        if angular_velocity is not None:
+            self.state.voxel_ang[:] = (np.broadcast_to(angular_velocity, (self.model.n_voxels, 3))
+                                       * self._inertia[:, None])
+
+    def momentum(self) -> tuple[np.ndarray, np.ndarray]:
+        """Total linear momentum (3,) and angular momentum about the origin (3,) incl. voxel spins."""
+        p = self.state.voxel_mom
+        return p.sum(axis=0), (np.cross(self.state.voxel_pos, p) + self.state.voxel_ang).sum(axis=0)
+
     def set_force(self, voxel: int, force) -> None:
         """Sets the external global force (N) on voxel `voxel` (an index into the arrays)."""
         self.model.voxel_ext[voxel, 0:3] = force
@@ -174,7 +194,7 @@ class Simulation:
         if self.status != "ok":
             return False
         m, s = self.model, self.state
-        done, code, bad = _advance_parallel(
+        done, code, bad = self._advance(
             int(n), self.steps, m.robot_param, m.robot_range, CHECK_EVERY, self.strain_limit,
             m.voxel_mat, m.mat_voxel, m.voxel_links, m.voxel_rest_pos, m.voxel_dof, m.voxel_ext,
             m.voxel_phase, m.link_ends, m.link_mat, m.mat_link, m.surf_ids, m.excl_ptr, m.excl_ids,
