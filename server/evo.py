@@ -21,8 +21,9 @@ _OPTIONAL = {
     "decode": "evolution.decode",
     "decode_genome": "evolution.decode",
     "is_fragile": "evolution.evaluate",
-    "build_scene": "evolution.tasks",
 }
+# Imported only when a scene is asked for: evolution.tasks imports engine's (pure-Python) scene model.
+SCENE_BUILDER = ("evolution.tasks", "build_scene")
 
 
 class EvolutionUnavailable(RuntimeError):
@@ -43,7 +44,16 @@ class EvolutionApi:
     decode: Callable[[Any, dict], Any] | None = None
     decode_genome: Callable[[Any, dict], Any] | None = None
     is_fragile: Callable[..., bool] | None = None
-    build_scene: Callable[..., Any] | None = None
+    scene_builder: tuple[str, str] | None = None
+
+    def build_scene(self) -> Callable[..., Any] | None:
+        """The task's scene builder, imported now (it brings engine's scene model); None when absent."""
+        if self.scene_builder is None:
+            return None
+        try:
+            return _lookup(*self.scene_builder, required=False)
+        except ImportError:
+            return None
 
 
 def _lookup(module_name: str, attr: str, required: bool) -> Any:
@@ -75,9 +85,11 @@ def load_evolution(name: str = "evolution") -> EvolutionApi:
     if name == "evolution":
         found = {attr: _lookup(mod, attr, True) for attr, mod in _REQUIRED.items()}
         found |= {attr: _lookup(mod, attr, False) for attr, mod in _OPTIONAL.items()}
+        found["scene_builder"] = SCENE_BUILDER
     else:
         module = importlib.import_module(name)
         found = {attr: getattr(module, attr, None) for attr in (*_REQUIRED, *_OPTIONAL)}
+        found["scene_builder"] = (name, "build_scene") if hasattr(module, "build_scene") else None
         missing = [attr for attr in _REQUIRED if found[attr] is None]
         if missing:
             raise EvolutionUnavailable(f"{name} lacks {', '.join(missing)}")

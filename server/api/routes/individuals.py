@@ -41,12 +41,13 @@ def get_scene_vxa(individual_id: int, store: StoreDep, orchestrator: Orchestrato
     """The individual's scene (body in the task's environment) as a VXA document."""
     ind = store.get_individual(individual_id)
     evo = orchestrator.evo
-    to_vxa = _scene_to_vxa()
-    if to_vxa is None or evo.build_scene is None or evo.decode is None:
+    build_scene = evo.build_scene() if evo.decode is not None else None
+    to_vxa = _scene_to_vxa() if build_scene is not None else None
+    if to_vxa is None or build_scene is None or evo.decode is None:
         raise HTTPException(501, "scene.vxa: VXA export is not available in this installation")
     cfg = evo.load_run_config(store.get_run(ind.run_id).config)
     body = evo.decode(cfg, ind.genome)
-    scene = evo.build_scene(cfg, body.grid, body.phase)
+    scene = build_scene(cfg, body.grid, body.phase)
     headers = {"Content-Disposition": f'inline; filename="individual-{ind.id}.vxa"'}
     return Response(to_vxa(scene), media_type="application/xml", headers=headers)
 

@@ -1,0 +1,184 @@
+"""Queue and store tests on real SQLite: concurrent claims, leases, lost leases, migrations, breeding once."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from server.db import connect, migrate, schema_sql
+from server.evo import load_evolution
+from server.orchestrator import Orchestrator
+from server.settings import ServerSettings
+from server.store import LeaseLost, LeaseRef, NewIndividual, Outcome, Store
+
+GOLDEN = Path(__file__).parents[1] / "golden" / "schema.sql"
+
+
+def _no_fragile(config, full, half):
+    return None
+
+
+def _run_with_jobs(store: Store, n: int, max_attempts: int = 3) -> int:
+    individuals = [NewIndividual(i, {"w": [i]}, (), "random", 0, 0) for i in range(n)]
+    return store.create_run("t", {"seed": 1}, 1, 0, individuals, max_attempts)
+
+
+def test_migrations_match_golden_schema(tmp_path):
+    conn = connect(tmp_path / "m.sqlite")
+    assert migrate(conn) == 1
+    assert schema_sql(conn) == GOLDEN.read_text()
+    assert migrate(conn) == 1  # applying again is a no-op
+    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert conn.execute("PRAGMA foreign_keys").fetchone()[0] == 1
+
+
+def test_two_threads_claiming_never_get_the_same_job(tmp_path):
+    path = tmp_path / "q.sqlite"
+    setup = Store.open(path)
+    _run_with_jobs(setup, 400)
+    got: dict[str, list[int]] = {"a": [], "b": []}
+    start = threading.Barrier(2)
+
+    def claim_all(name: str) -> None:
+        s = Store(connect(path))
+        start.wait()
+        while True:
+            _, jobs = s.claim(name, 3, lease_s=60)
+            if not jobs:
+                return
+            got[name].extend(j.job.id for j in jobs)
+
+    threads = [threading.Thread(target=claim_all, args=(n,)) for n in got]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30)
+    assert got["a"] and got["b"]
+    assert not set(got["a"]) & set(got["b"])
+    assert len(got["a"]) + len(got["b"]) == 400
+
+
+def test_claim_batches_one_run_and_carries_the_payload(store):
+    run_a = _run_with_jobs(store, 3)
+    _run_with_jobs(store, 3)
+    token, jobs = store.claim("w", 10, lease_s=60)
+    assert [j.job.run_id for j in jobs] == [run_a] * 3
+    assert all(j.job.lease_token == token and j.job.status == "leased" and j.job.attempts == 1 for j in jobs)
+    assert jobs[0].genome == {"w": [0]} and '"seed":1' in jobs[0].config_json
+
+
+def test_expired_lease_is_requeued_then_fails_at_max_attempts(store):
+    run_id = _run_with_jobs(store, 1, max_attempts=2)
+    for attempt in (1, 2):
+        _, jobs = store.claim("w", 1, lease_s=0.01)
+        assert jobs[0].job.attempts == attempt
+        time.sleep(0.05)
+        ended = store.requeue_expired()
+    assert ended == [run_id]
+    job = store.get_job(jobs[0].job.id)
+    assert job.status == "failed" and "lease expired" in job.error
+    ind = store.get_individual(job.individual_id)
+    assert ind.status == "failed" and ind.fitness is None and "after 2 attempts" in ind.error
+
+
+def test_requeued_job_goes_to_another_worker(store):
+    _run_with_jobs(store, 1)
+    _, first = store.claim("slow", 1, lease_s=0.01)
+    time.sleep(0.05)
+    assert store.requeue_expired() == []
+    assert store.get_job(first[0].job.id).status == "queued"
+    _, second = store.claim("fast", 1, lease_s=60)
+    assert second[0].job.id == first[0].job.id and second[0].job.attempts == 2
+
+
+def test_lost_lease_cannot_complete_or_fail(store):
+    _run_with_jobs(store, 1)
+    token_a, jobs = store.claim("a", 1, lease_s=0.01)
+    job_id = jobs[0].job.id
+    time.sleep(0.05)
+    store.requeue_expired()
+    token_b, _ = store.claim("b", 1, lease_s=60)
+    with pytest.raises(LeaseLost):
+        store.complete(job_id, "a", token_a, Outcome("ok", 1.0), _no_fragile)
+    with pytest.raises(LeaseLost):
+        store.fail(job_id, "a", token_a, "boom")
+    with pytest.raises(LeaseLost):  # the right worker with a stale token is refused too
+        store.complete(job_id, "b", token_a, Outcome("ok", 1.0), _no_fragile)
+    assert store.get_job(job_id).status == "leased"
+    assert store.get_individual(store.get_job(job_id).individual_id).status == "pending"
+    store.complete(job_id, "b", token_b, Outcome("ok", 2.0), _no_fragile)
+    assert store.get_individual(store.get_job(job_id).individual_id).fitness == 2.0
+
+
+def test_heartbeat_extends_and_release_requeues(store):
+    _run_with_jobs(store, 2)
+    token, jobs = store.claim("w", 2, lease_s=0.2)
+    refs = [LeaseRef(j.job.id, token) for j in jobs]
+    before = store.get_job(refs[0].job_id).lease_until
+    assert store.heartbeat("w", refs, lease_s=60) == [r.job_id for r in refs]
+    assert store.get_job(refs[0].job_id).lease_until > before + 30
+    assert store.heartbeat("other", refs, lease_s=60) == []
+    assert store.release("w", refs[:1]) == [refs[0].job_id]
+    released = store.get_job(refs[0].job_id)
+    assert released.status == "queued" and released.attempts == 0
+
+
+def test_failure_requeues_then_fails_the_individual_with_its_reason(store):
+    _run_with_jobs(store, 1, max_attempts=2)
+    for _ in range(2):
+        token, jobs = store.claim("w", 1, lease_s=60)
+        store.fail(jobs[0].job.id, "w", token, "engine exploded")
+    ind = store.get_individual(jobs[0].job.individual_id)
+    assert ind.status == "failed" and ind.fitness is None and "engine exploded" in ind.error
+
+
+def test_generation_is_bred_exactly_once_when_results_race(tmp_path):
+    settings = ServerSettings(db=tmp_path / "r.sqlite", evolution="server.noop_evolution")
+    orch = Orchestrator(settings)
+    path = settings.db
+    s = Store.open(path)
+    run_id = orch.create_run(s, orch.validate({"population": 6, "generations": 3, "reevaluate_best": False}))
+    token, jobs = s.claim("w", 6, lease_s=60)
+    for j in jobs:
+        s.complete(j.job.id, "w", token, Outcome("ok", float(j.local_id)), _no_fragile)
+    barrier = threading.Barrier(6)
+
+    def advance() -> None:
+        conn_store = Store(connect(path))
+        barrier.wait()
+        orch.advance(conn_store, run_id)
+
+    threads = [threading.Thread(target=advance) for _ in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30)
+    run = s.get_run(run_id)
+    assert run.generation == 1
+    assert len(s.candidates(run_id, 1)) == 12  # 6 carried + 6 children, once
+    assert len(s.candidates(run_id, 2)) == 0
+
+
+def test_identical_phenotypes_reuse_one_evaluation(tmp_path):
+    settings = ServerSettings(db=tmp_path / "p.sqlite", evolution="server.noop_evolution")
+    orch = Orchestrator(settings)
+    s = Store.open(settings.db)
+    run_id = orch.create_run(s, orch.validate({"population": 3, "generations": 1, "clone_rate": 1.0,
+                                               "reevaluate_best": False}))
+    token, jobs = s.claim("w", 10, lease_s=60)
+    for j in jobs:
+        s.complete(j.job.id, "w", token, Outcome("ok", 1.0 + j.local_id), _no_fragile)
+    orch.advance(s, run_id)
+    children = [c.individual for c in s.candidates(run_id, 1) if c.individual.born == 1]
+    assert len(children) == 3
+    assert all(c.status == "ok" and c.reused_from is not None for c in children)
+    assert s.claim("w", 10, lease_s=60)[1] == []  # nothing queued for clones
+    assert s.get_run(run_id).status == "done"
+
+
+def test_noop_evolution_resolves():
+    evo = load_evolution("server.noop_evolution")
+    assert evo.phenotype_key is not None and evo.build_scene() is None
