@@ -5,7 +5,7 @@ grid: {x: 5, y: 5, z: 5}
 algorithm: afpo
 population: 10
 newcomers: 1
-generations: 8
+generations: 14
 objectives: [fitness, age]
 decoder:
   kind: evosoro

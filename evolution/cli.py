@@ -46,7 +46,8 @@ def _evolve(args: argparse.Namespace) -> int:
         raise CliError("only --local runs are started by `evolve`; use `voxevo submit` for the server")
     try:
         cfg = load_run_config(Path(args.config))
-        overrides = {k: v for k, v in (("generations", args.generations), ("seed", args.seed)) if v is not None}
+        pairs = (("generations", args.generations), ("seed", args.seed))
+        overrides = {k: v for k, v in pairs if v is not None}
         if overrides:
             cfg = load_run_config({**cfg.model_dump(mode="json"), **overrides})
     except ConfigError as exc:

@@ -41,6 +41,7 @@ class GridConfig(_Frozen):
 
     @property
     def shape(self) -> tuple[int, int, int]:
+        """(X, Y, Z) cells."""
         return (self.x, self.y, self.z)
 
 
@@ -178,6 +179,7 @@ class RunConfig(_Frozen):
 
     @property
     def objective_maximise(self) -> tuple[bool, ...]:
+        """Whether each configured objective is maximised, in order."""
         return tuple(OBJECTIVE_MAXIMISE[name] for name in self.objectives)
 
 

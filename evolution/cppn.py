@@ -144,7 +144,8 @@ def compile_cppn(genome: CppnGenome) -> CompiledCppn:
         acts = tuple(genome.node(i).activation for i in layer)
         layers.append((np.array([row[i] for i in layer]), weights, acts))
     outputs = genome.outputs
-    return CompiledCppn(n_rows, tuple(layers), tuple(row[n.id] for n in outputs), tuple(n.name for n in outputs))
+    out_rows = tuple(row[n.id] for n in outputs)
+    return CompiledCppn(n_rows, tuple(layers), out_rows, tuple(n.name for n in outputs))
 
 
 # The name the style guide uses.

@@ -43,10 +43,12 @@ class Phenotype:
 
     @property
     def n_voxels(self) -> int:
+        """Number of filled voxels."""
         return int(np.count_nonzero(self.grid))
 
     @property
     def n_muscle(self) -> int:
+        """Number of muscle voxels (materials 3 and 4)."""
         return int(np.count_nonzero(self.grid >= MUSCLE_POS))
 
     def key(self) -> str:

@@ -117,7 +117,7 @@ def _combine_robust(cfg: RunConfig, full: EvalResult, half: EvalResult) -> EvalR
     if cfg.fragility_selection == "objective":
         objectives["fragility"] = min(change, 1e9)
     elif cfg.fragility_selection == "min_fitness":
-        fitness = min(full.fitness, half.fitness) if half.fitness is not None else None  # type: ignore[type-var]
+        fitness = None if half.fitness is None else min(full.fitness, half.fitness)  # type: ignore[type-var]
     if fitness is None:
         return EvalResult("diverged", None, {}, {**metrics, "status": "diverged"}, "diverged at half dt")
     objectives["fitness"] = fitness

@@ -43,7 +43,8 @@ class CppnGenome:
     next_id: int
 
     @staticmethod
-    def make(nodes: list[Node] | tuple[Node, ...], edges: list[Edge] | tuple[Edge, ...], next_id: int) -> CppnGenome:
+    def make(nodes: list[Node] | tuple[Node, ...], edges: list[Edge] | tuple[Edge, ...],
+             next_id: int) -> CppnGenome:
         """Builds a genome in canonical order."""
         return CppnGenome(
             nodes=tuple(sorted(nodes, key=lambda n: n.id)),
@@ -53,14 +54,17 @@ class CppnGenome:
 
     @property
     def outputs(self) -> tuple[Node, ...]:
+        """Output nodes in id order (the decoder's output order)."""
         return tuple(n for n in self.nodes if n.kind == "output")
 
     @property
     def hidden(self) -> tuple[Node, ...]:
+        """Hidden nodes in id order."""
         return tuple(n for n in self.nodes if n.kind == "hidden")
 
     @property
     def output_names(self) -> tuple[str, ...]:
+        """Names of the outputs, in order."""
         return tuple(n.name for n in self.outputs)
 
     def node(self, node_id: int) -> Node:
@@ -75,7 +79,8 @@ class CppnGenome:
         return {
             "format": GENOME_FORMAT,
             "inputs": list(INPUT_NAMES),
-            "nodes": [{"id": n.id, "kind": n.kind, "activation": n.activation, "name": n.name} for n in self.nodes],
+            "nodes": [{"id": n.id, "kind": n.kind, "activation": n.activation, "name": n.name}
+                      for n in self.nodes],
             "edges": [[e.src, e.dst, e.weight] for e in self.edges],
             "next_id": self.next_id,
         }
@@ -89,15 +94,18 @@ class CppnGenome:
         """
         if data.get("format") != GENOME_FORMAT or tuple(data.get("inputs", ())) != INPUT_NAMES:
             raise ValueError(f"not a CPPN genome of format {GENOME_FORMAT}")
-        nodes = [Node(int(n["id"]), str(n["kind"]), str(n["activation"]), str(n.get("name", ""))) for n in data["nodes"]]
+        nodes = [Node(int(n["id"]), str(n["kind"]), str(n["activation"]), str(n.get("name", "")))
+                 for n in data["nodes"]]
         edges = [Edge(int(s), int(d), float(w)) for s, d, w in data["edges"]]
         return CppnGenome.make(nodes, edges, int(data["next_id"]))
 
     def to_json(self) -> str:
+        """Returns compact JSON text of `to_dict()`."""
         return json.dumps(self.to_dict(), separators=(",", ":"))
 
     @staticmethod
     def from_json(text: str) -> CppnGenome:
+        """Rebuilds a genome from `to_json` text."""
         return CppnGenome.from_dict(json.loads(text))
 
 

@@ -53,13 +53,15 @@ def initial_population(cfg: RunConfig) -> list[Individual]:
     return [_random_individual(cfg, rng, k, 0) for k in range(cfg.population)]
 
 
-def _child(cfg: RunConfig, parent: Individual, rng: np.random.Generator, ind_id: int, born: int) -> Individual:
+def _child(cfg: RunConfig, parent: Individual, rng: np.random.Generator, ind_id: int,
+           born: int) -> Individual:
     """Mutates a parent (neutral-mutation rejection); the child inherits the parent's aged age."""
     genome, variation, _ = mutate(cfg, CppnGenome.from_dict(parent.genome), rng)
     return Individual(ind_id, genome.to_dict(), (parent.id,), variation, born, parent.age + 1)
 
 
-def next_generation(cfg: RunConfig, generation: int, candidates: Sequence[Evaluated], next_id: int) -> Breeding:
+def next_generation(cfg: RunConfig, generation: int, candidates: Sequence[Evaluated],
+                    next_id: int) -> Breeding:
     """Selects the population of `generation` and breeds the candidates of generation + 1.
 
     Args:
@@ -121,10 +123,12 @@ class LocalRun:
 
     @property
     def best(self) -> Evaluated | None:
+        """The fittest individual evaluated in the run, or None."""
         return best_of(list(self.individuals.values()))
 
     @property
     def n_fragile(self) -> int:
+        """How many re-evaluated new bests were numerically fragile."""
         return sum(1 for r in self.robustness.values() if r["fragile"])
 
 
@@ -259,6 +263,7 @@ def write_run(run: LocalRun, out_dir: Any) -> None:
         (out / "best.json").write_text(json.dumps(best.to_dict(), indent=2))
     summary = {"name": run.config.name, "seed": run.config.seed, "generations": len(run.generations),
                "evaluations": run.evaluations, "simulations": run.simulations,
-               "best_id": None if best is None else best.id, "best_fitness": None if best is None else best.fitness,
+               "best_id": None if best is None else best.id,
+               "best_fitness": None if best is None else best.fitness,
                "new_bests_checked": len(run.robustness), "n_fragile": run.n_fragile}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

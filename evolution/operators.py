@@ -28,6 +28,7 @@ class OperatorSettings:
 
     @staticmethod
     def from_config(cfg: RunConfig) -> OperatorSettings:
+        """Takes the settings from a run config."""
         m = cfg.mutation
         return OperatorSettings(tuple(cfg.cppn.hidden_activations), m.weight_sigma, m.add_link_weight)
 
@@ -36,7 +37,8 @@ def _edges_dict(genome: CppnGenome) -> dict[tuple[int, int], float]:
     return {(e.src, e.dst): e.weight for e in genome.edges}
 
 
-def _rebuild(genome: CppnGenome, nodes: list[Node], edges: dict[tuple[int, int], float], next_id: int) -> CppnGenome:
+def _rebuild(genome: CppnGenome, nodes: list[Node], edges: dict[tuple[int, int], float],
+             next_id: int) -> CppnGenome:
     return CppnGenome.make(nodes, [Edge(s, d, w) for (s, d), w in edges.items()], next_id)
 
 
@@ -135,7 +137,8 @@ def mutate_function(genome: CppnGenome, rng: np.random.Generator, s: OperatorSet
         return None
     act = str(choices[rng.integers(len(choices))])
     nodes = [Node(m.id, m.kind, act, m.name) if m.id == n.id else m for m in genome.nodes]
-    return CppnGenome.make(nodes, genome.edges, genome.next_id), f"mutate_function({n.id}: {n.activation}->{act})"
+    detail = f"mutate_function({n.id}: {n.activation}->{act})"
+    return CppnGenome.make(nodes, genome.edges, genome.next_id), detail
 
 
 def mutate_weight(genome: CppnGenome, rng: np.random.Generator, s: OperatorSettings) -> Mutation | None:
@@ -151,7 +154,8 @@ def mutate_weight(genome: CppnGenome, rng: np.random.Generator, s: OperatorSetti
         return None
     edges = _edges_dict(genome)
     edges[(e.src, e.dst)] = w
-    return _rebuild(genome, list(genome.nodes), edges, genome.next_id), f"mutate_weight({e.src}->{e.dst}, {_fmt(w)})"
+    detail = f"mutate_weight({e.src}->{e.dst}, {_fmt(w)})"
+    return _rebuild(genome, list(genome.nodes), edges, genome.next_id), detail
 
 
 OPERATORS: tuple[Callable[..., Mutation | None], ...] = (

@@ -35,11 +35,13 @@ class Individual:
         return replace(self, age=self.age + 1)
 
     def to_dict(self) -> dict[str, Any]:
+        """Returns the JSON-ready form."""
         return {"id": self.id, "genome": self.genome, "parent_ids": list(self.parent_ids),
                 "variation": self.variation, "born": self.born, "age": self.age}
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> Individual:
+        """Rebuilds from `to_dict` output."""
         return Individual(int(d["id"]), d["genome"], tuple(int(p) for p in d["parent_ids"]),
                           str(d["variation"]), int(d["born"]), int(d["age"]))
 
@@ -65,10 +67,12 @@ class Evaluated:
 
     @property
     def id(self) -> int:
+        """The individual's id."""
         return self.individual.id
 
     @property
     def is_worst(self) -> bool:
+        """True when there is no fitness (not ok): the worst for selection."""
         return self.status != "ok" or self.fitness is None
 
     def with_individual(self, individual: Individual) -> Evaluated:
@@ -88,10 +92,12 @@ class Evaluated:
         return worst if value is None else float(value)
 
     def to_dict(self) -> dict[str, Any]:
+        """Returns the JSON-ready form."""
         return {"individual": self.individual.to_dict(), "status": self.status, "fitness": self.fitness,
                 "objectives": dict(self.objectives), "metrics": dict(self.metrics)}
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> Evaluated:
+        """Rebuilds from `to_dict` output."""
         return Evaluated(Individual.from_dict(d["individual"]), d["status"], d["fitness"],
                          dict(d.get("objectives", {})), dict(d.get("metrics", {})))

@@ -43,7 +43,8 @@ def pareto_levels(candidates: Sequence[Evaluated], objectives: Sequence[str], n_
     return [len(d) + (2 * n_target if e.is_worst else 0) for e, d in zip(candidates, doms, strict=True)]
 
 
-def afpo_rank(candidates: Sequence[Evaluated], objectives: Sequence[str], n_target: int) -> list[tuple[int, Evaluated]]:
+def afpo_rank(candidates: Sequence[Evaluated], objectives: Sequence[str],
+              n_target: int) -> list[tuple[int, Evaluated]]:
     """Orders candidates as evosoro does: successive stable sorts by id (newest first), age, each
     objective from least to most important (best first), then Pareto level. Returns (level, e) pairs."""
     levels = pareto_levels(candidates, objectives, n_target)
@@ -134,7 +135,8 @@ def mu_plus_lambda_select(candidates: Sequence[Evaluated], n: int) -> list[Evalu
     return sorted(ranked[:n], key=lambda e: e.id)
 
 
-def select_survivors(cfg: RunConfig, candidates: Sequence[Evaluated], rng: np.random.Generator) -> list[Evaluated]:
+def select_survivors(cfg: RunConfig, candidates: Sequence[Evaluated],
+                     rng: np.random.Generator) -> list[Evaluated]:
     """Selects the population of size cfg.population from the candidates, with the configured algorithm."""
     n = cfg.population
     if cfg.algorithm == "afpo":
@@ -144,7 +146,8 @@ def select_survivors(cfg: RunConfig, candidates: Sequence[Evaluated], rng: np.ra
     return mu_plus_lambda_select(candidates, n)
 
 
-def _nsga2_tournament_keys(population: Sequence[Evaluated], objectives: Sequence[str]) -> list[tuple[int, float]]:
+def _nsga2_tournament_keys(population: Sequence[Evaluated],
+                           objectives: Sequence[str]) -> list[tuple[int, float]]:
     """Returns (front rank, -crowding distance) per member, via DEAP's sortNondominated/assignCrowdingDist."""
     good, _ = _worst_last(population)
     wrapped = _deap_wrap(good, objectives)
@@ -156,7 +159,8 @@ def _nsga2_tournament_keys(population: Sequence[Evaluated], objectives: Sequence
     return [keys[e.id] for e in population]
 
 
-def choose_parents(cfg: RunConfig, population: Sequence[Evaluated], rng: np.random.Generator) -> list[Evaluated]:
+def choose_parents(cfg: RunConfig, population: Sequence[Evaluated],
+                   rng: np.random.Generator) -> list[Evaluated]:
     """Picks the parent of each child: AFPO gives every member one child in shuffled order; NSGA-II
     uses crowded binary tournaments; mu + lambda draws parents uniformly."""
     n = len(population)

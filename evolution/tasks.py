@@ -92,7 +92,8 @@ def directed_fitness(cfg: RunConfig, trace: Any) -> float:
     start = _com_at(trace, cfg.task.settle_time)
     end = np.asarray(trace.com, dtype=float)[-1]
     a = math.radians(cfg.task.direction_deg)
-    return float(((end[0] - start[0]) * math.cos(a) + (end[1] - start[1]) * math.sin(a)) / cfg.task.voxel_size)
+    along = (end[0] - start[0]) * math.cos(a) + (end[1] - start[1]) * math.sin(a)
+    return float(along / cfg.task.voxel_size)
 
 
 FITNESS = {"locomotion": locomotion_fitness, "jumping": jumping_fitness, "directed": directed_fitness}
