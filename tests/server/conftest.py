@@ -1,34 +1,15 @@
-"""Fixtures for the server tests: settings on a tmp_path database, a TestClient, table snapshots."""
+"""Fixtures for the server tests."""
 
 from __future__ import annotations
 
-import sqlite3
 import warnings
 from pathlib import Path
 
 import pytest
 
-from server.settings import ServerSettings
 from server.store import Store
 
 warnings.filterwarnings("ignore", message=".*httpx2.*")
-
-TABLES = ("run", "individual", "parent", "candidate", "job")
-
-
-def settings_for(tmp_path: Path, **overrides) -> ServerSettings:
-    """Settings on a fresh database, with the physics-free stand-in for evolution unless overridden."""
-    values = {"db": tmp_path / "voxevo.sqlite", "evolution": "server.noop_evolution", "sweep_s": 0.1}
-    return ServerSettings(**(values | overrides))
-
-
-def snapshot(db: Path) -> dict[str, list[tuple]]:
-    """Every row of every table, to show a refused request wrote nothing."""
-    conn = sqlite3.connect(db)
-    try:
-        return {t: conn.execute(f"SELECT * FROM {t} ORDER BY rowid").fetchall() for t in TABLES}
-    finally:
-        conn.close()
 
 
 @pytest.fixture
