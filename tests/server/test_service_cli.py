@@ -1,0 +1,43 @@
+"""The service commands: serve's bind check, submit/status/best against a live server, up's default config."""
+
+from __future__ import annotations
+
+import pytest
+
+from server.local import LocalServer, default_config
+from voxevo.cli import main
+
+
+def test_serve_refuses_a_public_bind_without_token(tmp_path, capsys):
+    assert main(["serve", "--db", str(tmp_path / "x.sqlite"), "--host", "0.0.0.0"]) == 2
+    assert "--insecure-public" in capsys.readouterr().err
+
+
+def test_up_finds_the_embedded_quickstart_config():
+    path = default_config()
+    assert path.name == "quickstart.yaml" and path.is_file()
+
+
+@pytest.fixture
+def server(tmp_path):
+    s = LocalServer(tmp_path / "c.sqlite", evolution="server.noop_evolution")
+    s.start()
+    yield s
+    s.stop()
+
+
+def test_submit_status_best(server, tmp_path, capsys):
+    config = tmp_path / "run.yaml"
+    config.write_text("population: 3\ngenerations: 0\n")
+    assert main(["submit", str(config), "--server", server.url]) == 0
+    assert "run 1 submitted" in capsys.readouterr().out
+    assert main(["status", "1", "--server", server.url]) == 0
+    assert "generation 0/0" in capsys.readouterr().out
+    assert main(["best", "1", "-k", "2", "--server", server.url]) == 0
+    assert "(no evaluated individual)" in capsys.readouterr().out
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("population: -1\n")
+    assert main(["submit", str(bad), "--server", server.url]) == 2
+    assert "population" in capsys.readouterr().err
+    assert main(["status", "42", "--server", server.url]) == 2
+    assert "run 42 not found" in capsys.readouterr().err
