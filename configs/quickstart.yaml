@@ -1,11 +1,12 @@
-# A small walker run: about two minutes on 2 cores. `voxevo evolve configs/quickstart.yaml --local`
+# A small walker run: about two minutes on 2 cores (5x5x5, 10 + 1 per generation, 2.5 s runs).
+#   voxevo evolve configs/quickstart.yaml --local --out runs/quickstart
 name: quickstart
 seed: 1
 grid: {x: 5, y: 5, z: 5}
 algorithm: afpo
 population: 10
 newcomers: 1
-generations: 14
+generations: 16
 objectives: [fitness, age]
 decoder:
   kind: evosoro
@@ -13,7 +14,7 @@ decoder:
   min_muscle: 0.1
 task:
   kind: locomotion
-  sim_time: 2.0        # s, including settling
+  sim_time: 2.5        # s, including settling
   settle_time: 0.5
   frequency: 4.0       # Hz
   amplitude: 14.0      # degC; CTE +-0.01 gives +-14 % muscle size change

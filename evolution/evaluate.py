@@ -47,6 +47,16 @@ def is_fragile(f_full: float | None, f_half: float | None, threshold: float = 0.
     return relative_change(f_full, f_half) > threshold
 
 
+def _safe_decode(cfg: RunConfig, genome: dict[str, Any]) -> Phenotype:
+    """Decodes; a malformed genome becomes an invalid phenotype whose reason says so."""
+    import numpy as np
+
+    try:
+        return decode(cfg, genome)
+    except (ValueError, KeyError, TypeError) as exc:
+        return Phenotype(np.zeros(cfg.grid.shape, np.int8), None, False, f"malformed genome: {exc}")
+
+
 def _body_metrics(pheno: Phenotype) -> dict[str, Any]:
     return {"n_voxels": pheno.n_voxels, "n_muscle": pheno.n_muscle, "phenotype": pheno.key()}
 
@@ -142,7 +152,7 @@ def evaluate_batch(cfg: RunConfig, genomes: Sequence[dict[str, Any]], dt_scale: 
         One EvalResult per genome, in order.
     """
     sim = simulate_batch or _default_simulate_batch()
-    phenos = [decode(cfg, g) for g in genomes]
+    phenos = [_safe_decode(cfg, g) for g in genomes]
     results = _simulate(cfg, phenos, dt_scale, sim)
     if cfg.fragility_selection == "none":
         return results

@@ -132,3 +132,9 @@ def test_selecting_against_fragility_adds_an_objective_or_takes_the_minimum():
     cfg_min = small_config(fragility_selection="min_fitness")
     (m,) = evaluate_batch(cfg_min, genomes, simulate_batch=FakeBatch())
     assert m.fitness == pytest.approx(r.metrics["fitness_half"])
+
+
+def test_a_malformed_genome_is_reported_not_raised():
+    cfg = small_config()
+    (r,) = evaluate_batch(cfg, [{"format": 99}], simulate_batch=FakeBatch())
+    assert r.status == "invalid" and "malformed genome" in r.reason
