@@ -151,6 +151,7 @@ def worker_process(options: WorkerOptions, single_thread: bool) -> None:
         # several processes share the cores: each runs the engine's batch path on one thread
         os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(process)d %(levelname)s %(message)s")
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # not one line per request
     stop = threading.Event()
     _install_stop_handlers(stop)
     WorkerLoop(options, stop=stop).run()
