@@ -215,3 +215,19 @@ def test_non_loopback_bind_needs_token_or_flag(tmp_path):
     settings_for(tmp_path, host="0.0.0.0", token=TOKEN).check_bind()
     settings_for(tmp_path, host="0.0.0.0", insecure_public=True).check_bind()
     settings_for(tmp_path, host="::1").check_bind()
+
+
+def test_restart_runs_a_breed_left_pending_by_a_crash(tmp_path):
+    from server.store import Outcome, Store
+
+    settings = settings_for(tmp_path)
+    with TestClient(create_app(settings)) as c:
+        c.post("/runs", json={"config": {"population": 3, "generations": 1, "reevaluate_best": False}})
+    store = Store.open(settings.db)  # results written, then the server "crashed" before breeding
+    token, jobs = store.claim("w", 10, lease_s=60)
+    for j in jobs:
+        store.complete(j.job.id, "w", token, Outcome("ok", 1.0), lambda *a: None)
+    assert store.get_run(1).generation == 0
+    with TestClient(create_app(settings)) as c:
+        run = c.get("/runs/1").json()
+        assert run["progress"]["generation"] == 1 and run["progress"]["jobs_queued"] == 3
