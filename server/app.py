@@ -41,8 +41,13 @@ class BodyLimit:
 
 async def _refuse(send: Send, detail: str) -> None:
     body = json.dumps({"detail": detail}).encode()
-    await send({"type": "http.response.start", "status": 413,
-                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+    await send(
+        {
+            "type": "http.response.start",
+            "status": 413,
+            "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
+        }
+    )
     await send({"type": "http.response.body", "body": body})
 
 
@@ -108,7 +113,9 @@ def create_app(settings: ServerSettings | None = None, evolution: EvolutionApi |
         pool.close()
 
     app = FastAPI(
-        title="voxevo", version=__version__, lifespan=lifespan,
+        title="voxevo",
+        version=__version__,
+        lifespan=lifespan,
         description="Evolve voxel soft robots: runs, individuals, lineage and the evaluation job queue.",
     )
     app.state.settings = settings

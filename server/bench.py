@@ -1,4 +1,4 @@
-"""Measures job-queue throughput over HTTP with no-op evaluations: `python -m server.bench` or `voxevo bench-queue`."""
+"""Measures job-queue throughput over HTTP with no-op evaluations (`voxevo bench-queue`)."""
 
 from __future__ import annotations
 
@@ -19,8 +19,12 @@ from server.local import free_port
 
 def _start_server(db: Path, jobs: int) -> tuple[subprocess.Popen, str]:
     port = free_port()
-    env = dict(os.environ, VOXEVO_EVOLUTION="server.noop_evolution", VOXEVO_MAX_POPULATION=str(max(jobs, 1)),
-               VOXEVO_LEASE_S="600")
+    env = dict(
+        os.environ,
+        VOXEVO_EVOLUTION="server.noop_evolution",
+        VOXEVO_MAX_POPULATION=str(max(jobs, 1)),
+        VOXEVO_LEASE_S="600",
+    )
     cmd = [sys.executable, "-m", "voxevo", "serve", "--db", str(db), "--port", str(port)]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
@@ -64,17 +68,23 @@ def _claim_all(held: list[list[dict]], batch: int) -> Callable[[int, httpx.Clien
             if not data:
                 return
             held[i].extend(data)
+
     return work
 
 
-def _report_all(held: list[list[dict]], batch: int, accepted: list[int]) -> Callable[[int, httpx.Client], None]:
+def _report_all(
+    held: list[list[dict]], batch: int, accepted: list[int]
+) -> Callable[[int, httpx.Client], None]:
     def work(i: int, client: httpx.Client) -> None:
         jobs = held[i]
         for start in range(0, len(jobs), batch):
-            reports = [{"job_id": j["id"], "lease_token": j["lease_token"], "status": "ok", "fitness": 0.0}
-                       for j in jobs[start:start + batch]]
+            reports = [
+                {"job_id": j["id"], "lease_token": j["lease_token"], "status": "ok", "fitness": 0.0}
+                for j in jobs[start : start + batch]
+            ]
             answer = client.post("/jobs/report", json={"worker_id": f"bench-{i}", "reports": reports}).json()
             accepted[i] += sum(a["accepted"] for a in answer["data"])
+
     return work
 
 
@@ -84,10 +94,13 @@ def _claim_and_report(batch: int, done: list[int]) -> Callable[[int, httpx.Clien
             data = client.post("/jobs/claim", json={"worker_id": f"bench-{i}", "limit": batch}).json()["data"]
             if not data:
                 return
-            reports = [{"job_id": j["id"], "lease_token": j["lease_token"], "status": "ok", "fitness": 0.0}
-                       for j in data]
+            reports = [
+                {"job_id": j["id"], "lease_token": j["lease_token"], "status": "ok", "fitness": 0.0}
+                for j in data
+            ]
             answer = client.post("/jobs/report", json={"worker_id": f"bench-{i}", "reports": reports}).json()
             done[i] += sum(a["accepted"] for a in answer["data"])
+
     return work
 
 
@@ -119,7 +132,11 @@ def run_bench(jobs: int, clients: int, batch: int) -> dict[str, float]:
             proc.wait(timeout=10)
     if sum(accepted) != jobs or sum(done) != jobs:
         raise RuntimeError(f"results accepted: {sum(accepted)} and {sum(done)} of {jobs}")
-    return {"claims_per_s": jobs / t_claim, "results_per_s": jobs / t_report, "pipeline_per_s": jobs / t_mixed}
+    return {
+        "claims_per_s": jobs / t_claim,
+        "results_per_s": jobs / t_report,
+        "pipeline_per_s": jobs / t_mixed,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -21,9 +21,14 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _server_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--server", default=os.environ.get("VOXEVO_SERVER", DEFAULT_SERVER),
-                   help=f"server URL (default $VOXEVO_SERVER or {DEFAULT_SERVER})")
-    p.add_argument("--token", default=os.environ.get("VOXEVO_TOKEN"), help="bearer token (default $VOXEVO_TOKEN)")
+    p.add_argument(
+        "--server",
+        default=os.environ.get("VOXEVO_SERVER", DEFAULT_SERVER),
+        help=f"server URL (default $VOXEVO_SERVER or {DEFAULT_SERVER})",
+    )
+    p.add_argument(
+        "--token", default=os.environ.get("VOXEVO_TOKEN"), help="bearer token (default $VOXEVO_TOKEN)"
+    )
 
 
 def _add_serve(sub: argparse._SubParsersAction) -> None:
@@ -33,8 +38,9 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", type=int, help="port (default 8765)")
     p.add_argument("--token", help="require this bearer token from workers and for every write")
     p.add_argument("--lease-s", type=float, help="job lease length in seconds (default 60)")
-    p.add_argument("--insecure-public", action="store_true",
-                   help="allow binding a non-loopback address without a token")
+    p.add_argument(
+        "--insecure-public", action="store_true", help="allow binding a non-loopback address without a token"
+    )
     p.set_defaults(func=_serve)
 
 
@@ -45,8 +51,17 @@ def _serve(args: argparse.Namespace) -> int:
     from server.settings import ServerSettings
     from voxevo.cli import CliError
 
-    overrides = {k: v for k, v in {"db": args.db, "host": args.host, "port": args.port, "token": args.token,
-                                   "lease_s": args.lease_s}.items() if v is not None}
+    overrides = {
+        k: v
+        for k, v in {
+            "db": args.db,
+            "host": args.host,
+            "port": args.port,
+            "token": args.token,
+            "lease_s": args.lease_s,
+        }.items()
+        if v is not None
+    }
     if args.insecure_public:
         overrides["insecure_public"] = True
     settings = ServerSettings(**overrides)
@@ -54,7 +69,10 @@ def _serve(args: argparse.Namespace) -> int:
         settings.check_bind()
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    print(f"voxevo serve: http://{settings.host}:{settings.port}  (db {settings.db}, docs at /docs)", file=sys.stderr)
+    print(
+        f"voxevo serve: http://{settings.host}:{settings.port}  (db {settings.db}, docs at /docs)",
+        file=sys.stderr,
+    )
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="warning")
     return 0
 
@@ -105,7 +123,9 @@ def _status(args: argparse.Namespace) -> int:
         run = _client(args).run(args.run)
     except ServiceError as exc:
         raise CliError(str(exc)) from None
-    print(f"run {run['id']} {run['name']!r}: {run['status']}" + (f" ({run['error']})" if run["error"] else ""))
+    print(
+        f"run {run['id']} {run['name']!r}: {run['status']}" + (f" ({run['error']})" if run["error"] else "")
+    )
     print(progress_line(run))
     return 0
 
@@ -134,8 +154,12 @@ def _best(args: argparse.Namespace) -> int:
 def _add_up(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("up", help="evolve locally: server, workers, run, progress and the best designs")
     p.add_argument("config", nargs="?", type=Path, help="run config (default: the quickstart config)")
-    p.add_argument("--db", type=Path, default=Path("runs/voxevo.sqlite"), help="SQLite file (default %(default)s)")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)")
+    p.add_argument(
+        "--db", type=Path, default=Path("runs/voxevo.sqlite"), help="SQLite file (default %(default)s)"
+    )
+    p.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)"
+    )
     p.add_argument("--batch", type=int, default=4, help="jobs per claim (default %(default)s)")
     p.add_argument("-k", type=int, default=5, help="best designs to print (default %(default)s)")
     p.add_argument("--fake-eval", type=float, default=None, metavar="S", help=argparse.SUPPRESS)
@@ -152,7 +176,9 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench-queue", help="measure job-queue throughput with no-op evaluations")
     p.add_argument("--jobs", type=int, default=4000, help="jobs per phase (default %(default)s)")
     p.add_argument("--clients", type=int, default=8, help="concurrent clients (default %(default)s)")
-    p.add_argument("--batch", type=int, default=16, help="jobs per claim and per report (default %(default)s)")
+    p.add_argument(
+        "--batch", type=int, default=16, help="jobs per claim and per report (default %(default)s)"
+    )
     p.set_defaults(func=_bench)
 
 

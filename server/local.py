@@ -24,8 +24,11 @@ def default_config() -> Path:
         FileNotFoundError: none of them has it.
     """
     here = Path(__file__).resolve().parent
-    for candidate in (here.parent / "voxevo" / "data" / QUICKSTART, here.parent / "configs" / QUICKSTART,
-                      Path.cwd() / "configs" / QUICKSTART):
+    for candidate in (
+        here.parent / "voxevo" / "data" / QUICKSTART,
+        here.parent / "configs" / QUICKSTART,
+        Path.cwd() / "configs" / QUICKSTART,
+    ):
         if candidate.is_file():
             return candidate
     raise FileNotFoundError(f"no {QUICKSTART} found (looked in voxevo/data/ and configs/)")
@@ -49,7 +52,9 @@ class LocalServer:
 
         self.port = free_port()
         self.settings = ServerSettings(db=db, host="127.0.0.1", port=self.port, **settings)
-        config = uvicorn.Config(create_app(self.settings), host="127.0.0.1", port=self.port, log_level="warning")
+        config = uvicorn.Config(
+            create_app(self.settings), host="127.0.0.1", port=self.port, log_level="warning"
+        )
         self._server = uvicorn.Server(config)
         self._server.install_signal_handlers = lambda: None  # the command handles Ctrl-C itself
         self._thread = threading.Thread(target=self._server.run, name="voxevo-server", daemon=True)
@@ -105,8 +110,10 @@ def progress_line(run: dict[str, Any]) -> str:
     total = max(p["evaluations_total"], 1)
     filled = int(BAR_WIDTH * min(p["evaluations_done"] / total, 1.0))
     best = "-" if p["best_fitness"] is None else f"{p['best_fitness']:.4g}"
-    return (f"[{'#' * filled}{'.' * (BAR_WIDTH - filled)}] generation {p['generation']}/{p['generations']}  "
-            f"evaluations {p['evaluations_done']}/{p['evaluations_total']}  best {best}  fragile {p['fragile']}")
+    return (
+        f"[{'#' * filled}{'.' * (BAR_WIDTH - filled)}] generation {p['generation']}/{p['generations']}  "
+        f"evaluations {p['evaluations_done']}/{p['evaluations_total']}  best {best}  fragile {p['fragile']}"
+    )
 
 
 def _voxels(individual: dict[str, Any]) -> str:
@@ -127,8 +134,10 @@ def best_table(client: Any, run_id: int, k: int) -> str:
         detail = client.individual(ind["id"])
         half = "-" if ind["fitness_half"] is None else f"{ind['fitness_half']:.6g}"
         fragile = "-" if ind["fragile"] is None else ("yes" if ind["fragile"] else "no")
-        rows.append(f"{rank:<5} {ind['id']:<7} {ind['fitness']:<12.6g} {_voxels(detail):<7} {ind['born']:<5} "
-                    f"{half:<13} {fragile}")
+        rows.append(
+            f"{rank:<5} {ind['id']:<7} {ind['fitness']:<12.6g} {_voxels(detail):<7} {ind['born']:<5} "
+            f"{half:<13} {fragile}"
+        )
     if len(rows) == 1:
         rows.append("(no evaluated individual)")
     return "\n".join(rows)
@@ -197,6 +206,12 @@ def _summary(client: Any, run: dict[str, Any], db: Path, k: int) -> None:
     print(f"run {run_id}: {run['status']}" + (f" ({run['error']})" if run["error"] else ""))
     print(best_table(client, run_id, k))
     print(f"\nstored in {db.resolve()}; serve it with `voxevo serve --db {db}`, then open:")
-    for path in (f"/runs/{run_id}", f"/runs/{run_id}/best?k={k}", f"/runs/{run_id}/generations",
-                 "/individuals/ID", "/individuals/ID/lineage", "/individuals/ID/scene.vxa"):
+    for path in (
+        f"/runs/{run_id}",
+        f"/runs/{run_id}/best?k={k}",
+        f"/runs/{run_id}/generations",
+        "/individuals/ID",
+        "/individuals/ID/lineage",
+        "/individuals/ID/scene.vxa",
+    ):
         print(f"  {url}{path}")

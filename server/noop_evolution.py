@@ -88,9 +88,9 @@ def load_run_config(source: dict | str) -> NoopConfig:
     try:
         return NoopConfig.model_validate(source)
     except ValidationError as exc:
-        raise ConfigError("; ".join(
-            f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()
-        )) from None
+        raise ConfigError(
+            "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
+        ) from None
 
 
 def _rng(cfg: NoopConfig, generation: int) -> random.Random:
@@ -114,15 +114,25 @@ def _rank(e: Evaluated) -> tuple[float, int]:
 def next_generation(cfg: NoopConfig, generation: int, candidates: list[Evaluated], next_id: int) -> Breeding:
     """Truncation selection to `population`, then one mutated child per survivor."""
     rng = _rng(cfg, generation)
-    population = sorted(sorted(candidates, key=_rank, reverse=True)[: cfg.population], key=lambda e: e.individual.id)
+    population = sorted(
+        sorted(candidates, key=_rank, reverse=True)[: cfg.population], key=lambda e: e.individual.id
+    )
     carried = [replace(e.individual, age=e.individual.age + 1) for e in population]
     children = []
     for offset, parent in enumerate(population):
         genome = dict(parent.individual.genome)
         if rng.random() >= cfg.clone_rate:
             genome = {"w": [round(w + rng.gauss(0, 0.1), 6) for w in genome["w"]]}
-        children.append(Individual(next_id + offset, genome, (parent.individual.id,), "mutate", generation + 1,
-                                   parent.individual.age))
+        children.append(
+            Individual(
+                next_id + offset,
+                genome,
+                (parent.individual.id,),
+                "mutate",
+                generation + 1,
+                parent.individual.age,
+            )
+        )
     return Breeding(population, carried, children)
 
 

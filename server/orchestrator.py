@@ -58,12 +58,16 @@ class Orchestrator:
             raise ConfigRefused(f"config: {exc}") from None
         config = cfg.model_dump(mode="json")
         self._check_limits(config)
-        return RunRequest(config, int(config["seed"]), int(config["generations"]), name or config.get("name", ""))
+        return RunRequest(
+            config, int(config["seed"]), int(config["generations"]), name or config.get("name", "")
+        )
 
     def _check_limits(self, config: dict) -> None:
         s = self.settings
         if config.get("population", 0) > s.max_population:
-            raise ConfigRefused(f"config.population: {config['population']} is over the limit {s.max_population}")
+            raise ConfigRefused(
+                f"config.population: {config['population']} is over the limit {s.max_population}"
+            )
         if config.get("generations", 0) > s.max_generations:
             raise ConfigRefused(
                 f"config.generations: {config['generations']} is over the limit {s.max_generations}"
@@ -71,10 +75,14 @@ class Orchestrator:
         grid = config.get("grid") or {}
         for axis in ("x", "y", "z"):
             if grid.get(axis, 0) > s.max_grid_axis:
-                raise ConfigRefused(f"config.grid.{axis}: {grid[axis]} cells is over the limit {s.max_grid_axis}")
+                raise ConfigRefused(
+                    f"config.grid.{axis}: {grid[axis]} cells is over the limit {s.max_grid_axis}"
+                )
         cells = math.prod(int(grid.get(axis, 1)) for axis in ("x", "y", "z"))
         if cells > s.max_grid_cells:
-            raise ConfigRefused(f"config.grid: {cells} cells (body size) is over the limit {s.max_grid_cells}")
+            raise ConfigRefused(
+                f"config.grid: {cells} cells (body size) is over the limit {s.max_grid_cells}"
+            )
 
     def create_run(self, store: Store, request: RunRequest) -> int:
         """Store a validated run with its generation 0 and queue the evaluations.
@@ -85,7 +93,11 @@ class Orchestrator:
         cfg = self.evo.load_run_config(request.config)
         individuals = [self._new(cfg, ind) for ind in self.evo.initial_population(cfg)]
         run_id = store.create_run(
-            request.name, request.config, request.seed, request.generations, individuals,
+            request.name,
+            request.config,
+            request.seed,
+            request.generations,
+            individuals,
             self.settings.max_attempts,
         )
         self.advance(store, run_id)
@@ -106,7 +118,9 @@ class Orchestrator:
                 bred = store.breed(run_id, self._breed, self.settings.max_attempts)
             except Exception as exc:  # a breeding bug must stop this run, not the server
                 log.exception("run %s: breeding failed", run_id)
-                store.set_run_status(run_id, RunStatus.FAILED.value, ["running"], error=f"breeding failed: {exc}")
+                store.set_run_status(
+                    run_id, RunStatus.FAILED.value, ["running"], error=f"breeding failed: {exc}"
+                )
                 return
             if not bred:
                 break
@@ -136,12 +150,19 @@ class Orchestrator:
     def _evaluated(self, cand: Candidate) -> Any:
         ind = cand.individual
         individual = self.evo.Individual(
-            id=ind.local_id, genome=ind.genome, parent_ids=tuple(ind.parent_ids), variation=ind.variation,
-            born=ind.born, age=cand.age,
+            id=ind.local_id,
+            genome=ind.genome,
+            parent_ids=tuple(ind.parent_ids),
+            variation=ind.variation,
+            born=ind.born,
+            age=cand.age,
         )
         return self.evo.Evaluated(
-            individual=individual, status=ind.status, fitness=ind.fitness,
-            objectives=dict(ind.objectives or {}), metrics=dict(ind.metrics or {}),
+            individual=individual,
+            status=ind.status,
+            fitness=ind.fitness,
+            objectives=dict(ind.objectives or {}),
+            metrics=dict(ind.metrics or {}),
         )
 
     @staticmethod

@@ -111,7 +111,9 @@ class IndividualPublic(BaseModel):
     objectives: dict[str, Any] | None
     metrics: dict[str, Any] | None
     error: str | None
-    reused_from: int | None = Field(description="the individual whose identical phenotype's evaluation it shares")
+    reused_from: int | None = Field(
+        description="the individual whose identical phenotype's evaluation it shares"
+    )
     worker_id: str | None
     eval_wall_s: float | None
     genome: dict[str, Any] | None = None

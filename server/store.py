@@ -9,7 +9,7 @@ import sqlite3
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -17,7 +17,7 @@ from typing import Any
 from server.db import connect, migrate, transaction
 
 
-class JobStatus(str, Enum):
+class JobStatus(StrEnum):
     """Where a job is in its life."""
 
     QUEUED = "queued"
@@ -26,7 +26,7 @@ class JobStatus(str, Enum):
     FAILED = "failed"
 
 
-class RunStatus(str, Enum):
+class RunStatus(StrEnum):
     """Where a run is in its life."""
 
     RUNNING = "running"
@@ -131,9 +131,29 @@ class Individual:
 
 
 _INDIVIDUAL_COLUMNS = frozenset(
-    "id run_id local_id born age genome_json parent_ids_json variation phenotype_key status fitness "
-    "objectives_json metrics_json error reused_from fitness_half fragile worker_id eval_wall_s "
-    "evaluated_at created_at".split()
+    (
+        "id",
+        "run_id",
+        "local_id",
+        "born",
+        "age",
+        "genome_json",
+        "parent_ids_json",
+        "variation",
+        "phenotype_key",
+        "status",
+        "fitness",
+        "objectives_json",
+        "metrics_json",
+        "error",
+        "reused_from",
+        "fitness_half",
+        "fragile",
+        "worker_id",
+        "eval_wall_s",
+        "evaluated_at",
+        "created_at",
+    )
 )
 
 
@@ -307,8 +327,13 @@ class Store:
         next_id = max((ind.local_id for ind in individuals), default=-1) + 1
         with transaction(self.conn):
             run_id = self._scalar(
-                "insert_run", name=name, config_json=_dumps(config), seed=seed, generations=generations,
-                next_local_id=next_id, now=now,
+                "insert_run",
+                name=name,
+                config_json=_dumps(config),
+                seed=seed,
+                generations=generations,
+                next_local_id=next_id,
+                now=now,
             )
             for ind in individuals:
                 self._add_individual(run_id, ind, 0, max_attempts, now)
@@ -330,7 +355,9 @@ class Store:
         """Return the ids of runs still running."""
         return [row["id"] for row in self._all("unfinished_runs")]
 
-    def set_run_status(self, run_id: int, status: str, allowed: Sequence[str], error: str | None = None) -> bool:
+    def set_run_status(
+        self, run_id: int, status: str, allowed: Sequence[str], error: str | None = None
+    ) -> bool:
         """Move a run to `status` if it is in one of `allowed`; cancelling also closes queued jobs.
 
         Returns:
@@ -339,8 +366,12 @@ class Store:
         now = time.time()
         with transaction(self.conn):
             moved = self._one(
-                "set_run_status", run_id=run_id, status=status, allowed=json.dumps(list(allowed)),
-                error=error, now=now,
+                "set_run_status",
+                run_id=run_id,
+                status=status,
+                allowed=json.dumps(list(allowed)),
+                error=error,
+                now=now,
             )
             if moved is not None and status == RunStatus.CANCELLED.value:
                 self.conn.execute(self._q["cancel_queued_jobs"], {"run_id": run_id, "now": now})
@@ -356,18 +387,32 @@ class Store:
 
     # -- individuals ----------------------------------------------------------------------------------
 
-    def _add_individual(self, run_id: int, ind: NewIndividual, generation: int, max_attempts: int,
-                        now: float) -> None:
+    def _add_individual(
+        self, run_id: int, ind: NewIndividual, generation: int, max_attempts: int, now: float
+    ) -> None:
         """Insert a new individual, its lineage and candidacy, and queue or reuse its evaluation."""
         row_id = self._scalar(
-            "insert_individual", run_id=run_id, local_id=ind.local_id, born=ind.born, age=ind.age,
-            genome_json=_dumps(ind.genome), parent_ids_json=json.dumps(list(ind.parent_ids)),
-            variation=ind.variation, phenotype_key=ind.phenotype_key, now=now,
+            "insert_individual",
+            run_id=run_id,
+            local_id=ind.local_id,
+            born=ind.born,
+            age=ind.age,
+            genome_json=_dumps(ind.genome),
+            parent_ids_json=json.dumps(list(ind.parent_ids)),
+            variation=ind.variation,
+            phenotype_key=ind.phenotype_key,
+            now=now,
         )
         for position, parent in enumerate(ind.parent_ids):
-            self.conn.execute(self._q["insert_parent"], {
-                "child_id": row_id, "position": position, "run_id": run_id, "parent_local_id": parent,
-            })
+            self.conn.execute(
+                self._q["insert_parent"],
+                {
+                    "child_id": row_id,
+                    "position": position,
+                    "run_id": run_id,
+                    "parent_local_id": parent,
+                },
+            )
         self._add_candidate(run_id, generation, ind.local_id, ind.age)
         if not self._reuse(run_id, row_id, ind.phenotype_key):
             self._queue(run_id, ind.local_id, "evaluate", 1.0, 0, max_attempts, now)
@@ -382,20 +427,44 @@ class Store:
         if source["status"] == "pending":
             self.conn.execute(self._q["wait_for"], {"source_id": source["id"], "individual_id": row_id})
         else:
-            self.conn.execute(self._q["copy_evaluation"], {"source_id": source["id"], "individual_id": row_id})
+            self.conn.execute(
+                self._q["copy_evaluation"], {"source_id": source["id"], "individual_id": row_id}
+            )
         return True
 
     def _add_candidate(self, run_id: int, generation: int, local_id: int, age: int) -> None:
-        self.conn.execute(self._q["insert_candidate"], {
-            "run_id": run_id, "generation": generation, "local_id": local_id, "age": age,
-        })
+        self.conn.execute(
+            self._q["insert_candidate"],
+            {
+                "run_id": run_id,
+                "generation": generation,
+                "local_id": local_id,
+                "age": age,
+            },
+        )
 
-    def _queue(self, run_id: int, local_id: int, kind: str, dt_scale: float, priority: int,
-               max_attempts: int, now: float) -> None:
-        self.conn.execute(self._q["insert_job"], {
-            "run_id": run_id, "local_id": local_id, "kind": kind, "dt_scale": dt_scale,
-            "priority": priority, "max_attempts": max_attempts, "now": now,
-        })
+    def _queue(
+        self,
+        run_id: int,
+        local_id: int,
+        kind: str,
+        dt_scale: float,
+        priority: int,
+        max_attempts: int,
+        now: float,
+    ) -> None:
+        self.conn.execute(
+            self._q["insert_job"],
+            {
+                "run_id": run_id,
+                "local_id": local_id,
+                "kind": kind,
+                "dt_scale": dt_scale,
+                "priority": priority,
+                "max_attempts": max_attempts,
+                "now": now,
+            },
+        )
 
     def get_individual(self, individual_id: int) -> Individual:
         """Return one individual; raise NotFound when there is none."""
@@ -411,7 +480,9 @@ class Store:
     def lineage(self, individual_id: int) -> list[tuple[Individual, int]]:
         """Return the individual and its ancestors with their distance from it, nearest first."""
         self.get_individual(individual_id)
-        return [(Individual.from_row(r), r["depth"]) for r in self._all("lineage", individual_id=individual_id)]
+        return [
+            (Individual.from_row(r), r["depth"]) for r in self._all("lineage", individual_id=individual_id)
+        ]
 
     def best(self, run_id: int, k: int) -> list[Individual]:
         """Return the k fittest evaluated individuals of a run."""
@@ -467,7 +538,9 @@ class Store:
     def _write_plan(self, run: Run, plan: BreedPlan, max_attempts: int, now: float) -> None:
         g = run.generation
         for local_id in plan.population:
-            self.conn.execute(self._q["select_candidate"], {"run_id": run.id, "generation": g, "local_id": local_id})
+            self.conn.execute(
+                self._q["select_candidate"], {"run_id": run.id, "generation": g, "local_id": local_id}
+            )
         for local_id in plan.robustness:
             self._queue(run.id, local_id, "robustness", 0.5, 1, max_attempts, now)
         next_id = run.next_local_id
@@ -477,10 +550,16 @@ class Store:
             for child in plan.children:
                 self._add_individual(run.id, child, g + 1, max_attempts, now)
                 next_id = max(next_id, child.local_id + 1)
-        self.conn.execute(self._q["advance_run"], {
-            "run_id": run.id, "generation": g if plan.final else g + 1, "next_local_id": next_id,
-            "bred_final": int(plan.final), "now": now,
-        })
+        self.conn.execute(
+            self._q["advance_run"],
+            {
+                "run_id": run.id,
+                "generation": g if plan.final else g + 1,
+                "next_local_id": next_id,
+                "bred_final": int(plan.final),
+                "now": now,
+            },
+        )
 
     def finish_if_complete(self, run_id: int) -> bool:
         """Mark a running run done once its budget is bred and no job of it is open."""
@@ -491,7 +570,9 @@ class Store:
                 return False
             if self._scalar("open_jobs", run_id=run_id):
                 return False
-            self._one("set_run_status", run_id=run_id, status="done", allowed='["running"]', error=None, now=now)
+            self._one(
+                "set_run_status", run_id=run_id, status="done", allowed='["running"]', error=None, now=now
+            )
         return True
 
     # -- jobs -----------------------------------------------------------------------------------------
@@ -509,12 +590,20 @@ class Store:
             if head is None:
                 return token, []
             self._all(
-                "claim_jobs", worker_id=worker_id, lease_token=token, lease_until=now + lease_s, now=now,
-                run_id=head["run_id"], kind=head["kind"], dt_scale=head["dt_scale"], limit=limit,
+                "claim_jobs",
+                worker_id=worker_id,
+                lease_token=token,
+                lease_until=now + lease_s,
+                now=now,
+                run_id=head["run_id"],
+                kind=head["kind"],
+                dt_scale=head["dt_scale"],
+                limit=limit,
             )
             rows = self._all("claimed_payloads", lease_token=token)
         return token, [
-            ClaimedJob(Job.from_row(r), r["local_id"], json.loads(r["genome_json"]), r["config_json"]) for r in rows
+            ClaimedJob(Job.from_row(r), r["local_id"], json.loads(r["genome_json"]), r["config_json"])
+            for r in rows
         ]
 
     def heartbeat(self, worker_id: str, leases: Sequence[LeaseRef], lease_s: float) -> list[int]:
@@ -527,8 +616,14 @@ class Store:
         held = []
         with transaction(self.conn):
             for ref in leases:
-                row = self._one("extend_lease", job_id=ref.job_id, worker_id=worker_id,
-                                lease_token=ref.lease_token, lease_until=now + lease_s, now=now)
+                row = self._one(
+                    "extend_lease",
+                    job_id=ref.job_id,
+                    worker_id=worker_id,
+                    lease_token=ref.lease_token,
+                    lease_until=now + lease_s,
+                    now=now,
+                )
                 if row is not None:
                     held.append(ref.job_id)
         return held
@@ -539,8 +634,13 @@ class Store:
         released = []
         with transaction(self.conn):
             for ref in leases:
-                row = self._one("release_job", job_id=ref.job_id, worker_id=worker_id,
-                                lease_token=ref.lease_token, now=now)
+                row = self._one(
+                    "release_job",
+                    job_id=ref.job_id,
+                    worker_id=worker_id,
+                    lease_token=ref.lease_token,
+                    now=now,
+                )
                 if row is not None:
                     released.append(ref.job_id)
         return released
@@ -602,27 +702,48 @@ class Store:
             ind = self.get_individual(job.individual_id)
             half = outcome.fitness if outcome.status == "ok" else None
             flag = fragile(self.get_run(job.run_id).config, ind.fitness, outcome)
-            self.conn.execute(self._q["store_robustness"], {
-                "individual_id": job.individual_id, "fitness_half": half,
-                "fragile": None if flag is None else int(flag),
-            })
+            self.conn.execute(
+                self._q["store_robustness"],
+                {
+                    "individual_id": job.individual_id,
+                    "fitness_half": half,
+                    "fragile": None if flag is None else int(flag),
+                },
+            )
         else:
             self._store_evaluation(job, worker_id, outcome, now)
-        self.conn.execute(self._q["finish_job"], {"job_id": job_id, "status": "done", "error": None, "now": now})
+        self.conn.execute(
+            self._q["finish_job"], {"job_id": job_id, "status": "done", "error": None, "now": now}
+        )
         return job
 
     def _store_evaluation(self, job: Job, worker_id: str, outcome: Outcome, now: float) -> None:
         fitness = outcome.fitness if outcome.status == "ok" else None
-        self.conn.execute(self._q["store_evaluation"], {
-            "individual_id": job.individual_id, "status": outcome.status, "fitness": fitness,
-            "objectives_json": _dumps(outcome.objectives), "metrics_json": _dumps(outcome.metrics),
-            "error": outcome.reason, "worker_id": worker_id, "wall_s": outcome.wall_s, "now": now,
-        })
+        self.conn.execute(
+            self._q["store_evaluation"],
+            {
+                "individual_id": job.individual_id,
+                "status": outcome.status,
+                "fitness": fitness,
+                "objectives_json": _dumps(outcome.objectives),
+                "metrics_json": _dumps(outcome.metrics),
+                "error": outcome.reason,
+                "worker_id": worker_id,
+                "wall_s": outcome.wall_s,
+                "now": now,
+            },
+        )
         self.conn.execute(self._q["copy_to_waiters"], {"source_id": job.individual_id})
         if fitness is not None:
-            self.conn.execute(self._q["update_best"], {
-                "run_id": job.run_id, "fitness": fitness, "individual_id": job.individual_id, "now": now,
-            })
+            self.conn.execute(
+                self._q["update_best"],
+                {
+                    "run_id": job.run_id,
+                    "fitness": fitness,
+                    "individual_id": job.individual_id,
+                    "now": now,
+                },
+            )
 
     def fail(self, job_id: int, worker_id: str, token: str, error: str) -> Job:
         """Record a failed attempt: requeue the job, or fail it (and its individual) at max_attempts.
@@ -646,11 +767,16 @@ class Store:
             self.conn.execute(self._q["requeue_job"], {"job_id": job.id, "error": error, "now": now})
             return False
         reason = f"failed after {job.attempts} attempts: {error}"
-        self.conn.execute(self._q["finish_job"], {"job_id": job.id, "status": "failed", "error": reason, "now": now})
+        self.conn.execute(
+            self._q["finish_job"], {"job_id": job.id, "status": "failed", "error": reason, "now": now}
+        )
         if job.kind == "evaluate":
-            self.conn.execute(self._q["fail_individual"], {"individual_id": job.individual_id, "error": reason,
-                                                           "now": now})
-            self.conn.execute(self._q["fail_waiters"], {"source_id": job.individual_id, "error": reason, "now": now})
+            self.conn.execute(
+                self._q["fail_individual"], {"individual_id": job.individual_id, "error": reason, "now": now}
+            )
+            self.conn.execute(
+                self._q["fail_waiters"], {"source_id": job.individual_id, "error": reason, "now": now}
+            )
         return True
 
     def requeue_expired(self) -> list[int]:

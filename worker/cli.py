@@ -9,15 +9,32 @@ import os
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
     """Add `worker` to the `voxevo` parser."""
     p = subparsers.add_parser("worker", help="pull evaluation jobs from a server and simulate them")
-    p.add_argument("--server", default=os.environ.get("VOXEVO_SERVER", "http://127.0.0.1:8765"),
-                   help="server URL (default $VOXEVO_SERVER or http://127.0.0.1:8765)")
-    p.add_argument("--processes", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)")
-    p.add_argument("--token", default=os.environ.get("VOXEVO_TOKEN"), help="bearer token (default $VOXEVO_TOKEN)")
+    p.add_argument(
+        "--server",
+        default=os.environ.get("VOXEVO_SERVER", "http://127.0.0.1:8765"),
+        help="server URL (default $VOXEVO_SERVER or http://127.0.0.1:8765)",
+    )
+    p.add_argument(
+        "--processes", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)"
+    )
+    p.add_argument(
+        "--token", default=os.environ.get("VOXEVO_TOKEN"), help="bearer token (default $VOXEVO_TOKEN)"
+    )
     p.add_argument("--batch", type=int, default=4, help="jobs per claim, evaluated in one batch (default 4)")
-    p.add_argument("--fake-eval", type=float, default=None, metavar="S",
-                   help="queue testing: no physics, a hash fitness after S seconds per job ($VOXEVO_FAKE_EVAL)")
-    p.add_argument("--exit-when-idle", type=float, default=None, metavar="S",
-                   help="stop once the queue has been empty for S seconds")
+    p.add_argument(
+        "--fake-eval",
+        type=float,
+        default=None,
+        metavar="S",
+        help="queue testing: no physics, a hash fitness after S seconds per job ($VOXEVO_FAKE_EVAL)",
+    )
+    p.add_argument(
+        "--exit-when-idle",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop once the queue has been empty for S seconds",
+    )
     p.set_defaults(func=_worker)
 
 
@@ -27,6 +44,11 @@ def _worker(args: argparse.Namespace) -> int:
 
     if args.processes < 1 or args.batch < 1:
         raise CliError("--processes and --batch must be at least 1")
-    options = WorkerOptions(server=args.server, token=args.token, batch=args.batch, fake_eval_s=args.fake_eval,
-                            exit_when_idle_s=args.exit_when_idle)
+    options = WorkerOptions(
+        server=args.server,
+        token=args.token,
+        batch=args.batch,
+        fake_eval_s=args.fake_eval,
+        exit_when_idle_s=args.exit_when_idle,
+    )
     return run_workers(options, args.processes)

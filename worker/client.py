@@ -33,8 +33,13 @@ class ServiceClient:
         stop: when set, retry loops give up early.
     """
 
-    def __init__(self, base_url: str, token: str | None = None, timeout_s: float = 30.0,
-                 stop: threading.Event | None = None) -> None:
+    def __init__(
+        self,
+        base_url: str,
+        token: str | None = None,
+        timeout_s: float = 30.0,
+        stop: threading.Event | None = None,
+    ) -> None:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self.base_url = base_url.rstrip("/")
         self._http = httpx.Client(base_url=self.base_url, headers=headers, timeout=timeout_s)
@@ -80,11 +85,15 @@ class ServiceClient:
 
     def claim(self, worker_id: str, limit: int, retry_for_s: float = float("inf")) -> dict[str, Any]:
         """Lease up to `limit` jobs; returns the server's JobsClaimed answer."""
-        return self.request("POST", "/jobs/claim", retry_for_s, json={"worker_id": worker_id, "limit": limit}).json()
+        return self.request(
+            "POST", "/jobs/claim", retry_for_s, json={"worker_id": worker_id, "limit": limit}
+        ).json()
 
     def heartbeat(self, worker_id: str, leases: Sequence[dict]) -> dict[str, Any]:
         """Extend leases; returns HeartbeatOut (held, lost)."""
-        return self.request("POST", "/jobs/heartbeat", 0.0, json={"worker_id": worker_id, "leases": list(leases)}).json()
+        return self.request(
+            "POST", "/jobs/heartbeat", 0.0, json={"worker_id": worker_id, "leases": list(leases)}
+        ).json()
 
     def report(self, worker_id: str, reports: Sequence[dict], retry_for_s: float) -> dict[str, Any]:
         """Post results and failures in one request; returns JobAnswers."""

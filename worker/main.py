@@ -64,8 +64,9 @@ class Heartbeat:
 class WorkerLoop:
     """Claims batches until stopped; on stop it finishes the batch in hand and releases unstarted jobs."""
 
-    def __init__(self, options: WorkerOptions, evaluator: Evaluator | None = None,
-                 stop: threading.Event | None = None) -> None:
+    def __init__(
+        self, options: WorkerOptions, evaluator: Evaluator | None = None, stop: threading.Event | None = None
+    ) -> None:
         self.options = options
         self.worker_id = options.worker_id or f"{socket.gethostname()}-{os.getpid()}"
         self.stop = stop or threading.Event()
@@ -118,7 +119,9 @@ class WorkerLoop:
         with Heartbeat(self.client, self.worker_id, tasks, lease_s):
             reports = run_batch(tasks, self.evaluator)
             try:
-                answers = self.client.report(self.worker_id, [r.to_json() for r in reports], retry_for_s=lease_s)
+                answers = self.client.report(
+                    self.worker_id, [r.to_json() for r in reports], retry_for_s=lease_s
+                )
             except ServiceError as exc:
                 log.error("could not report batch: %s", exc)
                 return
@@ -167,7 +170,9 @@ def run_workers(options: WorkerOptions, processes: int) -> int:
         worker_process(options, single_thread=False)
         return 0
     ctx = mp.get_context("spawn")
-    children = [ctx.Process(target=worker_process, args=(options, True), daemon=False) for _ in range(processes)]
+    children = [
+        ctx.Process(target=worker_process, args=(options, True), daemon=False) for _ in range(processes)
+    ]
     for child in children:
         child.start()
     stop = threading.Event()

@@ -31,8 +31,14 @@ class Task:
     def from_json(cls, job: dict[str, Any]) -> Task:
         """Build from one entry of the server's claim answer."""
         payload = job["payload"]
-        return cls(job["id"], job["lease_token"], payload["config"], payload["genome"],
-                   float(payload["dt_scale"]), payload["kind"])
+        return cls(
+            job["id"],
+            job["lease_token"],
+            payload["config"],
+            payload["genome"],
+            float(payload["dt_scale"]),
+            payload["kind"],
+        )
 
 
 @dataclass(frozen=True)
@@ -108,8 +114,14 @@ def _report(task: Task, result: Any, wall_s: float) -> Report:
         return _failed(task, reason or f"evaluation status {status!r}")
     objectives = {str(k): v for k, v in _clean(_field(result, "objectives") or {}).items() if v is not None}
     return Report(
-        task.job_id, task.lease_token, status, fitness if status == "ok" else None, objectives,
-        _clean(_field(result, "metrics") or {}), None if reason is None else str(reason)[:REASON_LIMIT], wall_s,
+        task.job_id,
+        task.lease_token,
+        status,
+        fitness if status == "ok" else None,
+        objectives,
+        _clean(_field(result, "metrics") or {}),
+        None if reason is None else str(reason)[:REASON_LIMIT],
+        wall_s,
     )
 
 
@@ -165,8 +177,10 @@ def fake_evaluator(seconds_per_job: float = 0.0) -> Evaluator:
     def evaluate(config: dict, genomes: list[dict], dt_scale: float) -> list[dict]:
         if seconds_per_job > 0:
             time.sleep(seconds_per_job * len(genomes))
-        return [{"status": "ok", "fitness": fake_fitness(g), "objectives": {}, "metrics": {"fake": True}}
-                for g in genomes]
+        return [
+            {"status": "ok", "fitness": fake_fitness(g), "objectives": {}, "metrics": {"fake": True}}
+            for g in genomes
+        ]
 
     return evaluate
 

@@ -38,9 +38,16 @@ def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
         fragile=counts.fragile,
     )
     return RunPublic(
-        id=run.id, name=run.name, status=run.status, seed=run.seed, error=run.error,
-        created_at=run.created_at, updated_at=run.updated_at, finished_at=run.finished_at,
-        progress=progress, config=run.config if with_config else None,
+        id=run.id,
+        name=run.name,
+        status=run.status,
+        seed=run.seed,
+        error=run.error,
+        created_at=run.created_at,
+        updated_at=run.updated_at,
+        finished_at=run.finished_at,
+        progress=progress,
+        config=run.config if with_config else None,
     )
 
 
@@ -49,19 +56,39 @@ def individual_public(
 ) -> IndividualPublic:
     """One individual; the genome and decoded grid only when asked for."""
     return IndividualPublic(
-        id=ind.id, run_id=ind.run_id, local_id=ind.local_id, born=ind.born, age=ind.age,
-        parent_ids=parent_ids, variation=ind.variation, status=ind.status, fitness=ind.fitness,
-        fitness_half=ind.fitness_half, fragile=ind.fragile, objectives=ind.objectives, metrics=ind.metrics,
-        error=ind.error, reused_from=ind.reused_from, worker_id=ind.worker_id, eval_wall_s=ind.eval_wall_s,
-        genome=ind.genome if genome else None, grid=grid,
+        id=ind.id,
+        run_id=ind.run_id,
+        local_id=ind.local_id,
+        born=ind.born,
+        age=ind.age,
+        parent_ids=parent_ids,
+        variation=ind.variation,
+        status=ind.status,
+        fitness=ind.fitness,
+        fitness_half=ind.fitness_half,
+        fragile=ind.fragile,
+        objectives=ind.objectives,
+        metrics=ind.metrics,
+        error=ind.error,
+        reused_from=ind.reused_from,
+        worker_id=ind.worker_id,
+        eval_wall_s=ind.eval_wall_s,
+        genome=ind.genome if genome else None,
+        grid=grid,
     )
 
 
 def lineage_node(ind: Individual, depth: int) -> LineageNode:
     """One ancestor (parents given as run-local ids, as evolution recorded them)."""
     return LineageNode(
-        id=ind.id, local_id=ind.local_id, born=ind.born, depth=depth, parent_ids=ind.parent_ids,
-        variation=ind.variation, status=ind.status, fitness=ind.fitness,
+        id=ind.id,
+        local_id=ind.local_id,
+        born=ind.born,
+        depth=depth,
+        parent_ids=ind.parent_ids,
+        variation=ind.variation,
+        status=ind.status,
+        fitness=ind.fitness,
     )
 
 
@@ -94,7 +121,12 @@ def job_public(claimed: ClaimedJob, token: str, config: dict) -> JobPublic:
     """A leased job with its payload."""
     job = claimed.job
     return JobPublic(
-        id=job.id, run_id=job.run_id, individual_id=job.individual_id, local_id=claimed.local_id,
-        attempts=job.attempts, lease_token=token, lease_until=job.lease_until or time.time(),
+        id=job.id,
+        run_id=job.run_id,
+        individual_id=job.individual_id,
+        local_id=claimed.local_id,
+        attempts=job.attempts,
+        lease_token=token,
+        lease_until=job.lease_until or time.time(),
         payload=JobPayload(config=config, genome=claimed.genome, dt_scale=job.dt_scale, kind=job.kind),
     )

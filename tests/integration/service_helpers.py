@@ -31,7 +31,9 @@ def _env(**extra: str) -> dict[str, str]:
 class Server:
     """`voxevo serve` in a subprocess on a free loopback port."""
 
-    def __init__(self, db: Path, port: int | None = None, lease_s: float = 5.0, log: Path | None = None) -> None:
+    def __init__(
+        self, db: Path, port: int | None = None, lease_s: float = 5.0, log: Path | None = None
+    ) -> None:
         self.db = db
         self.port = port or free_port()
         self.lease_s = lease_s
@@ -43,10 +45,22 @@ class Server:
         return f"http://127.0.0.1:{self.port}"
 
     def start(self) -> Server:
-        cmd = [sys.executable, "-m", "voxevo", "serve", "--db", str(self.db), "--port", str(self.port),
-               "--lease-s", str(self.lease_s)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "voxevo",
+            "serve",
+            "--db",
+            str(self.db),
+            "--port",
+            str(self.port),
+            "--lease-s",
+            str(self.lease_s),
+        ]
         with self.log.open("a") as out:
-            self.proc = subprocess.Popen(cmd, cwd=ROOT, env=_env(VOXEVO_SWEEP_S="0.2"), stdout=out, stderr=out)
+            self.proc = subprocess.Popen(
+                cmd, cwd=ROOT, env=_env(VOXEVO_SWEEP_S="0.2"), stdout=out, stderr=out
+            )
         wait_until(self._healthy, 30, "server start")
         return self
 
@@ -82,11 +96,22 @@ class Server:
         return self.run(run_id)
 
 
-def start_worker(url: str, log: Path, processes: int = 1, batch: int = 2, fake_eval_s: float | None = 0.05
-                 ) -> subprocess.Popen:
+def start_worker(
+    url: str, log: Path, processes: int = 1, batch: int = 2, fake_eval_s: float | None = 0.05
+) -> subprocess.Popen:
     """`voxevo worker` in a subprocess, physics-free unless `fake_eval_s` is None."""
-    cmd = [sys.executable, "-m", "voxevo", "worker", "--server", url, "--processes", str(processes),
-           "--batch", str(batch)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "voxevo",
+        "worker",
+        "--server",
+        url,
+        "--processes",
+        str(processes),
+        "--batch",
+        str(batch),
+    ]
     if fake_eval_s is not None:
         cmd += ["--fake-eval", str(fake_eval_s)]
     with log.open("a") as out:
@@ -127,16 +152,24 @@ def rows(db: Path, sql: str, *params: Any) -> list[tuple]:
 
 def lineage_table(db: Path, run_id: int) -> list[tuple]:
     """What must not depend on the workers: ids, births, parents, variations, genomes, results."""
-    return rows(db, "SELECT local_id, born, parent_ids_json, variation, genome_json, status, fitness, "
-                    "fitness_half, fragile FROM individual WHERE run_id = ? ORDER BY local_id", run_id)
+    return rows(
+        db,
+        "SELECT local_id, born, parent_ids_json, variation, genome_json, status, fitness, "
+        "fitness_half, fragile FROM individual WHERE run_id = ? ORDER BY local_id",
+        run_id,
+    )
 
 
 def assert_each_evaluated_once(db: Path, run_id: int) -> None:
     """Every individual has a result; each simulated one by exactly one finished job, none twice."""
     pending = rows(db, "SELECT count(*) FROM individual WHERE run_id = ? AND status = 'pending'", run_id)
     assert pending == [(0,)]
-    per_individual = rows(db, "SELECT individual_id, count(*), sum(status = 'done') FROM job "
-                              "WHERE run_id = ? AND kind = 'evaluate' GROUP BY individual_id", run_id)
+    per_individual = rows(
+        db,
+        "SELECT individual_id, count(*), sum(status = 'done') FROM job "
+        "WHERE run_id = ? AND kind = 'evaluate' GROUP BY individual_id",
+        run_id,
+    )
     assert per_individual and all(n == 1 and done == 1 for _, n, done in per_individual)
     simulated = rows(db, "SELECT count(*) FROM individual WHERE run_id = ? AND reused_from IS NULL", run_id)
     assert simulated == [(len(per_individual),)]

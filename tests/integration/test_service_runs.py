@@ -66,7 +66,9 @@ def test_killed_worker_leases_expire_and_jobs_rerun(tmp_path, cleanup):
     assert_each_evaluated_once(server.db, run_id)
     for (job_id,) in held:
         assert rows(server.db, "SELECT status, attempts FROM job WHERE id = ?", job_id) == [("done", 2)]
-    assert rows(server.db, "SELECT count(DISTINCT worker_id) FROM individual WHERE worker_id IS NOT NULL") == [(1,)]
+    assert rows(
+        server.db, "SELECT count(DISTINCT worker_id) FROM individual WHERE worker_id IS NOT NULL"
+    ) == [(1,)]
 
 
 def test_restarted_server_resumes_the_run(tmp_path, cleanup):
@@ -113,13 +115,22 @@ def test_a_stored_result_replays_from_its_payload(tmp_path, cleanup):
     run_id = server.submit(TINY_PHYSICS | {"generations": 0})
     assert server.wait_done(run_id, 120)["status"] == "done"
     ((config_json,),) = rows(server.db, "SELECT config_json FROM run WHERE id = ?", run_id)
-    genome_json, fitness = rows(server.db, "SELECT genome_json, fitness FROM individual WHERE status = 'ok' "
-                                           "ORDER BY fitness DESC LIMIT 1")[0]
-    code = ("import json, sys; from evolution.config import load_run_config; "
-            "from evolution.evaluate import evaluate_batch; cfg = load_run_config(json.loads(sys.argv[1])); "
-            "print(repr(evaluate_batch(cfg, [json.loads(sys.argv[2])])[0].fitness))")
-    out = subprocess.run([sys.executable, "-c", code, config_json, genome_json], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
+    genome_json, fitness = rows(
+        server.db,
+        "SELECT genome_json, fitness FROM individual WHERE status = 'ok' ORDER BY fitness DESC LIMIT 1",
+    )[0]
+    code = (
+        "import json, sys; from evolution.config import load_run_config; "
+        "from evolution.evaluate import evaluate_batch; cfg = load_run_config(json.loads(sys.argv[1])); "
+        "print(repr(evaluate_batch(cfg, [json.loads(sys.argv[2])])[0].fitness))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, config_json, genome_json],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     assert float(out.stdout) == fitness
 
@@ -128,8 +139,19 @@ def test_voxevo_up_runs_a_config_to_the_end(tmp_path):
     config = tmp_path / "tiny.yaml"
     config.write_text("population: 4\ngenerations: 1\nseed: 2\ngrid: {x: 4, y: 4, z: 4}\n")
     db = tmp_path / "up.sqlite"
-    cmd = [sys.executable, "-m", "voxevo", "up", str(config), "--db", str(db), "--workers", "2",
-           "--fake-eval", "0.01"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "voxevo",
+        "up",
+        str(config),
+        "--db",
+        str(db),
+        "--workers",
+        "2",
+        "--fake-eval",
+        "0.01",
+    ]
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "run 1: done" in out.stdout and "rank" in out.stdout and str(db.resolve()) in out.stdout

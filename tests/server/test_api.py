@@ -1,4 +1,4 @@
-"""REST API tests with TestClient: a run end to end, bad inputs refused with nothing written, tokens, leases."""
+"""REST API tests with TestClient: a run end to end, refused inputs write nothing, tokens, leases."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import sys
 
 import pytest
 from fastapi.testclient import TestClient
+from server_helpers import settings_for, snapshot
 
 from server.app import create_app
-from server_helpers import settings_for, snapshot
 
 TOKEN = "s3cret-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -28,8 +28,10 @@ def _drain(client: TestClient, fitness=lambda job: sum(job["payload"]["genome"][
         jobs = client.post("/jobs/claim", json={"worker_id": "w", "limit": 8}, headers=headers).json()["data"]
         if not jobs:
             return done
-        reports = [{"job_id": j["id"], "lease_token": j["lease_token"], "status": "ok", "fitness": fitness(j)}
-                   for j in jobs]
+        reports = [
+            {"job_id": j["id"], "lease_token": j["lease_token"], "status": "ok", "fitness": fitness(j)}
+            for j in jobs
+        ]
         answer = client.post("/jobs/report", json={"worker_id": "w", "reports": reports}, headers=headers)
         assert all(a["accepted"] for a in answer.json()["data"])
         done += len(jobs)
@@ -65,14 +67,25 @@ def test_run_from_yaml_to_done_with_best_lineage_and_generations(client):
 def test_openapi_and_health(client):
     assert client.get("/health").json()["status"] == "ok"
     paths = client.get("/openapi.json").json()["paths"]
-    for path in ("/runs", "/runs/{run_id}/best", "/jobs/claim", "/jobs/{job_id}/result", "/jobs/heartbeat",
-                 "/individuals/{individual_id}/lineage", "/individuals/{individual_id}/scene.vxa"):
+    for path in (
+        "/runs",
+        "/runs/{run_id}/best",
+        "/jobs/claim",
+        "/jobs/{job_id}/result",
+        "/jobs/heartbeat",
+        "/individuals/{individual_id}/lineage",
+        "/individuals/{individual_id}/scene.vxa",
+    ):
         assert path in paths
 
 
 BAD_RUNS = [
-    ("malformed YAML", {"content": "population: [1, 2", "headers": {"content-type": "application/yaml"}},
-     422, "invalid YAML"),
+    (
+        "malformed YAML",
+        {"content": "population: [1, 2", "headers": {"content-type": "application/yaml"}},
+        422,
+        "invalid YAML",
+    ),
     ("unknown config field", {"json": {"config": {"populaton": 4}}}, 422, "populaton"),
     ("unknown body field", {"json": {"config": {}, "colour": "red"}}, 422, "body.colour"),
     ("negative population", {"json": {"config": {"population": -3}}}, 422, "population"),
@@ -81,12 +94,18 @@ BAD_RUNS = [
     ("huge body", {"json": {"config": {"grid": {"x": 64, "y": 64, "z": 64}}}}, 422, "config.grid"),
     ("both configs", {"json": {"config": {}, "config_yaml": "seed: 1"}}, 422, "exactly one"),
     ("not JSON", {"content": b"{nope", "headers": {"content-type": "application/json"}}, 422, "invalid JSON"),
-    ("too large", {"content": "a: " + "x" * 300_000, "headers": {"content-type": "application/yaml"}},
-     413, "body"),
+    (
+        "too large",
+        {"content": "a: " + "x" * 300_000, "headers": {"content-type": "application/yaml"}},
+        413,
+        "body",
+    ),
 ]
 
 
-@pytest.mark.parametrize(("kwargs", "status", "needle"), [b[1:] for b in BAD_RUNS], ids=[b[0] for b in BAD_RUNS])
+@pytest.mark.parametrize(
+    ("kwargs", "status", "needle"), [b[1:] for b in BAD_RUNS], ids=[b[0] for b in BAD_RUNS]
+)
 def test_bad_run_is_refused_and_writes_nothing(client, tmp_path, kwargs, status, needle):
     before = snapshot(tmp_path / "voxevo.sqlite")
     answer = client.post("/runs", **kwargs)
@@ -95,8 +114,10 @@ def test_bad_run_is_refused_and_writes_nothing(client, tmp_path, kwargs, status,
     assert snapshot(tmp_path / "voxevo.sqlite") == before
 
 
-@pytest.mark.parametrize("path", ["/runs/99", "/runs/99/best", "/runs/99/generations", "/individuals/99",
-                                  "/individuals/99/lineage"])
+@pytest.mark.parametrize(
+    "path",
+    ["/runs/99", "/runs/99/best", "/runs/99/generations", "/individuals/99", "/individuals/99/lineage"],
+)
 def test_unknown_ids_are_404(client, path):
     answer = client.get(path)
     assert answer.status_code == 404 and "99 not found" in answer.json()["detail"]
@@ -107,8 +128,9 @@ def test_bad_claims_and_results_name_the_field(client):
     assert answer.status_code == 422 and "limit" in answer.json()["detail"]
     answer = client.post("/jobs/1/result", json={"worker_id": "w", "lease_token": "t", "status": "ok"})
     assert answer.status_code == 422 and "fitness" in answer.json()["detail"]
-    answer = client.post("/jobs/1/result", json={"worker_id": "w", "lease_token": "t", "status": "ok",
-                                                 "fitness": 1.0})
+    answer = client.post(
+        "/jobs/1/result", json={"worker_id": "w", "lease_token": "t", "status": "ok", "fitness": 1.0}
+    )
     assert answer.status_code == 404
 
 
@@ -122,7 +144,10 @@ def test_token_is_required_for_writes_and_workers(tmp_path):
         assert "token" in missing.json()["detail"] and "token" in wrong.json()["detail"]
         assert snapshot(tmp_path / "voxevo.sqlite") == before
         assert c.get("/runs").status_code == 200  # reading needs no token
-        assert c.post("/runs", json={"config": {"population": 2, "generations": 0}}, headers=AUTH).status_code == 201
+        assert (
+            c.post("/runs", json={"config": {"population": 2, "generations": 0}}, headers=AUTH).status_code
+            == 201
+        )
         assert _drain(c, headers=AUTH) >= 2
         assert c.get("/runs/1").json()["status"] == "done"
 
@@ -140,8 +165,10 @@ def test_result_for_a_lost_lease_is_409_and_writes_nothing(tmp_path):
             __import__("time").sleep(0.02)
         assert new is not None and new["id"] == old["id"]
         before = snapshot(tmp_path / "voxevo.sqlite")
-        late = c.post(f"/jobs/{old['id']}/result", json={"worker_id": "slow", "lease_token": old["lease_token"],
-                                                         "status": "ok", "fitness": 9.0})
+        late = c.post(
+            f"/jobs/{old['id']}/result",
+            json={"worker_id": "slow", "lease_token": old["lease_token"], "status": "ok", "fitness": 9.0},
+        )
         assert late.status_code == 409 and "no longer holds" in late.json()["detail"]
         assert snapshot(tmp_path / "voxevo.sqlite") == before
 
@@ -151,8 +178,10 @@ def test_repeated_failure_fails_the_individual_with_its_reason(tmp_path):
         c.post("/runs", json={"config": {"population": 2, "generations": 0, "reevaluate_best": False}})
         for _ in range(2):
             job = c.post("/jobs/claim", json={"worker_id": "w"}).json()["data"][0]
-            ack = c.post(f"/jobs/{job['id']}/failure", json={"worker_id": "w", "lease_token": job["lease_token"],
-                                                             "error": "NaN in kernel"})
+            ack = c.post(
+                f"/jobs/{job['id']}/failure",
+                json={"worker_id": "w", "lease_token": job["lease_token"], "error": "NaN in kernel"},
+            )
             assert ack.status_code == 200
         assert ack.json()["status"] == "failed"
         ind = c.get(f"/individuals/{job['individual_id']}").json()
@@ -186,7 +215,8 @@ from server.settings import ServerSettings
 from worker.runner import fake_fitness
 s = ServerSettings(db={str(tmp_path / "real.sqlite")!r})
 with TestClient(create_app(s)) as c:
-    r = c.post("/runs", json={{"config": {{"population": 4, "generations": 1, "grid": {{"x": 4, "y": 4, "z": 4}}}}}})
+    cfg = {{"population": 4, "generations": 1, "grid": {{"x": 4, "y": 4, "z": 4}}}}
+    r = c.post("/runs", json={{"config": cfg}})
     assert r.status_code == 201, r.text
     while True:
         jobs = c.post("/jobs/claim", json={{"worker_id": "w", "limit": 8}}).json()["data"]

@@ -166,8 +166,9 @@ def test_identical_phenotypes_reuse_one_evaluation(tmp_path):
     settings = ServerSettings(db=tmp_path / "p.sqlite", evolution="server.noop_evolution")
     orch = Orchestrator(settings)
     s = Store.open(settings.db)
-    run_id = orch.create_run(s, orch.validate({"population": 3, "generations": 1, "clone_rate": 1.0,
-                                               "reevaluate_best": False}))
+    run_id = orch.create_run(
+        s, orch.validate({"population": 3, "generations": 1, "clone_rate": 1.0, "reevaluate_best": False})
+    )
     token, jobs = s.claim("w", 10, lease_s=60)
     for j in jobs:
         s.complete(j.job.id, "w", token, Outcome("ok", 1.0 + j.local_id), _no_fragile)

@@ -42,7 +42,11 @@ def test_a_bad_genome_fails_alone():
 def test_results_are_made_json_safe():
     def evaluator(config, genomes, dt_scale):
         return [
-            {"status": "ok", "fitness": np.float64(2.5), "metrics": {"com": np.array([1.0, np.nan]), "n": np.int64(3)}},
+            {
+                "status": "ok",
+                "fitness": np.float64(2.5),
+                "metrics": {"com": np.array([1.0, np.nan]), "n": np.int64(3)},
+            },
             {"status": "ok", "fitness": math.inf},
             {"status": "invalid", "fitness": None, "reason": "fill 0.1 < min_fill 0.3"},
             {"status": "weird", "fitness": None},
@@ -56,8 +60,11 @@ def test_results_are_made_json_safe():
 
 
 def test_task_from_claim_json_and_env_selects_fake(monkeypatch):
-    job = {"id": 7, "lease_token": "t", "payload": {"config": {"a": 1}, "genome": {"g": 1}, "dt_scale": 0.5,
-                                                    "kind": "robustness"}}
+    job = {
+        "id": 7,
+        "lease_token": "t",
+        "payload": {"config": {"a": 1}, "genome": {"g": 1}, "dt_scale": 0.5, "kind": "robustness"},
+    }
     task = Task.from_json(job)
     assert (task.job_id, task.dt_scale, task.kind, task.genome) == (7, 0.5, "robustness", {"g": 1})
     monkeypatch.setenv("VOXEVO_FAKE_EVAL", "0")

@@ -35,7 +35,9 @@ def claim_jobs(body: JobClaim, store: StoreDep, settings: SettingsDep) -> JobsCl
     """Lease up to `limit` queued jobs (of one run and kind) to a worker; an empty list when none."""
     token, claimed = store.claim(body.worker_id, min(body.limit, settings.max_claim), settings.lease_s)
     configs: dict[str, dict] = {}
-    data = [job_public(c, token, configs.setdefault(c.config_json, json.loads(c.config_json))) for c in claimed]
+    data = [
+        job_public(c, token, configs.setdefault(c.config_json, json.loads(c.config_json))) for c in claimed
+    ]
     return JobsClaimed(data=data, count=len(data), lease_s=settings.lease_s)
 
 
@@ -77,12 +79,14 @@ def post_failure(job_id: int, body: JobFailureIn, store: StoreDep, orchestrator:
 
 @router.post("/report")
 def post_reports(body: JobReportsIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAnswers:
-    """Record results and failures of several held jobs in one transaction; each lost lease is refused alone."""
+    """Record results and failures of several held jobs in one transaction; a lost lease refuses its entry."""
     items = [(LeaseRef(r.job_id, r.lease_token), _report(r)) for r in body.reports]
     answers = store.report_many(body.worker_id, items, orchestrator.judge_fragile)
     for run_id in sorted({job.run_id for _, _, job in answers if job is not None}):
         orchestrator.advance(store, run_id)
-    data = [JobAnswer(job_id=job_id, accepted=refusal is None, detail=refusal) for job_id, refusal, _ in answers]
+    data = [
+        JobAnswer(job_id=job_id, accepted=refusal is None, detail=refusal) for job_id, refusal, _ in answers
+    ]
     return JobAnswers(data=data, count=len(data))
 
 

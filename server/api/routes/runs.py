@@ -69,7 +69,9 @@ def create_run(body: RunBodyDep, store: StoreDep, orchestrator: OrchestratorDep)
 
 @router.get("")
 def list_runs(
-    store: StoreDep, limit: Annotated[int, Query(ge=1, le=1000)] = 100, offset: Annotated[int, Query(ge=0)] = 0
+    store: StoreDep,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    offset: Annotated[int, Query(ge=0)] = 0,
 ) -> RunsPublic:
     """List runs, newest first."""
     runs, count = store.list_runs(limit, offset)
@@ -112,7 +114,9 @@ def cancel_run(run_id: int, store: StoreDep) -> RunPublic:
 
 
 @router.get("/{run_id}/best")
-def best_individuals(run_id: int, store: StoreDep, k: Annotated[int, Query(ge=1, le=1000)] = 5) -> IndividualsPublic:
+def best_individuals(
+    run_id: int, store: StoreDep, k: Annotated[int, Query(ge=1, le=1000)] = 5
+) -> IndividualsPublic:
     """The k fittest evaluated individuals of the run."""
     found = store.best(run_id, k)
     data = [individual_public(ind, store.stored_parent_ids(ind.id)) for ind in found]
