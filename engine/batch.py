@@ -7,7 +7,6 @@ the batch (the service's results are the same whatever the number of workers).
 
 from __future__ import annotations
 
-import math
 import time as _time
 
 import numpy as np
@@ -16,7 +15,7 @@ from engine.builder import Model, build_model, initial_state
 from engine.drivers import OK, _run_batch
 from engine.errors import SceneError
 from engine.scene import Scene
-from engine.simulation import CHECK_EVERY, REASONS, STRAIN_LIMIT_DEFAULT, SimResult, Trace
+from engine.simulation import CHECK_EVERY, REASONS, STRAIN_LIMIT_DEFAULT, SimResult, Trace, scene_steps, time_steps
 
 
 def _concat(models: list[Model]):
@@ -96,13 +95,11 @@ def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | 
 def _steps_for(scene: Scene, model: Model, time, steps) -> int:
     if time is not None and steps is not None:
         raise SceneError("give either time or steps, not both")
-    if steps is None and time is None:
-        time, steps = scene.stop_time, scene.stop_steps
     if steps is not None:
         return int(steps)
-    if time is None or not math.isfinite(time) or time < 0:
-        raise SceneError(f"scene '{scene.name}': the batch needs a finite time or step count")
-    return int(math.ceil(time / model.dt - 1e-9))
+    if time is not None:
+        return time_steps(time, model.dt)
+    return scene_steps(scene, model.dt)
 
 
 def _result(scene, model, rng, st, status, t, com, ke, wall) -> SimResult:

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+DEFAULT_TIME = 1.0  # s, for a scene file that has no stop condition
+
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="simulate a scene file (.vxa, .vxc, .yaml, .json)",
@@ -51,6 +53,10 @@ def cmd_simulate(args) -> int:
     from voxevo.cli import CliError
 
     scene = _load(args)
+    if args.time is None and args.steps is None and scene.stop_time is None and scene.stop_steps is None \
+            and scene.stop_formula is None:
+        scene.warnings.append(f"no stop condition in the file: running {DEFAULT_TIME} s (give --time or --steps)")
+        args.time = DEFAULT_TIME
     for w in scene.warnings:
         print(f"voxevo simulate: warning: {w}", file=sys.stderr)
     try:

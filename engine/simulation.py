@@ -247,18 +247,12 @@ class Simulation:
         if time is not None and steps is not None:
             raise SceneError("give either time or steps, not both")
         if time is None and steps is None:
-            time, steps = self.scene.stop_time, self.scene.stop_steps
-            if time is None and steps is None:
-                if self.scene.stop_formula is None:
-                    raise SceneError(f"scene '{self.scene.name}' has no stop condition: give time or steps")
-                return MAX_STEPS
+            return scene_steps(self.scene, self.dt)
         if steps is not None:
             if steps < 0:
                 raise SceneError(f"steps = {steps} must be >= 0")
             return int(steps)
-        if not (time >= 0 and math.isfinite(time)):
-            raise SceneError(f"time = {time!r} must be a finite number >= 0")
-        return int(math.ceil(time / self.dt - 1e-9))
+        return time_steps(time, self.dt)
 
     def _sample(self, trace: Trace) -> None:
         trace.t.append(self.time)
@@ -276,6 +270,27 @@ class Simulation:
             diverged_voxel=self.diverged_voxel, dt_reference=self.model.dt_reference,
             warnings=list(self.scene.warnings),
         )
+
+
+def time_steps(time: float, dt: float) -> int:
+    """Steps needed to cover `time` seconds."""
+    if time is None or not (time >= 0 and math.isfinite(time)):
+        raise SceneError(f"time = {time!r} must be a finite number >= 0")
+    return int(math.ceil(time / dt - 1e-9))
+
+
+def scene_steps(scene: Scene, dt: float) -> int:
+    """Steps of the scene's own stop condition: the earlier of its stop time and step limit."""
+    limits = []
+    if scene.stop_time is not None:
+        limits.append(time_steps(scene.stop_time, dt))
+    if scene.stop_steps is not None:
+        limits.append(int(scene.stop_steps))
+    if limits:
+        return min(limits)
+    if scene.stop_formula is None:
+        raise SceneError(f"scene '{scene.name}' has no stop condition: give time or steps")
+    return MAX_STEPS
 
 
 def simulate(scene: Scene, time: float | None = None, steps: int | None = None,
