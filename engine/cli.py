@@ -26,6 +26,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--retry", action="store_true", help="on divergence, retry at 1/2 and 1/4 of the step")
     p.add_argument("--out", type=Path, default=None, help="write the JSON here (default: stdout)")
     p.set_defaults(func=cmd_simulate)
+    from engine.bench import add_bench_command; add_bench_command(sub)
 
 
 def _load(args):

@@ -1,0 +1,658 @@
+"""Provides `voxevo bench`: engine throughput, state memory, start-up time and a per-phase step profile."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# Voxel counts of the issue's reference table and their block shapes (X, Y, Z).
+SIZES = {125: (5, 5, 5), 1000: (10, 10, 10), 4000: (20, 20, 10), 8000: (20, 20, 20), 27000: (30, 30, 30)}
+QUICK_SIZES = "2x2x2,3x3x3"
+SINGLE_SCENES = ("fixed", "floor", "collide")
+BATCH_SCENES = ("batch", "batch-collide")
+ALL_SCENES = SINGLE_SCENES + BATCH_SCENES
+PRECISIONS = ("float64",)  # the engine keeps its state in float64 only
+VOXEL_SIZE = 0.01  # m
+BATCH_BOX = 8  # robots grow in an 8x8x8 box
+BATCH_VOXELS = (100, 250)
+QUICKSTART = Path(__file__).resolve().parents[1] / "configs" / "quickstart.yaml"
+
+
+# --- scenes --------------------------------------------------------------------------------------
+def block_material():
+    """The reference block's material: E = 1 MPa, density 1000, floor friction and contact damping."""
+    from engine.materials import Material
+
+    return Material(name="block", youngs_modulus=1e6, density=1e3, mu_static=1.0, mu_kinetic=0.5,
+                    zeta_collision=0.8)
+
+
+def block_scene(kind: str, shape: tuple[int, int, int], dt_rule: str = "safe"):
+    """A solid block: 'fixed' (x = 0 face clamped, no gravity), 'floor' or 'collide' (dropped on a floor)."""
+    import numpy as np
+
+    from engine.scene import DOF_ALL, STANDARD_GRAVITY, BoundaryCondition, Box, Scene
+
+    on_floor = kind != "fixed"
+    face = Box((0, 0, 0), (1, shape[1], shape[2]))
+    bcs = [] if on_floor else [BoundaryCondition(where=face, fixed=DOF_ALL)]
+    return Scene(grid=np.ones(shape, np.int64), materials=[block_material()], voxel_size=VOXEL_SIZE,
+                 gravity=STANDARD_GRAVITY if on_floor else 0.0, floor=on_floor, collisions=kind == "collide",
+                 boundary_conditions=bcs, dt_rule=dt_rule, name=f"{kind}-{'x'.join(map(str, shape))}")
+
+
+def _smooth(field, passes: int = 2):
+    """Box-blurs a 3-D field with its 3x3x3 neighbourhood, `passes` times (edges clamped)."""
+    import numpy as np
+
+    for _ in range(passes):
+        p = np.pad(field, 1, mode="edge")
+        n = field.shape
+        shifts = [(i, j, k) for i in range(3) for j in range(3) for k in range(3)]
+        field = sum(p[i:i + n[0], j:j + n[1], k:k + n[2]] for i, j, k in shifts) / 27
+    return field
+
+
+def largest_component(mask):
+    """The largest face-connected component of a boolean grid."""
+    import numpy as np
+
+    labels = np.zeros(mask.shape, np.int64)
+    best, best_size, label = 0, 0, 0
+    for seed in zip(*np.nonzero(mask), strict=True):
+        if labels[seed]:
+            continue
+        label += 1
+        size = _flood(mask, labels, seed, label)
+        if size > best_size:
+            best, best_size = label, size
+    return labels == best
+
+
+def _flood(mask, labels, seed, label: int) -> int:
+    """Labels the component of `seed`; returns its size."""
+    stack, size = [seed], 0
+    labels[seed] = label
+    while stack:
+        c = stack.pop()
+        size += 1
+        for axis in range(3):
+            for d in (-1, 1):
+                nb = list(c)
+                nb[axis] += d
+                nb = tuple(nb)
+                if 0 <= nb[axis] < mask.shape[axis] and mask[nb] and not labels[nb]:
+                    labels[nb] = label
+                    stack.append(nb)
+    return size
+
+
+def blob_grid(rng, box: int = BATCH_BOX, voxels: tuple[int, int] = BATCH_VOXELS):
+    """A CPPN-like body: thresholded smooth noise, largest component, 4 materials by a second noise field."""
+    import numpy as np
+
+    while True:
+        target = int(rng.integers(voxels[0], voxels[1] + 1))
+        shape_field = _smooth(rng.random((box,) * 3))
+        cut = np.sort(shape_field.ravel())[-min(target, box**3)]
+        body = largest_component(shape_field >= cut)
+        if voxels[0] <= body.sum() <= voxels[1]:
+            break
+    mat_field = _smooth(rng.random((box,) * 3))
+    edges = np.quantile(mat_field[body], [0.25, 0.5, 0.75])
+    return np.where(body, 1 + np.searchsorted(edges, mat_field), 0).astype(np.int64)
+
+
+def batch_config(collide: bool, dt_rule: str):
+    """The evolution task of configs/quickstart.yaml (palette, 4 Hz, 14 degC), actuated from t = 0."""
+    import yaml
+
+    from evolution.config import load_run_config
+
+    data = yaml.safe_load(QUICKSTART.read_text()) if QUICKSTART.exists() else {}
+    data.setdefault("task", {}).update(settle_time=0.0, collisions=collide)
+    if dt_rule == "reference":
+        data["sim"] = {"dt_rule": "reference", "dt_frac": 1.0}
+    return load_run_config(data)
+
+
+def batch_scenes(n: int, collide: bool, dt_rule: str = "safe", seed: int = 0) -> list:
+    """n seeded robots of 100-250 voxels in the quickstart task's environment."""
+    import numpy as np
+
+    from evolution.tasks import build_scene
+
+    cfg = batch_config(collide, dt_rule)
+    rng = np.random.default_rng(seed)
+    return [build_scene(cfg, blob_grid(rng)) for _ in range(n)]
+
+
+# --- measurement ---------------------------------------------------------------------------------
+def parse_sizes(text: str) -> list[tuple[int, int, int]]:
+    """'125,1000' or '6x6x6' -> block shapes."""
+    shapes = []
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        if "x" in item:
+            shapes.append(tuple(int(v) for v in item.split("x")))
+        elif int(item) in SIZES:
+            shapes.append(SIZES[int(item)])
+        else:
+            raise ValueError(f"size {item}: give one of {sorted(SIZES)} or XxYxZ")
+    return shapes
+
+
+def set_threads(n: int) -> None:
+    """Sets Numba's thread count; ValueError beyond what the machine's Numba allows."""
+    import numba
+
+    if not 1 <= n <= numba.config.NUMBA_NUM_THREADS:
+        raise ValueError(f"threads = {n}: this machine allows 1..{numba.config.NUMBA_NUM_THREADS}")
+    numba.set_num_threads(n)
+
+
+def state_bytes(model, state) -> int:
+    """Bytes of every array of a Model and its State (links, contact lists and tables included)."""
+    import dataclasses
+
+    import numpy as np
+
+    total = 0
+    for obj in (model, state):
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if isinstance(value, np.ndarray):
+                total += value.nbytes
+    return total
+
+
+def peak_rss_mb() -> float:
+    """The process's peak resident set so far, MiB (Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _calibrate(run, steps: int | None, seconds: float) -> tuple[int, float]:
+    """Compiles with one step, then a warm-up chunk; returns (steps per measurement, warm-up rate)."""
+    run(1)
+    n, wall = 4, 0.0
+    while True:
+        t0 = time.perf_counter()
+        done = run(n)
+        wall = time.perf_counter() - t0
+        if steps is not None or wall > 0.1 * seconds or done < n or n >= 1 << 20:
+            break
+        n *= 4
+    rate = max(done, 1) / max(wall, 1e-9)
+    return (steps if steps is not None else max(4, int(rate * seconds))), rate
+
+
+def _row(name, voxels, links, threads, driver, dt, dt_rule, steps, walls, done, nbytes, status) -> dict:
+    """One result row; rates in voxel-steps per second from each repeat's wall time."""
+    rates = [voxels * d / w for d, w in zip(done, walls, strict=True) if w > 0]
+    return {
+        "scene": name, "voxels": int(voxels), "links": int(links), "threads": threads, "precision": "float64",
+        "driver": driver, "dt": dt, "dt_rule": dt_rule, "steps": int(steps), "repeats": len(walls),
+        "wall_s": statistics.median(walls), "voxel_steps_per_s": statistics.median(rates) if rates else 0.0,
+        "voxel_steps_per_s_min": min(rates, default=0.0), "voxel_steps_per_s_max": max(rates, default=0.0),
+        "state_bytes": int(nbytes), "state_bytes_per_voxel": nbytes / voxels, "peak_rss_mb": peak_rss_mb(),
+        "status": status,
+    }
+
+
+def measure_block(kind: str, shape, threads: int, steps: int | None, seconds: float, repeats: int,
+                  dt_rule: str) -> dict:
+    """Times one block scene: 1 thread runs the serial driver, more the engine's default choice."""
+    from engine.simulation import PARALLEL_MIN_VOXELS, Simulation
+
+    set_threads(threads)
+    sim = Simulation(block_scene(kind, shape, dt_rule), parallel=None if threads > 1 else False)
+    if kind != "fixed":
+        sim.state.voxel_pos[:, 2] += 0.5 * VOXEL_SIZE  # dropped from half a voxel
+
+    def run(n):
+        before = sim.steps
+        sim.step(n)
+        return sim.steps - before
+
+    n, _ = _calibrate(run, steps, seconds)
+    walls, done = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        done.append(run(n))
+        walls.append(time.perf_counter() - t0)
+        if sim.status != "ok":
+            break
+    m = sim.model
+    driver = "parallel" if threads > 1 and m.n_voxels >= PARALLEL_MIN_VOXELS else "serial"
+    return _row(kind, m.n_voxels, m.n_links, threads, driver, m.dt, dt_rule, n, walls, done,
+                state_bytes(m, sim.state), sim.status)
+
+
+def measure_batch(kind: str, robots: int, threads: int, steps: int | None, seconds: float, repeats: int,
+                  dt_rule: str, seed: int = 0) -> dict:
+    """Times simulate_batch (build, run, results: the workers' path) over `robots` robots from rest."""
+    from engine.batch import simulate_batch
+    from engine.builder import build_model, initial_state
+
+    set_threads(threads)
+    scenes = batch_scenes(robots, kind == "batch-collide", dt_rule, seed)
+    sizes = [s.n_voxels for s in scenes]
+    last: list = []
+
+    def run(n):
+        last[:] = simulate_batch(scenes, steps=n)
+        return min(r.steps for r in last)
+
+    n, _ = _calibrate(run, steps, seconds)
+    walls, done = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run(n)
+        walls.append(time.perf_counter() - t0)
+        done.append(sum(r.steps * v for r, v in zip(last, sizes, strict=True)) / sum(sizes))
+    models = [build_model(s) for s in scenes]
+    nbytes = sum(state_bytes(m, initial_state(m)) for m in models)
+    diverged = sum(not r.ok for r in last)
+    row = _row(kind, sum(sizes), sum(m.n_links for m in models), threads, "batch", models[0].dt, dt_rule, n,
+               walls, done, nbytes, "ok" if not diverged else f"{diverged} diverged")
+    row.update(robots=robots, robot_voxels=[min(sizes), max(sizes)], setup_s=_batch_setup(scenes))
+    return row
+
+
+def _batch_setup(scenes) -> float:
+    """Seconds simulate_batch spends outside the steps (models, tables, results): a 0-step call."""
+    from engine.batch import simulate_batch
+
+    t0 = time.perf_counter()
+    simulate_batch(scenes, steps=0)
+    return time.perf_counter() - t0
+
+
+def add_scaling(rows: list[dict]) -> None:
+    """Cost per voxel-step relative to the smallest size of the same scene and thread count."""
+    for row in rows:
+        peers = [r for r in rows if r["scene"] == row["scene"] and r["threads"] == row["threads"]
+                 and r["voxel_steps_per_s"] > 0]
+        if not peers or row["voxel_steps_per_s"] <= 0:
+            row["cost_vs_smallest"] = None
+            continue
+        small = min(peers, key=lambda r: r["voxels"])
+        row["cost_vs_smallest"] = small["voxel_steps_per_s"] / row["voxel_steps_per_s"]
+
+
+def run_sweep(args, log) -> list[dict]:
+    """Every (scene, size, thread count) of the arguments, in order."""
+    rows = []
+    for threads in args.threads:
+        for kind in args.scenes:
+            if kind in BATCH_SCENES:
+                log(f"{kind}: {args.robots} robots, {threads} thread(s)")
+                rows.append(measure_batch(kind, args.robots, threads, args.steps, args.seconds, args.repeats,
+                                          args.dt_rule, args.seed))
+                continue
+            for shape in args.sizes:
+                log(f"{kind}: {'x'.join(map(str, shape))}, {threads} thread(s)")
+                rows.append(measure_block(kind, shape, threads, args.steps, args.seconds, args.repeats,
+                                          args.dt_rule))
+    add_scaling(rows)
+    return rows
+
+
+# --- start-up ------------------------------------------------------------------------------------
+def startup_child(what: str) -> dict:
+    """In a fresh process: import, build and run the first step of a 1000-voxel floor scene or a batch."""
+    t0 = time.perf_counter()
+    from engine import Simulation, simulate_batch
+
+    t_import = time.perf_counter() - t0
+    if what == "batch":
+        scenes = batch_scenes(4, False)
+        t1 = time.perf_counter()
+        simulate_batch(scenes, steps=1)
+    else:
+        sim = Simulation(block_scene("floor", SIZES[1000]))
+        t1 = time.perf_counter()
+        sim.step(1)
+    t2 = time.perf_counter()
+    return {"import_s": t_import, "first_step_s": t2 - t1, "in_process_s": t2 - t0}
+
+
+def _spawn(what: str, env: dict) -> dict:
+    """Runs startup_child in a new interpreter; adds the wall time from spawn to exit."""
+    code = f"import json; from engine.bench import startup_child; print(json.dumps(startup_child({what!r})))"
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    res["process_s"] = time.perf_counter() - t0
+    return res
+
+
+def measure_startup(repeats: int, cold: bool = True) -> dict:
+    """Warm-cache start-up (median of repeats, after one priming run) and cold compile (fresh cache dir)."""
+    root = str(Path(__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
+    out = {}
+    for what in ("scene", "batch"):
+        _spawn(what, env)
+        warm = [_spawn(what, env) for _ in range(max(1, repeats))]
+        out[f"{what}_warm"] = {k: statistics.median(w[k] for w in warm) for k in warm[0]}
+        if cold:
+            with tempfile.TemporaryDirectory(prefix="voxevo-numba-") as tmp:
+                out[f"{what}_cold"] = _spawn(what, dict(env, NUMBA_CACHE_DIR=tmp))
+    return out
+
+
+# --- profile -------------------------------------------------------------------------------------
+_PHASES = None
+
+
+def phase_kernels() -> dict:
+    """Serial loops over the engine's own element kernels, one per phase of a step (compiled on first use)."""
+    global _PHASES
+    if _PHASES is None:
+        _PHASES = _compile_phases()
+    return _PHASES
+
+
+def _compile_phases() -> dict:
+    """Builds the phase loops; each inlines the engine kernel it times."""
+    from numba import njit
+
+    from engine.collision import _needs_rebuild, _rebuild_candidates
+    from engine.drivers import _NJ
+    from engine.kernels import _contact_force, _link_forces, _set_temperatures, _voxel_step
+
+    flags = dict(_NJ, cache=False)  # the drivers' compiler flags, so the inlined kernels compile alike
+
+    @njit(**flags)
+    def links(reps, s, dt, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
+              mat_link, link_state, link_flags, link_out):
+        for _ in range(reps):
+            for k in range(link_ends.shape[0]):
+                _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
+                             mat_link, s, dt, link_state, link_flags, link_out)
+
+    @njit(**flags)
+    def contacts(reps, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
+                 mat_voxel, voxel_col):
+        for _ in range(reps):
+            for si in range(surf_ids.shape[0]):
+                i = surf_ids[si]
+                voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
+                    si, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat, mat_voxel,
+                    s)
+
+    @njit(**flags)
+    def voxels(reps, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
+               voxel_dof, voxel_ext, voxel_temp, voxel_col, voxel_pos, voxel_mom, voxel_q, voxel_ang,
+               voxel_static):
+        for _ in range(reps):
+            for i in range(voxel_pos.shape[0]):
+                _voxel_step(i, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
+                            voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col, voxel_pos, voxel_mom,
+                            voxel_q, voxel_ang, voxel_static)
+
+    @njit(**flags)
+    def drift(reps, surf_ids, surf_watch, voxel_pos, limit):
+        hits = 0
+        for _ in range(reps):
+            hits += _needs_rebuild(0, surf_ids.shape[0], surf_ids, surf_watch, voxel_pos, limit)
+        return hits
+
+    return {"links": links, "contacts": contacts, "voxels": voxels, "drift": drift,
+            "temperatures": _set_temperatures, "rebuild": _rebuild_candidates}
+
+
+def _snapshot(state) -> dict:
+    """Copies of every State array."""
+    import dataclasses
+
+    return {f.name: getattr(state, f.name).copy() for f in dataclasses.fields(state)}
+
+
+def _restore(state, snap: dict) -> None:
+    """Writes a snapshot back into the State's arrays."""
+    for name, arr in snap.items():
+        getattr(state, name)[...] = arr
+
+
+def _time_phase(call, state, reps: int, chunk: int = 8) -> float:
+    """Seconds per call of `call(k)` (k repetitions), state restored between chunks; compiled first."""
+    snap = _snapshot(state)
+    call(1)
+    _restore(state, snap)
+    total, left = 0.0, reps
+    while left > 0:
+        k = min(chunk, left)
+        t0 = time.perf_counter()
+        call(k)
+        total += time.perf_counter() - t0
+        _restore(state, snap)
+        left -= k
+    return total / reps
+
+
+def _phase_calls(sim, kern: dict) -> dict:
+    """Per-phase callables taking a repetition count, bound to the simulation's arrays."""
+    from engine.layout import RP_AMPLITUDE, RP_BASE, RP_CONTRACT_ONLY, RP_PERIOD, RP_START
+
+    m, st, sc, dt = sim.model, sim.state, sim.scene, sim.dt
+    s = float(sc.voxel_size)
+    p = m.robot_param[0]
+    ns = m.surf_ids.shape[0]
+
+    def temps(k):
+        for _ in range(k):
+            kern["temperatures"](0, m.n_voxels, sim.time, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE],
+                                 p[RP_START], p[RP_CONTRACT_ONLY] != 0.0, m.voxel_phase, st.voxel_temp)
+
+    def rebuild(k):
+        for _ in range(k):
+            kern["rebuild"](0, ns, m.surf_ids, st.voxel_pos, m.excl_ptr, m.excl_ids, 2.5 * s, st.surf_watch,
+                            st.col_nbr, st.col_count)
+
+    calls = {
+        "link forces": lambda k: kern["links"](
+            k, s, dt, st.voxel_pos, st.voxel_q, st.voxel_temp, m.voxel_mat, m.mat_voxel, m.link_ends,
+            m.link_mat, m.mat_link, st.link_state, st.link_flags, st.link_out),
+        "voxel update (incl. floor, friction)": lambda k: kern["voxels"](
+            k, dt, s, sc.gravity != 0.0, bool(sc.floor), m.voxel_mat, m.mat_voxel, m.voxel_links, st.link_out,
+            m.voxel_rest_pos, m.voxel_dof, m.voxel_ext, st.voxel_temp, st.voxel_col, st.voxel_pos,
+            st.voxel_mom, st.voxel_q, st.voxel_ang, st.voxel_static),
+    }
+    if sc.actuation is not None:
+        calls["temperatures"] = temps
+    if ns:
+        calls["collision forces"] = lambda k: kern["contacts"](
+            k, s, m.surf_ids, st.col_nbr, st.col_count, st.voxel_pos, st.voxel_mom, st.voxel_temp,
+            m.voxel_mat, m.mat_voxel, st.voxel_col)
+        calls["collision drift test"] = lambda k: kern["drift"](
+            k, m.surf_ids, st.surf_watch, st.voxel_pos, 0.5 * s)
+        calls["collision rebuild (per rebuild)"] = rebuild
+    return calls
+
+
+def _count_rebuilds(sim, steps: int) -> int:
+    """Steps (of `steps`) after which a candidate rebuild had happened (surf_watch changed)."""
+    import numpy as np
+
+    count = 0
+    for _ in range(steps):
+        before = sim.state.surf_watch.copy()
+        sim.step(1)
+        count += not np.array_equal(before, sim.state.surf_watch)
+    return count
+
+
+def measure_profile(kind: str, shape, steps: int | None, seconds: float, dt_rule: str) -> dict:
+    """Per-phase seconds of one step of a block scene on one thread, next to the serial driver's step time."""
+    from engine.simulation import Simulation
+
+    set_threads(1)
+    whole = measure_block(kind, shape, 1, steps, seconds, 3, dt_rule)
+    sim = Simulation(block_scene(kind, shape, dt_rule), parallel=False)
+    if kind != "fixed":
+        sim.state.voxel_pos[:, 2] += 0.5 * VOXEL_SIZE
+    sim.step(max(whole["steps"], 1))  # a state in motion, on the floor
+    reps = max(8, whole["steps"])
+    calls = _phase_calls(sim, phase_kernels())
+    phases = {name: _time_phase(call, sim.state, reps) for name, call in calls.items()}
+    rebuilds = _count_rebuilds(sim, min(reps, 2000)) if sim.model.surf_ids.shape[0] else 0
+    step_s = whole["voxels"] / whole["voxel_steps_per_s"] if whole["voxel_steps_per_s"] > 0 else float("nan")
+    return {"scene": kind, "voxels": whole["voxels"], "links": whole["links"],
+            "surface_voxels": int(sim.model.surf_ids.shape[0]), "step_s": step_s, "phase_s": phases,
+            "rebuilds_per_step": rebuilds / min(reps, 2000) if sim.model.surf_ids.shape[0] else 0.0,
+            "rate": whole["voxel_steps_per_s"]}
+
+
+# --- output --------------------------------------------------------------------------------------
+def _mega(x: float) -> str:
+    """A rate in millions."""
+    return f"{x / 1e6:.2f}M"
+
+
+def format_table(rows: list[dict]) -> str:
+    """The sweep as a fixed-width table."""
+    head = (f"{'scene':<14}{'voxels':>7}{'links':>7}{'thr':>4} {'precision':<8}{'steps':>8}{'wall s':>8}  "
+            f"{'voxel-steps/s median [min-max]':<30}{'cost x':>7}{'B/voxel':>8}{'peak MB':>9}  status")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lo, hi = _mega(r["voxel_steps_per_s_min"]), _mega(r["voxel_steps_per_s_max"])
+        rate = f"{_mega(r['voxel_steps_per_s'])} [{lo}-{hi}]"
+        cost = "" if r.get("cost_vs_smallest") is None else f"{r['cost_vs_smallest']:.2f}"
+        lines.append(f"{r['scene']:<14}{r['voxels']:>7}{r['links']:>7}{r['threads']:>4} {r['precision']:<8}"
+                     f"{r['steps']:>8} {r['wall_s']:>7.3g}  {rate:<30}{cost:>7}"
+                     f"{r['state_bytes_per_voxel']:>8.0f}"
+                     f"{r['peak_rss_mb']:>9.0f}  {r['status']}")
+    return "\n".join(lines)
+
+
+def format_startup(st: dict) -> str:
+    """The start-up measurements as a table."""
+    lines = ["start-up (fresh process; s)        process   import   first step"]
+    for key, r in st.items():
+        lines.append(f"  {key:<32}{r['process_s']:>8.2f}{r['import_s']:>9.2f}{r['first_step_s']:>13.2f}")
+    return "\n".join(lines)
+
+
+def format_profile(pr: dict) -> str:
+    """The per-phase profile as a table: seconds per step and share of the serial step."""
+    lines = [f"profile: {pr['scene']} {pr['voxels']} voxels, {pr['links']} links, "
+             f"{pr['surface_voxels']} surface voxels, 1 thread; serial step {pr['step_s'] * 1e6:.1f} us"]
+    per_step = 0.0
+    for name, sec in pr["phase_s"].items():
+        scale = pr["rebuilds_per_step"] if name.startswith("collision rebuild") else 1.0
+        per_step += sec * scale
+        extra = f"  x {pr['rebuilds_per_step']:.4f} rebuilds/step" if scale != 1.0 else ""
+        lines.append(f"  {name:<38}{sec * 1e6:>10.1f} us  {100 * sec * scale / pr['step_s']:>5.1f} %{extra}")
+    lines.append(f"  {'rest (checks, loop, dispatch)':<38}{(pr['step_s'] - per_step) * 1e6:>10.1f} us  "
+                 f"{100 * (1 - per_step / pr['step_s']):>5.1f} %")
+    return "\n".join(lines)
+
+
+def machine_info() -> dict:
+    """CPU model, cores, Numba threads and the load average at the time of the run."""
+    import numba
+
+    model = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": model, "cores": os.cpu_count(), "numba_threads": numba.config.NUMBA_NUM_THREADS,
+            "numba": numba.__version__, "python": platform.python_version(),
+            "load_avg": list(os.getloadavg()), "engine_commit": _engine_commit()}
+
+
+def _engine_commit() -> str | None:
+    """HEAD of the checkout, with '+dirty' when engine/ has uncommitted changes; None outside git."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "engine"], cwd=root, capture_output=True,
+                               text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("+dirty" if dirty else "")
+
+
+# --- command -------------------------------------------------------------------------------------
+def add_bench_command(sub: argparse._SubParsersAction) -> None:
+    """Registers `voxevo bench`."""
+    p = sub.add_parser("bench", help="measure engine throughput, memory, start-up and a step profile",
+                       description="Benchmark the engine on issue 3's reference scenes and the batch.")
+    p.add_argument("--scenes", default=",".join(ALL_SCENES), help=f"comma list of {', '.join(ALL_SCENES)}")
+    p.add_argument("--sizes", default=",".join(map(str, SIZES)), help="block sizes: voxel counts or XxYxZ")
+    p.add_argument("--threads", default="1,2", help="comma list of Numba thread counts")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--steps", type=int, default=None, help="steps per measurement")
+    g.add_argument("--seconds", type=float, default=1.0, help="target wall seconds per measurement")
+    p.add_argument("--repeats", type=int, default=3, help="measurements per row (median, min, max)")
+    p.add_argument("--precision", choices=PRECISIONS, default="float64", help="state precision")
+    p.add_argument("--dt-rule", choices=("safe", "reference"), default="safe",
+                   help="engine default, or Voxelyze's recommended step (the C++ figures' step)")
+    p.add_argument("--robots", type=int, default=64, help="robots in the batch scenes")
+    p.add_argument("--seed", type=int, default=0, help="seed of the batch's bodies")
+    p.add_argument("--json", type=Path, default=None, help="write the results here")
+    p.add_argument("--quick", action="store_true", help="tiny sizes and steps (smoke test)")
+    p.add_argument("--startup", action="store_true", help="measure start-up in fresh processes instead")
+    p.add_argument("--no-cold", action="store_true", help="with --startup: skip the cold compile")
+    p.add_argument("--profile", action="store_true", help="time each phase of a step (first scene and size)")
+    p.set_defaults(func=cmd_bench)
+
+
+def _resolve(args) -> None:
+    from voxevo.cli import CliError
+
+    if args.quick:
+        args.sizes, args.steps, args.robots = QUICK_SIZES, args.steps or 8, 4
+        args.repeats = min(args.repeats, 2)
+    try:
+        args.scenes = [s for s in args.scenes.split(",") if s]
+        bad = [s for s in args.scenes if s not in ALL_SCENES]
+        if bad:
+            raise ValueError(f"unknown scene(s) {bad}; choose from {list(ALL_SCENES)}")
+        args.sizes = parse_sizes(args.sizes)
+        args.threads = [int(t) for t in args.threads.split(",") if t]
+        for t in args.threads:
+            set_threads(t)
+        if args.repeats < 1 or (args.steps is not None and args.steps < 1) or args.robots < 1:
+            raise ValueError("repeats, steps and robots must be >= 1")
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
+def cmd_bench(args) -> int:
+    """Runs the sweep, start-up or profile, prints it and writes the JSON."""
+    def log(msg):
+        print(f"voxevo bench: {msg}", file=sys.stderr, flush=True)
+
+    _resolve(args)
+    doc = {"machine": machine_info(), "command": ["voxevo", *sys.argv[1:]], "dt_rule": args.dt_rule}
+    if args.startup:
+        doc["startup"] = measure_startup(1 if args.quick else args.repeats, cold=not args.no_cold)
+        print(format_startup(doc["startup"]))
+    elif args.profile:
+        kind = next((s for s in args.scenes if s in SINGLE_SCENES), "collide")
+        doc["profile"] = measure_profile(kind, args.sizes[0], args.steps, args.seconds, args.dt_rule)
+        print(format_profile(doc["profile"]))
+    else:
+        doc["rows"] = run_sweep(args, log)
+        print(format_table(doc["rows"]))
+    doc["machine"]["load_avg_after"] = list(os.getloadavg())
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(doc, indent=1))
+    return 0
