@@ -1,0 +1,35 @@
+"""Smoke test of `voxevo bench --quick`: it runs and writes the documented fields; nothing is timed."""
+
+import json
+
+from voxevo.cli import main
+
+FIELDS = {"scene", "voxels", "links", "threads", "precision", "steps", "wall_s", "voxel_steps_per_s",
+          "voxel_steps_per_s_min", "voxel_steps_per_s_max", "state_bytes_per_voxel", "peak_rss_mb", "status"}
+
+
+def test_bench_quick_writes_rows(tmp_path):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--threads", "1", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["machine"]["cores"] >= 1
+    scenes = {r["scene"] for r in doc["rows"]}
+    assert scenes == {"fixed", "floor", "collide", "batch", "batch-collide"}
+    for row in doc["rows"]:
+        assert FIELDS <= row.keys()
+        assert row["voxels"] > 0 and row["steps"] > 0 and row["status"] == "ok"
+        assert row["voxel_steps_per_s"] > 0 and row["state_bytes_per_voxel"] > 0
+
+
+def test_bench_quick_profile(tmp_path):
+    out = tmp_path / "profile.json"
+    assert main(["bench", "--quick", "--profile", "--scenes", "collide", "--json", str(out)]) == 0
+    prof = json.loads(out.read_text())["profile"]
+    assert prof["step_s"] > 0
+    assert {"link forces", "voxel update (incl. floor, friction)", "collision forces"} <= prof["phase_s"].keys()
+    assert all(v > 0 for v in prof["phase_s"].values())
+
+
+def test_bench_rejects_unknown_scene(capsys):
+    assert main(["bench", "--quick", "--scenes", "nope"]) == 2
+    assert "unknown scene" in capsys.readouterr().err
