@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -23,18 +24,23 @@ from voxevo import __version__
 log = logging.getLogger("voxevo.server")
 
 
+UPLOAD_PATH = re.compile(r"^/jobs/\d+/video$")  # video uploads have a limit of their own
+
+
 class BodyLimit:
     """Refuses a request whose declared body is over the limit, before anything reads it."""
 
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, max_bytes: int, upload_max_bytes: int | None = None) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.upload_max_bytes = upload_max_bytes or max_bytes
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] == "http":
+            limit = self.upload_max_bytes if UPLOAD_PATH.match(scope.get("path", "")) else self.max_bytes
             length = dict(scope["headers"]).get(b"content-length")
-            if length is not None and length.isdigit() and int(length) > self.max_bytes:
-                await _refuse(send, f"body: {int(length)} bytes is over the limit {self.max_bytes}")
+            if length is not None and length.isdigit() and int(length) > limit:
+                await _refuse(send, f"body: {int(length)} bytes is over the limit {limit}")
                 return
         await self.app(scope, receive, send)
 
@@ -123,5 +129,7 @@ def create_app(settings: ServerSettings | None = None, evolution: EvolutionApi |
     app.state.orchestrator = orchestrator
     app.include_router(api_router)
     add_handlers(app)
-    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(
+        BodyLimit, max_bytes=settings.max_body_bytes, upload_max_bytes=settings.max_video_bytes
+    )
     return app

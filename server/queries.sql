@@ -126,9 +126,10 @@ SELECT :run_id, id, :kind, :dt_scale, :priority, :max_attempts, :now, :now
   FROM individual WHERE run_id = :run_id AND local_id = :local_id;
 
 -- next_claimable --
--- The oldest, highest-priority queued job of a running run: it decides the batch's run and kind.
+-- The oldest, highest-priority queued job of a running run (or a render job of any run): it decides
+-- the batch's run and kind.
 SELECT j.run_id, j.kind, j.dt_scale FROM job j JOIN run r ON r.id = j.run_id
- WHERE j.status = 'queued' AND r.status = 'running'
+ WHERE j.status = 'queued' AND (r.status = 'running' OR j.kind = 'render')
  ORDER BY j.priority DESC, j.id LIMIT 1;
 
 -- claim_jobs --
@@ -142,8 +143,10 @@ RETURNING id;
 
 -- claimed_payloads --
 -- What a worker needs to evaluate its leased jobs.
-SELECT j.*, i.genome_json, i.local_id, r.config_json
+SELECT j.*, i.genome_json, i.local_id, r.config_json, i.fitness AS stored_fitness, v.id AS video_id,
+       v.width AS video_width, v.height AS video_height, v.fps AS video_fps, v.duration AS video_duration
   FROM job j JOIN individual i ON i.id = j.individual_id JOIN run r ON r.id = j.run_id
+  LEFT JOIN video v ON v.job_id = j.id
  WHERE j.lease_token = :lease_token
  ORDER BY j.id;
 
@@ -183,17 +186,17 @@ UPDATE job SET status = 'queued', worker_id = NULL, lease_token = NULL, lease_un
 SELECT * FROM job WHERE status = 'leased' AND lease_until < :now ORDER BY id;
 
 -- cancel_queued_jobs --
--- Close every queued job of a cancelled run.
+-- Close every queued evaluation of a cancelled run (its videos may still be rendered).
 UPDATE job SET status = 'failed', error = 'run cancelled', updated_at = :now
- WHERE run_id = :run_id AND status = 'queued';
+ WHERE run_id = :run_id AND status = 'queued' AND kind != 'render';
 
 -- open_jobs --
--- How many jobs of a run are still queued or leased.
-SELECT count(*) FROM job WHERE run_id = :run_id AND status IN ('queued', 'leased');
+-- How many evaluations of a run are still queued or leased (render jobs do not hold a run open).
+SELECT count(*) FROM job WHERE run_id = :run_id AND status IN ('queued', 'leased') AND kind != 'render';
 
 -- job_counts --
--- Jobs of a run by status.
-SELECT status, count(*) AS n FROM job WHERE run_id = :run_id GROUP BY status;
+-- Evaluation jobs of a run by status.
+SELECT status, count(*) AS n FROM job WHERE run_id = :run_id AND kind != 'render' GROUP BY status;
 
 -- individual_counts --
 -- Individuals of a run by status.
@@ -249,3 +252,43 @@ SELECT i.*, min(a.depth) AS depth FROM ancestry a JOIN individual i ON i.id = a.
 -- parent_ids --
 -- The stored ids of an individual's parents, in order.
 SELECT parent_id FROM parent WHERE child_id = :child_id ORDER BY position;
+
+-- find_video --
+-- The video of an individual at one size, frame rate and duration, if it was ever requested.
+SELECT * FROM video
+ WHERE individual_id = :individual_id AND width = :width AND height = :height AND fps = :fps
+   AND duration = :duration;
+
+-- insert_video --
+-- Record a requested video, pending until a worker uploads it.
+INSERT INTO video (individual_id, width, height, fps, duration, created_at, updated_at)
+VALUES (:individual_id, :width, :height, :fps, :duration, :now, :now)
+RETURNING id;
+
+-- insert_render_job --
+-- Queue the render job of a video, ahead of evaluations: someone is waiting for it.
+INSERT INTO job (run_id, individual_id, kind, priority, max_attempts, created_at, updated_at)
+SELECT run_id, id, 'render', :priority, :max_attempts, :now, :now FROM individual WHERE id = :individual_id
+RETURNING id;
+
+-- requeue_video --
+-- Point a video at a new render job and mark it pending again.
+UPDATE video SET job_id = :job_id, status = 'pending', error = NULL, updated_at = :now WHERE id = :video_id;
+
+-- get_video --
+-- One video by id.
+SELECT * FROM video WHERE id = :video_id;
+
+-- video_of_job --
+-- The video a render job produces.
+SELECT * FROM video WHERE job_id = :job_id;
+
+-- video_ready --
+-- A worker uploaded the video: where it is cached, its size and the fitness its replay gave.
+UPDATE video SET status = 'ready', path = :path, bytes = :bytes, fitness = :fitness, error = NULL,
+       updated_at = :now
+ WHERE id = :video_id;
+
+-- video_failed --
+-- The render job failed for good.
+UPDATE video SET status = 'failed', error = :error, updated_at = :now WHERE job_id = :job_id;

@@ -157,13 +157,26 @@ class JobClaim(_In):
     limit: int = Field(1, ge=1, le=1024)
 
 
+class RenderSpec(BaseModel):
+    """The video a render job makes."""
+
+    video_id: int
+    width: int
+    height: int
+    fps: float
+    duration: float = Field(description="simulated seconds")
+    stored_fitness: float | None = Field(description="the individual's stored fitness, to compare")
+
+
 class JobPayload(BaseModel):
     """Everything needed to evaluate (and later replay) one job."""
 
     config: dict[str, Any] = Field(description="the run's effective config")
     genome: dict[str, Any]
     dt_scale: float
-    kind: Literal["evaluate", "robustness"]
+    kind: Literal["evaluate", "robustness", "render"]
+    render: RenderSpec | None = Field(None, description="render jobs: the video to make")
+
 
 
 class JobPublic(BaseModel):
@@ -287,6 +300,30 @@ class JobAck(BaseModel):
 
     job_id: int
     status: Literal["queued", "leased", "done", "failed"]
+
+
+class VideoPublic(BaseModel):
+    """A requested video that is not ready yet (or failed)."""
+
+    id: int
+    individual_id: int
+    status: Literal["pending", "ready", "failed"]
+    width: int
+    height: int
+    fps: float
+    duration: float
+    job_id: int | None
+    error: str | None
+    retry_after_s: float | None = None
+
+
+class VideoAck(BaseModel):
+    """An uploaded video, recorded."""
+
+    video_id: int
+    job_id: int
+    bytes: int
+    status: Literal["pending", "ready", "failed"]
 
 
 class Health(BaseModel):

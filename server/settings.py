@@ -32,6 +32,16 @@ class ServerSettings(BaseSettings):
     max_grid_axis: PositiveInt = 64  # lattice cells along any axis
     max_grid_cells: PositiveInt = 32 * 32 * 32  # cells of the bounding lattice (the largest body)
     evolution: str = "evolution"  # the evolution module; tests and the benchmark use tiny stand-ins
+    # Videos: rendered by workers on request, cached in `video_dir` (default: beside the database).
+    video_dir: Path | None = None
+    max_video_bytes: PositiveInt = 64 * 1024 * 1024  # largest upload of a rendered video
+    max_video_pixels: PositiveInt = 1920 * 1080
+    max_video_s: PositiveFloat = 60.0  # simulated seconds of one video
+    video_retry_after_s: PositiveFloat = 2.0  # what a 202 tells the client to wait
+
+    def videos_path(self) -> Path:
+        """The folder of cached videos: `video_dir`, or `<db stem>-videos` beside the database."""
+        return self.video_dir or self.db.parent / f"{self.db.stem}-videos"
 
     def check_bind(self) -> None:
         """Refuse a non-loopback bind without a token unless `insecure_public` is set.

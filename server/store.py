@@ -38,6 +38,7 @@ class RunStatus(StrEnum):
 
 FINISHED_RUN = (RunStatus.DONE.value, RunStatus.CANCELLED.value, RunStatus.FAILED.value)
 EVALUATED = ("ok", "diverged", "invalid")
+RENDER_PRIORITY = 2  # above evaluations (0) and robustness checks (1): a user waits for a video
 
 
 class LeaseLost(Exception):
@@ -199,13 +200,54 @@ class Job:
 
 
 @dataclass(frozen=True)
+class Video:
+    """A video row: one rendering of an individual, pending until a worker uploads it."""
+
+    id: int
+    individual_id: int
+    width: int
+    height: int
+    fps: float
+    duration: float
+    job_id: int | None
+    status: str
+    path: str | None
+    bytes: int | None
+    fitness: float | None
+    error: str | None
+    created_at: float
+    updated_at: float
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> Video:
+        """Map a `video` row."""
+        return cls(**{k: row[k] for k in cls.__dataclass_fields__})
+
+
+@dataclass(frozen=True)
 class ClaimedJob:
-    """A leased job with what a worker needs to evaluate it."""
+    """A leased job with what a worker needs to evaluate it (or, for a render job, to render it)."""
 
     job: Job
     local_id: int
     genome: dict
     config_json: str
+    render: dict | None = None  # render jobs: video_id, width, height, fps, duration, stored_fitness
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> ClaimedJob:
+        """Map a `claimed_payloads` row."""
+        render = None
+        if row["kind"] == "render" and row["video_id"] is not None:
+            render = {
+                "video_id": row["video_id"],
+                "width": row["video_width"],
+                "height": row["video_height"],
+                "fps": row["video_fps"],
+                "duration": row["video_duration"],
+                "stored_fitness": row["stored_fitness"],
+            }
+        return cls(Job.from_row(row), row["local_id"], json.loads(row["genome_json"]), row["config_json"], render)
 
 
 @dataclass(frozen=True)
@@ -601,10 +643,7 @@ class Store:
                 limit=limit,
             )
             rows = self._all("claimed_payloads", lease_token=token)
-        return token, [
-            ClaimedJob(Job.from_row(r), r["local_id"], json.loads(r["genome_json"]), r["config_json"])
-            for r in rows
-        ]
+        return token, [ClaimedJob.from_row(r) for r in rows]
 
     def heartbeat(self, worker_id: str, leases: Sequence[LeaseRef], lease_s: float) -> list[int]:
         """Extend the leases this worker still holds.
@@ -698,6 +737,9 @@ class Store:
     def _complete(self, job_id: int, worker_id: str, token: str, outcome: Outcome, fragile: FragileFn) -> Job:
         now = time.time()
         job = self._held(job_id, worker_id, token)
+        if job.kind == "render":  # only an upload completes a render job
+            self._fail_attempt(job, "a render job is completed by uploading its video", now)
+            return job
         if job.kind == "robustness":
             ind = self.get_individual(job.individual_id)
             half = outcome.fitness if outcome.status == "ok" else None
@@ -777,6 +819,8 @@ class Store:
             self.conn.execute(
                 self._q["fail_waiters"], {"source_id": job.individual_id, "error": reason, "now": now}
             )
+        elif job.kind == "render":
+            self.conn.execute(self._q["video_failed"], {"job_id": job.id, "error": reason, "now": now})
         return True
 
     def requeue_expired(self) -> list[int]:
@@ -793,3 +837,99 @@ class Store:
                 if self._fail_attempt(job, f"lease expired (worker {job.worker_id})", now):
                     ended.add(job.run_id)
         return sorted(ended)
+
+    # -- videos ---------------------------------------------------------------------------------------
+
+    def request_video(
+        self,
+        individual_id: int,
+        size: tuple[int, int],
+        fps: float,
+        duration: float,
+        max_attempts: int,
+        retry: bool = False,
+    ) -> Video:
+        """Return an individual's video at this size, fps and duration, queueing its render job if new.
+
+        Args:
+            individual_id: the individual.
+            size: (width, height) in pixels.
+            fps: frames per second.
+            duration: simulated seconds.
+            max_attempts: attempts of the render job before it fails for good.
+            retry: queue a new render job unless one is pending (after a failure, or a lost file).
+
+        Raises:
+            NotFound: no such individual.
+        """
+        self.get_individual(individual_id)
+        now = time.time()
+        key = {"individual_id": individual_id, "width": size[0], "height": size[1], "fps": fps, "duration": duration}
+        with transaction(self.conn):
+            row = self._one("find_video", **key)
+            if row is None:
+                video_id = self._scalar("insert_video", **key, now=now)
+            elif retry and row["status"] != "pending":
+                video_id = row["id"]
+            else:
+                return Video.from_row(row)
+            job_id = self._scalar(
+                "insert_render_job",
+                individual_id=individual_id,
+                priority=RENDER_PRIORITY,
+                max_attempts=max_attempts,
+                now=now,
+            )
+            self.conn.execute(self._q["requeue_video"], {"video_id": video_id, "job_id": job_id, "now": now})
+            return Video.from_row(self._one("get_video", video_id=video_id))
+
+    def get_video(self, video_id: int) -> Video:
+        """Return one video; raise NotFound when there is none."""
+        row = self._one("get_video", video_id=video_id)
+        if row is None:
+            raise NotFound(f"video {video_id} not found")
+        return Video.from_row(row)
+
+    def finish_render(
+        self,
+        job_id: int,
+        worker_id: str,
+        token: str,
+        place: Callable[[Video], Path],
+        fitness: float | None,
+    ) -> Video:
+        """Record an uploaded video, if the worker still holds the render job's lease.
+
+        Args:
+            job_id: the render job.
+            worker_id: the uploading worker.
+            token: its lease token.
+            place: moves the uploaded file into the cache for this video and returns its path; it is
+                called inside the transaction, after the lease check.
+            fitness: the fitness the worker's replay gave, or None.
+
+        Raises:
+            LeaseLost: the lease moved on (or the job is no render job); nothing was written.
+            NotFound: no such job.
+        """
+        now = time.time()
+        with transaction(self.conn):
+            job = self._held(job_id, worker_id, token)
+            row = self._one("video_of_job", job_id=job_id)
+            if job.kind != "render" or row is None:
+                raise LeaseLost(f"job {job_id} is a {job.kind} job, not a render job")
+            path = place(Video.from_row(row))
+            self.conn.execute(
+                self._q["video_ready"],
+                {
+                    "video_id": row["id"],
+                    "path": str(path),
+                    "bytes": path.stat().st_size,
+                    "fitness": fitness,
+                    "now": now,
+                },
+            )
+            self.conn.execute(
+                self._q["finish_job"], {"job_id": job_id, "status": "done", "error": None, "now": now}
+            )
+        return self.get_video(row["id"])

@@ -105,6 +105,18 @@ class ServiceClient:
         body = {"worker_id": worker_id, "leases": list(leases)}
         return self.request("POST", "/jobs/release", 5.0, json=body).json()["released"]
 
+    def upload_video(
+        self, job_id: int, worker_id: str, lease_token: str, data: bytes, fitness: float | None
+    ) -> dict[str, Any]:
+        """Complete a render job with its MP4; returns the server's VideoAck."""
+        params: dict[str, Any] = {"worker_id": worker_id, "lease_token": lease_token}
+        if fitness is not None:
+            params["fitness"] = repr(fitness)
+        headers = {"Content-Type": "video/mp4"}
+        return self.request(
+            "POST", f"/jobs/{job_id}/video", 30.0, params=params, content=data, headers=headers
+        ).json()
+
     # -- user calls -----------------------------------------------------------------------------------
 
     def submit(self, config_yaml: str, name: str | None = None) -> dict[str, Any]:

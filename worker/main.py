@@ -7,11 +7,15 @@ import multiprocessing as mp
 import os
 import signal
 import socket
+import tempfile
 import threading
+import traceback
 from dataclasses import dataclass
+from pathlib import Path
 
 from worker.client import ServiceClient, ServiceError
-from worker.runner import Evaluator, Task, choose_evaluator, run_batch
+from worker.render import render_job
+from worker.runner import REASON_LIMIT, Evaluator, Report, Task, choose_evaluator, run_batch
 
 log = logging.getLogger("voxevo.worker")
 
@@ -116,6 +120,9 @@ class WorkerLoop:
         if self.stop.is_set():
             self._release(tasks)
             return
+        if tasks[0].kind == "render":  # a claim holds jobs of one kind
+            self._render(tasks, lease_s)
+            return
         with Heartbeat(self.client, self.worker_id, tasks, lease_s):
             reports = run_batch(tasks, self.evaluator)
             try:
@@ -129,6 +136,35 @@ class WorkerLoop:
         refused = [a for a in answers["data"] if not a["accepted"]]
         if refused:
             log.warning("%d results refused (lease lost): %s", len(refused), refused[0]["detail"])
+
+    def _render(self, tasks: list[Task], lease_s: float) -> None:
+        """Renders each video and uploads it; a render that raises is reported as a failed attempt."""
+        with Heartbeat(self.client, self.worker_id, tasks, lease_s):
+            failures = [r for r in (self._render_one(t) for t in tasks) if r is not None]
+            if failures:
+                try:
+                    self.client.report(self.worker_id, [r.to_json() for r in failures], retry_for_s=lease_s)
+                except ServiceError as exc:
+                    log.error("could not report failed renders: %s", exc)
+        self.batches += 1
+
+    def _render_one(self, task: Task) -> Report | None:
+        """Renders and uploads one video; returns the failure report when it could not."""
+        try:
+            with tempfile.TemporaryDirectory(prefix="voxevo-render-") as tmp:
+                out = Path(tmp) / "video.mp4"
+                info = render_job(task.config, task.genome, task.render or {}, out)
+                if not info["matches"]:
+                    log.warning("job %s: replayed fitness %r differs from the stored one", task.job_id,
+                                info["fitness"])
+                self.client.upload_video(
+                    task.job_id, self.worker_id, task.lease_token, out.read_bytes(), info["fitness"]
+                )
+        except ServiceError as exc:
+            log.error("job %s: upload refused: %s", task.job_id, exc)
+        except Exception:
+            return Report(task.job_id, task.lease_token, "failed", reason=traceback.format_exc()[-REASON_LIMIT:])
+        return None
 
     def _release(self, tasks: list[Task]) -> None:
         leases = [{"job_id": t.job_id, "lease_token": t.lease_token} for t in tasks]

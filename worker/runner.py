@@ -26,6 +26,7 @@ class Task:
     genome: dict[str, Any]
     dt_scale: float = 1.0
     kind: str = "evaluate"
+    render: dict[str, Any] | None = None  # render jobs: the video to make (server's RenderSpec)
 
     @classmethod
     def from_json(cls, job: dict[str, Any]) -> Task:
@@ -38,6 +39,7 @@ class Task:
             payload["genome"],
             float(payload["dt_scale"]),
             payload["kind"],
+            payload.get("render"),
         )
 
 

@@ -15,8 +15,9 @@ from server.schemas import (
     LineageNode,
     RunProgress,
     RunPublic,
+    VideoPublic,
 )
-from server.store import ClaimedJob, Individual, Run, Store
+from server.store import ClaimedJob, Individual, Run, Store, Video
 
 
 def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
@@ -128,5 +129,22 @@ def job_public(claimed: ClaimedJob, token: str, config: dict) -> JobPublic:
         attempts=job.attempts,
         lease_token=token,
         lease_until=job.lease_until or time.time(),
-        payload=JobPayload(config=config, genome=claimed.genome, dt_scale=job.dt_scale, kind=job.kind),
+        payload=JobPayload(
+            config=config, genome=claimed.genome, dt_scale=job.dt_scale, kind=job.kind, render=claimed.render
+        ),
+    )
+
+
+def video_public(video: Video) -> VideoPublic:
+    """A video's state (without its file)."""
+    return VideoPublic(
+        id=video.id,
+        individual_id=video.individual_id,
+        status=video.status,
+        width=video.width,
+        height=video.height,
+        fps=video.fps,
+        duration=video.duration,
+        job_id=video.job_id,
+        error=video.error,
     )

@@ -49,7 +49,7 @@ CREATE TABLE job (
     id            INTEGER PRIMARY KEY,
     run_id        INTEGER NOT NULL REFERENCES run (id) ON DELETE CASCADE,
     individual_id INTEGER NOT NULL REFERENCES individual (id) ON DELETE CASCADE,
-    kind          TEXT    NOT NULL CHECK (kind IN ('evaluate', 'robustness')),
+    kind          TEXT    NOT NULL CHECK (kind IN ('evaluate', 'robustness', 'render')),
     dt_scale      REAL    NOT NULL DEFAULT 1.0,
     priority      INTEGER NOT NULL DEFAULT 0,
     status        TEXT    NOT NULL DEFAULT 'queued'
@@ -88,5 +88,23 @@ CREATE TABLE run (
     created_at         REAL    NOT NULL,
     updated_at         REAL    NOT NULL,
     finished_at        REAL
+);
+
+CREATE TABLE video (
+    id            INTEGER PRIMARY KEY,
+    individual_id INTEGER NOT NULL REFERENCES individual (id) ON DELETE CASCADE,
+    width         INTEGER NOT NULL,
+    height        INTEGER NOT NULL,
+    fps           REAL    NOT NULL,
+    duration      REAL    NOT NULL,
+    job_id        INTEGER REFERENCES job (id),
+    status        TEXT    NOT NULL DEFAULT 'pending' CHECK (status IN ('pending', 'ready', 'failed')),
+    path          TEXT,
+    bytes         INTEGER,
+    fitness       REAL,
+    error         TEXT,
+    created_at    REAL    NOT NULL,
+    updated_at    REAL    NOT NULL,
+    UNIQUE (individual_id, width, height, fps, duration)
 );
 

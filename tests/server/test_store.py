@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from server.db import connect, migrate, schema_sql
+from server.db import connect, migrate, migration_files, schema_sql
 from server.evo import load_evolution
 from server.orchestrator import Orchestrator
 from server.settings import ServerSettings
@@ -28,9 +28,10 @@ def _run_with_jobs(store: Store, n: int, max_attempts: int = 3) -> int:
 
 def test_migrations_match_golden_schema(tmp_path):
     conn = connect(tmp_path / "m.sqlite")
-    assert migrate(conn) == 1
+    latest = migration_files()[-1][0]
+    assert migrate(conn) == latest
     assert schema_sql(conn) == GOLDEN.read_text()
-    assert migrate(conn) == 1  # applying again is a no-op
+    assert migrate(conn) == latest  # applying again is a no-op
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     assert conn.execute("PRAGMA foreign_keys").fetchone()[0] == 1
 

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import json
+from typing import Annotated
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
 
 from server.api.deps import OrchestratorDep, SettingsDep, StoreDep, TokenDep
 from server.api.views import job_public
@@ -22,8 +23,10 @@ from server.schemas import (
     JobsClaimed,
     ReleaseIn,
     ReleaseOut,
+    VideoAck,
 )
 from server.store import LeaseRef, Outcome
+from server.videos import looks_like_mp4, placer
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], dependencies=[TokenDep])
 
@@ -95,3 +98,36 @@ def _report(r: JobReport) -> Outcome | str:
     if r.status == "failed":
         return r.reason or "evaluation failed"
     return Outcome(r.status, r.fitness, r.objectives, r.metrics, r.reason, r.wall_s)
+
+
+async def read_video_body(request: Request, settings: SettingsDep) -> bytes:
+    """Read an uploaded video's bytes.
+
+    Raises:
+        HTTPException: 413 when it is too large, 422 when it is not an MP4 file.
+    """
+    data = await request.body()
+    if len(data) > settings.max_video_bytes:
+        raise HTTPException(413, f"body: {len(data)} bytes is over the limit {settings.max_video_bytes}")
+    if not looks_like_mp4(data):
+        raise HTTPException(422, "body: not an MP4 file")
+    return data
+
+
+VideoBody = Annotated[bytes, Depends(read_video_body)]
+_UPLOAD_DOC = {"content": {"video/mp4": {"schema": {"type": "string", "format": "binary"}}}, "required": True}
+
+
+@router.post("/{job_id}/video", responses=_LOST, openapi_extra={"requestBody": _UPLOAD_DOC})
+def upload_video(
+    job_id: int,
+    data: VideoBody,
+    store: StoreDep,
+    settings: SettingsDep,
+    worker_id: Annotated[str, Query(min_length=1, max_length=200)],
+    lease_token: Annotated[str, Query(min_length=1, max_length=64)],
+    fitness: Annotated[float | None, Query(description="the fitness the replay gave")] = None,
+) -> VideoAck:
+    """Complete a render job with its MP4 (the raw body); 409 when the worker's lease has moved on."""
+    video = store.finish_render(job_id, worker_id, lease_token, placer(settings.videos_path(), data), fitness)
+    return VideoAck(video_id=video.id, job_id=job_id, bytes=video.bytes or 0, status=video.status)

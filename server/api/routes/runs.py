@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from pydantic import ValidationError
 
 from server.api.deps import OrchestratorDep, SettingsDep, StoreDep, TokenDep
@@ -128,3 +128,17 @@ def generations(run_id: int, store: StoreDep) -> GenerationsPublic:
     """Per-generation statistics: best, median, mean, evaluated, invalid, diverged, failed."""
     stats = generation_stats(store.generation_rows(run_id))
     return GenerationsPublic(data=stats, count=len(stats))
+
+
+@router.get(
+    "/{run_id}/fitness.png", response_class=Response, responses={200: {"content": {"image/png": {}}}}
+)
+def fitness_plot(run_id: int, store: StoreDep) -> Response:
+    """The run's best and median fitness per generation, as a PNG plot."""
+    from server.plots import fitness_png  # matplotlib loads on the first plot only
+
+    stats = generation_stats(store.generation_rows(run_id))
+    run = store.get_run(run_id)
+    title = f"run {run_id} {run.name}".strip() + ": fitness per generation"
+    png = fitness_png([s.model_dump() for s in stats], title)
+    return Response(png, media_type="image/png", headers={"Cache-Control": "no-cache"})
