@@ -213,5 +213,12 @@ def _summary(client: Any, run: dict[str, Any], db: Path, k: int) -> None:
         "/individuals/ID",
         "/individuals/ID/lineage",
         "/individuals/ID/scene.vxa",
+        "/individuals/ID/video",
+        f"/runs/{run_id}/fitness.png",
     ):
         print(f"  {url}{path}")
+    champion = run["progress"]["best_individual_id"]
+    if champion is not None:
+        print(
+            f"the champion's video (rendered by a worker on first request): {url}/individuals/{champion}/video"
+        )

@@ -8,6 +8,7 @@ from typing import Any
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 SIZE_IN = (6.4, 4.0)
 DPI = 100
@@ -40,6 +41,7 @@ def fitness_png(generations: Sequence[dict[str, Any]], title: str = "") -> bytes
             xs, ys = zip(*points, strict=True)
             ax.plot(xs, ys, style, label=key, markersize=4)
     ax.set_xlabel("generation")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("fitness")
     ax.set_title(title or "fitness per generation")
     ax.grid(alpha=0.3)
@@ -63,15 +65,23 @@ def ancestry_png(lineage: Sequence[dict[str, Any]], title: str = "") -> bytes:
     """
     fig = Figure(figsize=SIZE_IN)
     ax = fig.add_subplot()
-    nodes = sorted((n for n in lineage if n.get("fitness") is not None), key=lambda n: (n["born"], -n["depth"]))
+    nodes = sorted(
+        (n for n in lineage if n.get("fitness") is not None), key=lambda n: (n["born"], -n["depth"])
+    )
     if nodes:
         ax.plot([n["born"] for n in nodes], [n["fitness"] for n in nodes], "o-", markersize=4)
         for n in nodes:
-            ax.annotate(str(n["local_id"]), (n["born"], n["fitness"]), fontsize=7, xytext=(3, 3),
-                        textcoords="offset points")
+            ax.annotate(
+                str(n["local_id"]),
+                (n["born"], n["fitness"]),
+                fontsize=7,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
     else:
         ax.text(0.5, 0.5, "no evaluated ancestor", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel("generation born")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("fitness")
     ax.set_title(title or "fitness along the lineage")
     ax.grid(alpha=0.3)

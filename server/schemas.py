@@ -178,7 +178,6 @@ class JobPayload(BaseModel):
     render: RenderSpec | None = Field(None, description="render jobs: the video to make")
 
 
-
 class JobPublic(BaseModel):
     """A leased job."""
 

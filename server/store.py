@@ -247,7 +247,9 @@ class ClaimedJob:
                 "duration": row["video_duration"],
                 "stored_fitness": row["stored_fitness"],
             }
-        return cls(Job.from_row(row), row["local_id"], json.loads(row["genome_json"]), row["config_json"], render)
+        return cls(
+            Job.from_row(row), row["local_id"], json.loads(row["genome_json"]), row["config_json"], render
+        )
 
 
 @dataclass(frozen=True)
@@ -864,7 +866,13 @@ class Store:
         """
         self.get_individual(individual_id)
         now = time.time()
-        key = {"individual_id": individual_id, "width": size[0], "height": size[1], "fps": fps, "duration": duration}
+        key = {
+            "individual_id": individual_id,
+            "width": size[0],
+            "height": size[1],
+            "fps": fps,
+            "duration": duration,
+        }
         with transaction(self.conn):
             row = self._one("find_video", **key)
             if row is None:

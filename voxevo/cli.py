@@ -11,7 +11,7 @@ import importlib
 import sys
 
 # Packages whose `cli` module registers subcommands, in help order.
-_COMMAND_MODULES = ("engine.cli", "evolution.cli", "server.cli", "worker.cli")
+_COMMAND_MODULES = ("engine.cli", "evolution.cli", "server.cli", "worker.cli", "voxevo.replay_cli")
 
 
 class CliError(Exception):

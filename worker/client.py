@@ -138,6 +138,14 @@ class ServiceClient:
         """One individual with genome and grid."""
         return self.request("GET", f"/individuals/{individual_id}", 10.0).json()
 
+    def generations(self, run_id: int) -> list[dict[str, Any]]:
+        """Per-generation statistics of a run."""
+        return self.request("GET", f"/runs/{run_id}/generations", 10.0).json()["data"]
+
+    def lineage(self, individual_id: int) -> list[dict[str, Any]]:
+        """An individual and its ancestors, nearest first."""
+        return self.request("GET", f"/individuals/{individual_id}/lineage", 10.0).json()["data"]
+
     def health(self, retry_for_s: float = 0.0) -> dict[str, Any]:
         """The health check."""
         return self.request("GET", "/health", retry_for_s).json()

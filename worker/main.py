@@ -155,15 +155,20 @@ class WorkerLoop:
                 out = Path(tmp) / "video.mp4"
                 info = render_job(task.config, task.genome, task.render or {}, out)
                 if not info["matches"]:
-                    log.warning("job %s: replayed fitness %r differs from the stored one", task.job_id,
-                                info["fitness"])
+                    log.warning(
+                        "job %s: replayed fitness %r differs from the stored one",
+                        task.job_id,
+                        info["fitness"],
+                    )
                 self.client.upload_video(
                     task.job_id, self.worker_id, task.lease_token, out.read_bytes(), info["fitness"]
                 )
         except ServiceError as exc:
             log.error("job %s: upload refused: %s", task.job_id, exc)
-        except Exception:
-            return Report(task.job_id, task.lease_token, "failed", reason=traceback.format_exc()[-REASON_LIMIT:])
+        except Exception:  # noqa: BLE001 - whatever broke the render, the server must hear of it
+            return Report(
+                task.job_id, task.lease_token, "failed", reason=traceback.format_exc()[-REASON_LIMIT:]
+            )
         return None
 
     def _release(self, tasks: list[Task]) -> None:

@@ -68,8 +68,12 @@ def lone_simulator(keep: list) -> Any:
     """
     from engine.simulation import Simulation
 
-    def simulate_each(scenes: Sequence[Any], time: float | None = None, steps: int | None = None,
-                      record_every: float | None = None) -> list[Any]:
+    def simulate_each(
+        scenes: Sequence[Any],
+        time: float | None = None,
+        steps: int | None = None,
+        record_every: float | None = None,
+    ) -> list[Any]:
         results = [Simulation(s).run(time=time, steps=steps, record_every=record_every) for s in scenes]
         keep.extend(results)
         return results
@@ -151,8 +155,9 @@ def fitness_label(fitness: float | None) -> str:
     return "fitness -" if fitness is None else f"fitness {fitness:.4f}"
 
 
-def render_individual(cfg: Any, genome: dict[str, Any], out_path: str | Path, spec: VideoSpec,
-                      label: str | None = None) -> dict[str, Any]:
+def render_individual(
+    cfg: Any, genome: dict[str, Any], out_path: str | Path, spec: VideoSpec, label: str | None = None
+) -> dict[str, Any]:
     """Simulates an individual in its task's scene and writes the replay video.
 
     Args:
@@ -168,12 +173,21 @@ def render_individual(cfg: Any, genome: dict[str, Any], out_path: str | Path, sp
     from engine.replay import replay_scene
 
     duration = spec.duration if spec.duration is not None else cfg.task.sim_time
-    return replay_scene(individual_scene(cfg, genome), out_path, duration=duration, fps=spec.fps,
-                        width=spec.width, height=spec.height, camera=spec.camera(), label=label)
+    return replay_scene(
+        individual_scene(cfg, genome),
+        out_path,
+        duration=duration,
+        fps=spec.fps,
+        width=spec.width,
+        height=spec.height,
+        camera=spec.camera(),
+        label=label,
+    )
 
 
-def render_job(config: dict[str, Any], genome: dict[str, Any], render: dict[str, Any],
-               out_path: str | Path) -> dict[str, Any]:
+def render_job(
+    config: dict[str, Any], genome: dict[str, Any], render: dict[str, Any], out_path: str | Path
+) -> dict[str, Any]:
     """Runs one render job: re-scores the individual, then writes its video labelled with that fitness.
 
     Args:
@@ -190,8 +204,12 @@ def render_job(config: dict[str, Any], genome: dict[str, Any], render: dict[str,
 
     cfg = load_run_config(config)
     score = rescore(cfg, genome)
-    spec = VideoSpec(width=int(render["width"]), height=int(render["height"]), fps=float(render["fps"]),
-                     duration=float(render["duration"]))
+    spec = VideoSpec(
+        width=int(render["width"]),
+        height=int(render["height"]),
+        fps=float(render["fps"]),
+        duration=float(render["duration"]),
+    )
     video = render_individual(cfg, genome, out_path, spec, fitness_label(score.fitness))
     matches = fitness_matches(render.get("stored_fitness"), score.fitness)
     return {"fitness": score.fitness, "matches": matches, "identical": score.identical, "video": video}

@@ -25,8 +25,15 @@ def _finished_run(client: TestClient) -> int:
     """A two-generation run of the physics-free evolution, evaluated to the end."""
     run_id = client.post("/runs", json={"config": {"population": 4, "generations": 2}}).json()["id"]
     while jobs := client.post("/jobs/claim", json={"worker_id": "w", "limit": 16}).json()["data"]:
-        reports = [{"job_id": j["id"], "lease_token": j["lease_token"], "status": "ok",
-                    "fitness": float(sum(j["payload"]["genome"]["w"]))} for j in jobs]
+        reports = [
+            {
+                "job_id": j["id"],
+                "lease_token": j["lease_token"],
+                "status": "ok",
+                "fitness": float(sum(j["payload"]["genome"]["w"])),
+            }
+            for j in jobs
+        ]
         client.post("/jobs/report", json={"worker_id": "w", "reports": reports})
     assert client.get(f"/runs/{run_id}").json()["status"] == "done"
     return run_id
@@ -79,7 +86,12 @@ def test_a_render_that_keeps_failing_answers_500_until_retried(client):
     assert client.get(url).status_code == 202
     for _ in range(3):  # max_attempts
         job = _claim_render(client)
-        report = {"job_id": job["id"], "lease_token": job["lease_token"], "status": "failed", "reason": "boom"}
+        report = {
+            "job_id": job["id"],
+            "lease_token": job["lease_token"],
+            "status": "failed",
+            "reason": "boom",
+        }
         client.post("/jobs/report", json={"worker_id": "r", "reports": [report]})
     failed = client.get(url)
     assert failed.status_code == 500 and "boom" in failed.json()["detail"]
@@ -107,16 +119,24 @@ def test_migration_0002_keeps_the_queued_jobs_of_a_0001_database(tmp_path):
     conn = connect(path)
     conn.executescript((MIGRATIONS / "0001_initial.sql").read_text())
     conn.execute("PRAGMA user_version = 1")
-    conn.execute("INSERT INTO run (config_json, seed, generations, created_at, updated_at) "
-                 "VALUES ('{}', 1, 1, 0, 0)")
-    conn.execute("INSERT INTO individual (run_id, local_id, born, genome_json, created_at) VALUES (1, 0, 0, '{}', 0)")
-    conn.execute("INSERT INTO job (run_id, individual_id, kind, created_at, updated_at) "
-                 "VALUES (1, 1, 'evaluate', 0, 0)")
+    conn.execute(
+        "INSERT INTO run (config_json, seed, generations, created_at, updated_at) VALUES ('{}', 1, 1, 0, 0)"
+    )
+    conn.execute(
+        "INSERT INTO individual (run_id, local_id, born, genome_json, created_at) VALUES (1, 0, 0, '{}', 0)"
+    )
+    conn.execute(
+        "INSERT INTO job (run_id, individual_id, kind, created_at, updated_at) "
+        "VALUES (1, 1, 'evaluate', 0, 0)"
+    )
     assert migrate(conn) == 2
     assert [tuple(r) for r in conn.execute("SELECT id, kind, status FROM job")] == [(1, "evaluate", "queued")]
-    conn.execute("INSERT INTO job (run_id, individual_id, kind, created_at, updated_at) "
-                 "VALUES (1, 1, 'render', 0, 0)")
+    conn.execute(
+        "INSERT INTO job (run_id, individual_id, kind, created_at, updated_at) VALUES (1, 1, 'render', 0, 0)"
+    )
     with pytest.raises(sqlite3.IntegrityError):
-        conn.execute("INSERT INTO job (run_id, individual_id, kind, created_at, updated_at) "
-                     "VALUES (1, 1, 'paint', 0, 0)")
+        conn.execute(
+            "INSERT INTO job (run_id, individual_id, kind, created_at, updated_at) "
+            "VALUES (1, 1, 'paint', 0, 0)"
+        )
     conn.close()

@@ -93,11 +93,15 @@ def get_video(
     if ind.status == "invalid":
         raise HTTPException(409, f"individual {individual_id} is invalid: it has no body to render")
     if width * height > settings.max_video_pixels:
-        raise HTTPException(422, f"width, height: {width}x{height} is over {settings.max_video_pixels} pixels")
+        raise HTTPException(
+            422, f"width, height: {width}x{height} is over {settings.max_video_pixels} pixels"
+        )
     duration = _video_duration(store, ind.run_id, duration, settings)
     video = store.request_video(individual_id, (width, height), fps, duration, settings.max_attempts, retry)
     if video.status == "ready" and not (video.path and Path(video.path).is_file()):
-        video = store.request_video(individual_id, (width, height), fps, duration, settings.max_attempts, True)
+        video = store.request_video(
+            individual_id, (width, height), fps, duration, settings.max_attempts, True
+        )
     return _video_answer(video, settings)
 
 
@@ -114,7 +118,9 @@ def _video_answer(video: Video, settings: ServerSettings) -> Response:
     """200 with the file when it is ready, 202 while pending, 500 when rendering failed."""
     if video.status == "ready" and video.path:
         name = f"individual-{video.individual_id}.mp4"
-        return FileResponse(video.path, media_type="video/mp4", filename=name, content_disposition_type="inline")
+        return FileResponse(
+            video.path, media_type="video/mp4", filename=name, content_disposition_type="inline"
+        )
     body = video_public(video)
     if video.status == "failed":
         return JSONResponse(body.model_dump() | {"detail": f"video: rendering failed: {video.error}"}, 500)

@@ -130,9 +130,7 @@ def generations(run_id: int, store: StoreDep) -> GenerationsPublic:
     return GenerationsPublic(data=stats, count=len(stats))
 
 
-@router.get(
-    "/{run_id}/fitness.png", response_class=Response, responses={200: {"content": {"image/png": {}}}}
-)
+@router.get("/{run_id}/fitness.png", response_class=Response, responses={200: {"content": {"image/png": {}}}})
 def fitness_plot(run_id: int, store: StoreDep) -> Response:
     """The run's best and median fitness per generation, as a PNG plot."""
     from server.plots import fitness_png  # matplotlib loads on the first plot only
