@@ -179,14 +179,15 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _calibrate(run, steps: int | None, seconds: float) -> tuple[int, float]:
-    """Compiles with one step, then a warm-up chunk; returns (steps per measurement, warm-up rate)."""
+def _calibrate(run, steps: int | None, seconds: float, overhead: float = 0.0) -> tuple[int, float]:
+    """Compiles with one step, then warm-up chunks until one takes a tenth of `seconds` (less the
+    per-call `overhead`); returns (steps per measurement, warm-up rate in steps/s)."""
     run(1)
     n, wall = 4, 0.0
     while True:
         t0 = time.perf_counter()
         done = run(n)
-        wall = time.perf_counter() - t0
+        wall = time.perf_counter() - t0 - overhead
         if steps is not None or wall > 0.1 * seconds or done < n or n >= 1 << 20:
             break
         n *= 4
@@ -194,14 +195,17 @@ def _calibrate(run, steps: int | None, seconds: float) -> tuple[int, float]:
     return (steps if steps is not None else max(4, int(rate * seconds))), rate
 
 
-def _row(name, voxels, links, threads, driver, dt, dt_rule, steps, walls, done, nbytes, status) -> dict:
-    """One result row; rates in voxel-steps per second from each repeat's wall time."""
+def _row(name, voxels, links, threads, driver, dt, dt_rule, steps, walls, cpus, done, nbytes, status) -> dict:
+    """One result row; rates in voxel-steps per second from each repeat's wall (and process CPU) time."""
     rates = [voxels * d / w for d, w in zip(done, walls, strict=True) if w > 0]
+    cpu_rates = [voxels * d / c for d, c in zip(done, cpus, strict=True) if c > 0]
     return {
         "scene": name, "voxels": int(voxels), "links": int(links), "threads": threads, "precision": "float64",
         "driver": driver, "dt": dt, "dt_rule": dt_rule, "steps": int(steps), "repeats": len(walls),
         "wall_s": statistics.median(walls), "voxel_steps_per_s": statistics.median(rates) if rates else 0.0,
         "voxel_steps_per_s_min": min(rates, default=0.0), "voxel_steps_per_s_max": max(rates, default=0.0),
+        "cpu_s": statistics.median(cpus),
+        "voxel_steps_per_cpu_s": statistics.median(cpu_rates) if cpu_rates else 0.0,
         "state_bytes": int(nbytes), "state_bytes_per_voxel": nbytes / voxels, "peak_rss_mb": peak_rss_mb(),
         "status": status,
     }
@@ -223,22 +227,24 @@ def measure_block(kind: str, shape, threads: int, steps: int | None, seconds: fl
         return sim.steps - before
 
     n, _ = _calibrate(run, steps, seconds)
-    walls, done = [], []
+    walls, cpus, done = [], [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         done.append(run(n))
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
         if sim.status != "ok":
             break
     m = sim.model
     driver = "parallel" if threads > 1 and m.n_voxels >= PARALLEL_MIN_VOXELS else "serial"
-    return _row(kind, m.n_voxels, m.n_links, threads, driver, m.dt, dt_rule, n, walls, done,
+    return _row(kind, m.n_voxels, m.n_links, threads, driver, m.dt, dt_rule, n, walls, cpus, done,
                 state_bytes(m, sim.state), sim.status)
 
 
 def measure_batch(kind: str, robots: int, threads: int, steps: int | None, seconds: float, repeats: int,
                   dt_rule: str, seed: int = 0) -> dict:
-    """Times simulate_batch (build, run, results: the workers' path) over `robots` robots from rest."""
+    """Times whole simulate_batch calls (build, run, results: the workers' path) from rest; also
+    reports the rate with the call's set-up (a 0-step call's time) taken out."""
     from engine.batch import simulate_batch
     from engine.builder import build_model, initial_state
 
@@ -251,19 +257,24 @@ def measure_batch(kind: str, robots: int, threads: int, steps: int | None, secon
         last[:] = simulate_batch(scenes, steps=n)
         return min(r.steps for r in last)
 
-    n, _ = _calibrate(run, steps, seconds)
-    walls, done = [], []
+    run(1)
+    setup = statistics.median(_batch_setup(scenes) for _ in range(3))
+    n, _ = _calibrate(run, steps, seconds, setup)
+    walls, cpus, done = [], [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         run(n)
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
         done.append(sum(r.steps * v for r, v in zip(last, sizes, strict=True)) / sum(sizes))
     models = [build_model(s) for s in scenes]
     nbytes = sum(state_bytes(m, initial_state(m)) for m in models)
     diverged = sum(not r.ok for r in last)
     row = _row(kind, sum(sizes), sum(m.n_links for m in models), threads, "batch", models[0].dt, dt_rule, n,
-               walls, done, nbytes, "ok" if not diverged else f"{diverged} diverged")
-    row.update(robots=robots, robot_voxels=[min(sizes), max(sizes)], setup_s=_batch_setup(scenes))
+               walls, cpus, done, nbytes, "ok" if not diverged else f"{diverged} diverged")
+    stepping = [row["voxels"] * d / (w - setup) for d, w in zip(done, walls, strict=True) if w > setup]
+    row.update(robots=robots, robot_voxels=[min(sizes), max(sizes)], setup_s=setup,
+               voxel_steps_per_s_stepping=statistics.median(stepping) if stepping else None)
     return row
 
 
@@ -521,15 +532,17 @@ def _mega(x: float) -> str:
 
 def format_table(rows: list[dict]) -> str:
     """The sweep as a fixed-width table."""
-    head = (f"{'scene':<14}{'voxels':>7}{'links':>7}{'thr':>4} {'precision':<8}{'steps':>8}{'wall s':>8}  "
-            f"{'voxel-steps/s median [min-max]':<30}{'cost x':>7}{'B/voxel':>8}{'peak MB':>9}  status")
+    head = (f"{'scene':<14}{'voxels':>7}{'links':>7}{'thr':>4} {'precision':<8}{'steps':>8}{'wall s':>9}  "
+            f"{'voxel-steps/s median [min-max]':<30}{'/CPU-s':>7}{'cost x':>7}{'B/voxel':>8}{'peak MB':>9}"
+            "  status")
     lines = [head, "-" * len(head)]
     for r in rows:
         lo, hi = _mega(r["voxel_steps_per_s_min"]), _mega(r["voxel_steps_per_s_max"])
         rate = f"{_mega(r['voxel_steps_per_s'])} [{lo}-{hi}]"
         cost = "" if r.get("cost_vs_smallest") is None else f"{r['cost_vs_smallest']:.2f}"
         lines.append(f"{r['scene']:<14}{r['voxels']:>7}{r['links']:>7}{r['threads']:>4} {r['precision']:<8}"
-                     f"{r['steps']:>8} {r['wall_s']:>7.3g}  {rate:<30}{cost:>7}"
+                     f"{r['steps']:>8}{r['wall_s']:>9.3g}  {rate:<30}"
+                     f"{_mega(r['voxel_steps_per_cpu_s']):>7}{cost:>7}"
                      f"{r['state_bytes_per_voxel']:>8.0f}"
                      f"{r['peak_rss_mb']:>9.0f}  {r['status']}")
     return "\n".join(lines)
