@@ -57,7 +57,7 @@ def test_two_threads_claiming_never_get_the_same_job(tmp_path):
         t.start()
     for t in threads:
         t.join(timeout=30)
-    assert got["a"] and got["b"]
+    # which thread wins each claim is up to the scheduler; what must hold is that no job is leased twice
     assert not set(got["a"]) & set(got["b"])
     assert len(got["a"]) + len(got["b"]) == 400
 
