@@ -212,12 +212,13 @@ def _row(name, voxels, links, threads, driver, dt, dt_rule, steps, walls, cpus, 
 
 
 def measure_block(kind: str, shape, threads: int, steps: int | None, seconds: float, repeats: int,
-                  dt_rule: str) -> dict:
-    """Times one block scene: 1 thread runs the serial driver, more the engine's default choice."""
+                  dt_rule: str, driver: str = "auto") -> dict:
+    """Times one block scene with the engine's choice of driver ('auto') or a forced one."""
     from engine.simulation import PARALLEL_MIN_VOXELS, Simulation
 
     set_threads(threads)
-    sim = Simulation(block_scene(kind, shape, dt_rule), parallel=None if threads > 1 else False)
+    parallel = {"auto": None, "serial": False, "parallel": True}[driver]
+    sim = Simulation(block_scene(kind, shape, dt_rule), parallel=parallel)
     if kind != "fixed":
         sim.state.voxel_pos[:, 2] += 0.5 * VOXEL_SIZE  # dropped from half a voxel
 
@@ -236,7 +237,9 @@ def measure_block(kind: str, shape, threads: int, steps: int | None, seconds: fl
         if sim.status != "ok":
             break
     m = sim.model
-    driver = "parallel" if threads > 1 and m.n_voxels >= PARALLEL_MIN_VOXELS else "serial"
+    if parallel is None:
+        parallel = m.n_voxels >= PARALLEL_MIN_VOXELS
+    driver = "parallel" if parallel else "serial"
     return _row(kind, m.n_voxels, m.n_links, threads, driver, m.dt, dt_rule, n, walls, cpus, done,
                 state_bytes(m, sim.state), sim.status)
 
@@ -312,7 +315,7 @@ def run_sweep(args, log) -> list[dict]:
             for shape in args.sizes:
                 log(f"{kind}: {'x'.join(map(str, shape))}, {threads} thread(s)")
                 rows.append(measure_block(kind, shape, threads, args.steps, args.seconds, args.repeats,
-                                          args.dt_rule))
+                                          args.dt_rule, args.driver))
     add_scaling(rows)
     return rows
 
@@ -503,25 +506,78 @@ def _count_rebuilds(sim, steps: int) -> int:
     return count
 
 
-def measure_profile(kind: str, shape, steps: int | None, seconds: float, dt_rule: str) -> dict:
-    """Per-phase seconds of one step of a block scene on one thread, next to the serial driver's step time."""
+def _profile_sim(sim, steps: int | None, seconds: float) -> dict:
+    """Serial step time and per-phase seconds per step of one simulation, after a warm-up in motion."""
+    def run(n):
+        before = sim.steps
+        sim.step(n)
+        return sim.steps - before
+
+    n, _ = _calibrate(run, steps, seconds)
+    walls = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        done = run(n)
+        walls.append((time.perf_counter() - t0) / max(done, 1))
+    calls = _phase_calls(sim, phase_kernels())
+    phases = {name: _time_phase(call, sim.state, n) for name, call in calls.items()}
+    each = phases.pop("collision rebuild (per rebuild)", 0.0)
+    watched = min(n, 1000)
+    rate = _count_rebuilds(sim, watched) / watched if each else 0.0
+    phases["collision rebuild (amortised)"] = each * rate
+    m = sim.model
+    return {"step_s": statistics.median(walls), "phase_s": phases, "rebuild_s_each": each,
+            "rebuilds_per_step": rate, "voxels": m.n_voxels, "links": m.n_links,
+            "surface_voxels": int(m.surf_ids.shape[0])}
+
+
+def _sum_profiles(parts: list[dict]) -> dict:
+    """Adds the profiles of several robots (a batch thread runs them one after another)."""
+    out = {k: sum(p[k] for p in parts) for k in ("step_s", "voxels", "links", "surface_voxels")}
+    out["phase_s"] = {k: sum(p["phase_s"][k] for p in parts) for k in parts[0]["phase_s"]}
+    out["rebuilds_per_step"] = statistics.mean(p["rebuilds_per_step"] for p in parts)
+    out["rebuild_s_each"] = statistics.mean(p["rebuild_s_each"] for p in parts)
+    return out
+
+
+def measure_profile(kind: str, shape, steps: int | None, seconds: float, dt_rule: str,
+                    robots: int = 8) -> dict:
+    """Per-phase seconds of a serial step on one thread: a block, or `robots` batch robots in turn."""
     from engine.simulation import Simulation
 
     set_threads(1)
-    whole = measure_block(kind, shape, 1, steps, seconds, 3, dt_rule)
-    sim = Simulation(block_scene(kind, shape, dt_rule), parallel=False)
-    if kind != "fixed":
-        sim.state.voxel_pos[:, 2] += 0.5 * VOXEL_SIZE
-    sim.step(max(whole["steps"], 1))  # a state in motion, on the floor
-    reps = max(8, whole["steps"])
-    calls = _phase_calls(sim, phase_kernels())
-    phases = {name: _time_phase(call, sim.state, reps) for name, call in calls.items()}
-    rebuilds = _count_rebuilds(sim, min(reps, 2000)) if sim.model.surf_ids.shape[0] else 0
-    step_s = whole["voxels"] / whole["voxel_steps_per_s"] if whole["voxel_steps_per_s"] > 0 else float("nan")
-    return {"scene": kind, "voxels": whole["voxels"], "links": whole["links"],
-            "surface_voxels": int(sim.model.surf_ids.shape[0]), "step_s": step_s, "phase_s": phases,
-            "rebuilds_per_step": rebuilds / min(reps, 2000) if sim.model.surf_ids.shape[0] else 0.0,
-            "rate": whole["voxel_steps_per_s"]}
+    if kind in BATCH_SCENES:
+        scenes = batch_scenes(robots, kind == "batch-collide", dt_rule)
+        sims = [Simulation(s, parallel=False) for s in scenes]
+    else:
+        sims = [Simulation(block_scene(kind, shape, dt_rule), parallel=False)]
+        if kind != "fixed":
+            sims[0].state.voxel_pos[:, 2] += 0.5 * VOXEL_SIZE
+    prof = _sum_profiles([_profile_sim(s, steps, seconds / len(sims)) for s in sims])
+    prof.update(scene=kind, robots=len(sims), rate=prof["voxels"] / prof["step_s"])
+    return prof
+
+
+def fork_join_us(threads: list[int], reps: int = 200) -> dict:
+    """Microseconds per empty parallel region (a step of the parallel driver has 3 or 4) per thread count."""
+    import numpy as np
+    from numba import njit, prange
+
+    @njit(parallel=True)
+    def regions(a, n):
+        for _ in range(n):
+            for i in prange(a.shape[0]):
+                a[i] += 1.0
+
+    a = np.zeros(64)
+    regions(a, 1)
+    out = {}
+    for t in threads:
+        set_threads(t)
+        t0 = time.perf_counter()
+        regions(a, reps)
+        out[str(t)] = 1e6 * (time.perf_counter() - t0) / reps
+    return out
 
 
 # --- output --------------------------------------------------------------------------------------
@@ -532,7 +588,8 @@ def _mega(x: float) -> str:
 
 def format_table(rows: list[dict]) -> str:
     """The sweep as a fixed-width table."""
-    head = (f"{'scene':<14}{'voxels':>7}{'links':>7}{'thr':>4} {'precision':<8}{'steps':>8}{'wall s':>9}  "
+    head = (f"{'scene':<14}{'voxels':>7}{'links':>7}{'thr':>4} {'driver':<9}{'precision':<8}{'steps':>8}"
+            f"{'wall s':>9}  "
             f"{'voxel-steps/s median [min-max]':<30}{'/CPU-s':>7}{'cost x':>7}{'B/voxel':>8}{'peak MB':>9}"
             "  status")
     lines = [head, "-" * len(head)]
@@ -540,7 +597,8 @@ def format_table(rows: list[dict]) -> str:
         lo, hi = _mega(r["voxel_steps_per_s_min"]), _mega(r["voxel_steps_per_s_max"])
         rate = f"{_mega(r['voxel_steps_per_s'])} [{lo}-{hi}]"
         cost = "" if r.get("cost_vs_smallest") is None else f"{r['cost_vs_smallest']:.2f}"
-        lines.append(f"{r['scene']:<14}{r['voxels']:>7}{r['links']:>7}{r['threads']:>4} {r['precision']:<8}"
+        lines.append(f"{r['scene']:<14}{r['voxels']:>7}{r['links']:>7}{r['threads']:>4} {r['driver']:<9}"
+                     f"{r['precision']:<8}"
                      f"{r['steps']:>8}{r['wall_s']:>9.3g}  {rate:<30}"
                      f"{_mega(r['voxel_steps_per_cpu_s']):>7}{cost:>7}"
                      f"{r['state_bytes_per_voxel']:>8.0f}"
@@ -558,16 +616,17 @@ def format_startup(st: dict) -> str:
 
 def format_profile(pr: dict) -> str:
     """The per-phase profile as a table: seconds per step and share of the serial step."""
-    lines = [f"profile: {pr['scene']} {pr['voxels']} voxels, {pr['links']} links, "
-             f"{pr['surface_voxels']} surface voxels, 1 thread; serial step {pr['step_s'] * 1e6:.1f} us"]
-    per_step = 0.0
+    lines = [f"profile: {pr['scene']} ({pr['robots']} sim), {pr['voxels']} voxels, {pr['links']} links, "
+             f"{pr['surface_voxels']} surface voxels, 1 thread; serial step {pr['step_s'] * 1e6:.1f} us "
+             f"({_mega(pr['rate'])} voxel-steps/s)"]
     for name, sec in pr["phase_s"].items():
-        scale = pr["rebuilds_per_step"] if name.startswith("collision rebuild") else 1.0
-        per_step += sec * scale
-        extra = f"  x {pr['rebuilds_per_step']:.4f} rebuilds/step" if scale != 1.0 else ""
-        lines.append(f"  {name:<38}{sec * 1e6:>10.1f} us  {100 * sec * scale / pr['step_s']:>5.1f} %{extra}")
-    lines.append(f"  {'rest (checks, loop, dispatch)':<38}{(pr['step_s'] - per_step) * 1e6:>10.1f} us  "
-                 f"{100 * (1 - per_step / pr['step_s']):>5.1f} %")
+        lines.append(f"  {name:<38}{sec * 1e6:>10.1f} us  {100 * sec / pr['step_s']:>5.1f} %")
+    rest = pr["step_s"] - sum(pr["phase_s"].values())
+    lines.append(f"  {'rest (checks, loop, dispatch)':<38}{rest * 1e6:>10.1f} us  "
+                 f"{100 * rest / pr['step_s']:>5.1f} %")
+    if pr["rebuild_s_each"]:
+        lines.append(f"  (a rebuild takes {pr['rebuild_s_each'] * 1e6:.1f} us; "
+                     f"{pr['rebuilds_per_step']:.4f} per step)")
     return "\n".join(lines)
 
 
@@ -617,6 +676,8 @@ def add_bench_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--precision", choices=PRECISIONS, default="float64", help="state precision")
     p.add_argument("--dt-rule", choices=("safe", "reference"), default="safe",
                    help="engine default, or Voxelyze's recommended step (the C++ figures' step)")
+    p.add_argument("--driver", choices=("auto", "serial", "parallel"), default="auto",
+                   help="single scenes: the engine's choice (parallel from 1000 voxels) or a forced driver")
     p.add_argument("--robots", type=int, default=64, help="robots in the batch scenes")
     p.add_argument("--seed", type=int, default=0, help="seed of the batch's bodies")
     p.add_argument("--json", type=Path, default=None, help="write the results here")
@@ -659,11 +720,13 @@ def cmd_bench(args) -> int:
         doc["startup"] = measure_startup(1 if args.quick else args.repeats, cold=not args.no_cold)
         print(format_startup(doc["startup"]))
     elif args.profile:
-        kind = next((s for s in args.scenes if s in SINGLE_SCENES), "collide")
-        doc["profile"] = measure_profile(kind, args.sizes[0], args.steps, args.seconds, args.dt_rule)
+        doc["profile"] = measure_profile(args.scenes[0], args.sizes[0], args.steps, args.seconds,
+                                         args.dt_rule, min(args.robots, 8))
         print(format_profile(doc["profile"]))
     else:
+        doc["machine"]["fork_join_us"] = fork_join_us(args.threads)
         doc["rows"] = run_sweep(args, log)
+        print(f"parallel region cost (us) by thread count: {doc['machine']['fork_join_us']}")
         print(format_table(doc["rows"]))
     doc["machine"]["load_avg_after"] = list(os.getloadavg())
     if args.json:

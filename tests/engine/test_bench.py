@@ -26,8 +26,9 @@ def test_bench_quick_profile(tmp_path):
     assert main(["bench", "--quick", "--profile", "--scenes", "collide", "--json", str(out)]) == 0
     prof = json.loads(out.read_text())["profile"]
     assert prof["step_s"] > 0
-    assert {"link forces", "voxel update (incl. floor, friction)", "collision forces"} <= prof["phase_s"].keys()
-    assert all(v > 0 for v in prof["phase_s"].values())
+    phases = {"link forces", "voxel update (incl. floor, friction)", "collision forces"}
+    assert phases <= prof["phase_s"].keys()
+    assert prof["phase_s"]["link forces"] > 0 and prof["phase_s"]["collision forces"] >= 0
 
 
 def test_bench_rejects_unknown_scene(capsys):
