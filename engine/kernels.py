@@ -92,56 +92,57 @@ def _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_e
         x, y, z = dx - rest, dy, dz
         t1x, t1y, t1z = 0.0, 0.0, 0.0
     t2x, t2y, t2z = to_rotvec(q2w, q2x, q2y, q2z)
-    st = link_state[k]
+    st = link_state
     # half finite differences: the velocity at the link centre (section 4.2)
-    ddx, ddy, ddz = 0.5 * (x - st[LS_POS2]), 0.5 * (y - st[LS_POS2 + 1]), 0.5 * (z - st[LS_POS2 + 2])
-    d1x, d1y, d1z = 0.5 * (t1x - st[LS_ANG1]), 0.5 * (t1y - st[LS_ANG1 + 1]), 0.5 * (t1z - st[LS_ANG1 + 2])
-    d2x, d2y, d2z = 0.5 * (t2x - st[LS_ANG2]), 0.5 * (t2y - st[LS_ANG2 + 1]), 0.5 * (t2z - st[LS_ANG2 + 2])
-    st[LS_POS2], st[LS_POS2 + 1], st[LS_POS2 + 2] = x, y, z
-    st[LS_ANG1], st[LS_ANG1 + 1], st[LS_ANG1 + 2] = t1x, t1y, t1z
-    st[LS_ANG2], st[LS_ANG2 + 1], st[LS_ANG2 + 2] = t2x, t2y, t2z
+    ddx, ddy, ddz = 0.5 * (x - st[k, LS_POS2]), 0.5 * (y - st[k, LS_POS2 + 1]), 0.5 * (z - st[k, LS_POS2 + 2])
+    d1x, d1y, d1z = 0.5 * (t1x - st[k, LS_ANG1]), 0.5 * (t1y - st[k, LS_ANG1 + 1]), 0.5 * (t1z - st[k, LS_ANG1 + 2])
+    d2x, d2y, d2z = 0.5 * (t2x - st[k, LS_ANG2]), 0.5 * (t2y - st[k, LS_ANG2 + 1]), 0.5 * (t2z - st[k, LS_ANG2 + 2])
+    st[k, LS_POS2], st[k, LS_POS2 + 1], st[k, LS_POS2 + 2] = x, y, z
+    st[k, LS_ANG1], st[k, LS_ANG1 + 1], st[k, LS_ANG1 + 2] = t1x, t1y, t1z
+    st[k, LS_ANG2], st[k, LS_ANG2 + 1], st[k, LS_ANG2 + 2] = t2x, t2y, t2z
     strain = float(f32(x / rest))
-    st[LS_STRAIN] = strain
-    if strain > st[LS_MAX_STRAIN]:
-        st[LS_MAX_STRAIN] = strain
+    st[k, LS_STRAIN] = strain
+    if strain > st[k, LS_MAX_STRAIN]:
+        st[k, LS_MAX_STRAIN] = strain
     fail = mat_link[ml, ML_FAIL_STRAIN]
-    out = link_out[k]
-    if (flags & LF_FAILED) != 0 or (fail >= 0.0 and st[LS_MAX_STRAIN] > fail):
+    if (flags & LF_FAILED) != 0 or (fail >= 0.0 and st[k, LS_MAX_STRAIN] > fail):
         link_flags[k] = flags | LF_FAILED
-        out[:, :] = 0.0
+        for r in range(4):
+            for c in range(3):
+                link_out[k, r, c] = 0.0
         return
-    m = mat_link[ml]
-    fx = float(f32(f32(m[ML_E] * strain) * m[ML_AREA]))  # sigma(eps) A, not a1 * delta (section 4.3)
-    fy = m[ML_B1] * y - m[ML_B2] * (t1z + t2z)
-    fz = m[ML_B1] * z + m[ML_B2] * (t1y + t2y)
+    m = mat_link
+    fx = float(f32(f32(m[ml, ML_E] * strain) * m[ml, ML_AREA]))  # sigma(eps) A, not a1 * delta (section 4.3)
+    fy = m[ml, ML_B1] * y - m[ml, ML_B2] * (t1z + t2z)
+    fz = m[ml, ML_B1] * z + m[ml, ML_B2] * (t1y + t2y)
     fpx, fpy, fpz = -fx, -fy, -fz
-    mnx = m[ML_A2] * (t2x - t1x)
-    mny = -m[ML_B2] * z - m[ML_B3] * (2.0 * t1y + t2y)
-    mnz = m[ML_B2] * y - m[ML_B3] * (2.0 * t1z + t2z)
-    mpx = m[ML_A2] * (t1x - t2x)
-    mpy = -m[ML_B2] * z - m[ML_B3] * (t1y + 2.0 * t2y)
-    mpz = m[ML_B2] * y - m[ML_B3] * (t1z + 2.0 * t2z)
+    mnx = m[ml, ML_A2] * (t2x - t1x)
+    mny = -m[ml, ML_B2] * z - m[ml, ML_B3] * (2.0 * t1y + t2y)
+    mnz = m[ml, ML_B2] * y - m[ml, ML_B3] * (2.0 * t1z + t2z)
+    mpx = m[ml, ML_A2] * (t1x - t2x)
+    mpy = -m[ml, ML_B2] * z - m[ml, ML_B3] * (t1y + 2.0 * t2y)
+    mpz = m[ml, ML_B2] * y - m[ml, ML_B3] * (t1z + 2.0 * t2z)
     if (flags & LF_VEL_VALID) != 0:
         # bond damping from the bond-frame differences, each end with its own sqrt(m) and zeta (4.5)
         cn = float(f32(2.0 * mat_voxel[mn, MV_SQRT_MASS] * mat_voxel[mn, MV_ZETA_INT] / dt_prev))
         cp = float(f32(2.0 * mat_voxel[mp, MV_SQRT_MASS] * mat_voxel[mp, MV_ZETA_INT] / dt_prev))
-        ux = m[ML_SA1] * ddx
-        uy = m[ML_SB1] * ddy - m[ML_SB2] * (d1z + d2z)
-        uz = m[ML_SB1] * ddz + m[ML_SB2] * (d1y + d2y)
+        ux = m[ml, ML_SA1] * ddx
+        uy = m[ml, ML_SB1] * ddy - m[ml, ML_SB2] * (d1z + d2z)
+        uz = m[ml, ML_SB1] * ddz + m[ml, ML_SB2] * (d1y + d2y)
         fx += cn * ux
         fy += cn * uy
         fz += cn * uz
         fpx -= cp * ux
         fpy -= cp * uy
         fpz -= cp * uz
-        tors = m[ML_SA2] * (d2x - d1x)
+        tors = m[ml, ML_SA2] * (d2x - d1x)
         hn, hp = 0.5 * cn, 0.5 * cp
         mnx -= hn * -tors
-        mny -= hn * (m[ML_SB2] * ddz + m[ML_SB3] * (2.0 * d1y + d2y))
-        mnz -= hn * (-m[ML_SB2] * ddy + m[ML_SB3] * (2.0 * d1z + d2z))
+        mny -= hn * (m[ml, ML_SB2] * ddz + m[ml, ML_SB3] * (2.0 * d1y + d2y))
+        mnz -= hn * (-m[ml, ML_SB2] * ddy + m[ml, ML_SB3] * (2.0 * d1z + d2z))
         mpx -= hp * tors
-        mpy -= hp * (m[ML_SB2] * ddz + m[ML_SB3] * (d1y + 2.0 * d2y))
-        mpz -= hp * (-m[ML_SB2] * ddy + m[ML_SB3] * (d1z + 2.0 * d2z))
+        mpy -= hp * (m[ml, ML_SB2] * ddz + m[ml, ML_SB3] * (d1y + 2.0 * d2y))
+        mpz -= hp * (-m[ml, ML_SB2] * ddy + m[ml, ML_SB3] * (d1z + 2.0 * d2z))
     else:
         flags = flags | LF_VEL_VALID
     link_flags[k] = flags
@@ -151,10 +152,10 @@ def _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_e
         mnx, mny, mnz = qrot_inv(q1w, q1x, q1y, q1z, mnx, mny, mnz)
     fpx, fpy, fpz = qrot_inv(q2w, q2x, q2y, q2z, fpx, fpy, fpz)
     mpx, mpy, mpz = qrot_inv(q2w, q2x, q2y, q2z, mpx, mpy, mpz)
-    out[0, 0], out[0, 1], out[0, 2] = to_axis_original(axis, fx, fy, fz)
-    out[1, 0], out[1, 1], out[1, 2] = to_axis_original(axis, fpx, fpy, fpz)
-    out[2, 0], out[2, 1], out[2, 2] = to_axis_original(axis, mnx, mny, mnz)
-    out[3, 0], out[3, 1], out[3, 2] = to_axis_original(axis, mpx, mpy, mpz)
+    link_out[k, 0, 0], link_out[k, 0, 1], link_out[k, 0, 2] = to_axis_original(axis, fx, fy, fz)
+    link_out[k, 1, 0], link_out[k, 1, 1], link_out[k, 1, 2] = to_axis_original(axis, fpx, fpy, fpz)
+    link_out[k, 2, 0], link_out[k, 2, 1], link_out[k, 2, 2] = to_axis_original(axis, mnx, mny, mnz)
+    link_out[k, 3, 0], link_out[k, 3, 1], link_out[k, 3, 2] = to_axis_original(axis, mpx, mpy, mpz)
 
 
 @njit(inline="always", **_NJ)
@@ -197,16 +198,17 @@ def _voxel_step(i, dt, voxel_size, gravity, floor, voxel_mat, mat_voxel, voxel_l
                 # outputs
                 voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static):
     """Semi-implicit Euler for voxel i: momentum first, then position; floor and friction (5-9)."""
-    mt = mat_voxel[voxel_mat[i]]
+    mi = voxel_mat[i]
+    mt = mat_voxel
     dof = voxel_dof[i]
-    ext = voxel_ext[i]
+    ext = voxel_ext
     if dof == 63:  # fully fixed: jump to the prescribed pose, no forces evaluated
         for a in range(3):
-            voxel_pos[i, a] = voxel_rest_pos[i, a] + ext[VE_DISP + a]
+            voxel_pos[i, a] = voxel_rest_pos[i, a] + ext[i, VE_DISP + a]
             voxel_mom[i, a] = 0.0
             voxel_ang[i, a] = 0.0
         voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3] = from_rotvec(
-            ext[VE_ROT], ext[VE_ROT + 1], ext[VE_ROT + 2])
+            ext[i, VE_ROT], ext[i, VE_ROT + 1], ext[i, VE_ROT + 2])
         return
     # gather the link outputs for this voxel's end: F+ on links in the negative direction (d odd)
     flx = 0.0
@@ -226,33 +228,33 @@ def _voxel_step(i, dt, voxel_size, gravity, floor, voxel_mat, mat_voxel, voxel_l
             mly += link_out[k, 2 + e, 1]
             mlz += link_out[k, 2 + e, 2]
     qw, qx, qy, qz = voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3]
-    inv_m = mt[MV_INV_MASS]
+    inv_m = mt[mi, MV_INV_MASS]
     vx, vy, vz = voxel_mom[i, 0] * inv_m, voxel_mom[i, 1] * inv_m, voxel_mom[i, 2] * inv_m
     fx, fy, fz = qrot(qw, qx, qy, qz, flx, fly, flz)
-    cg = mt[MV_C_GLOBAL_LIN]
-    fx += ext[VE_FORCE] - cg * vx + voxel_col[i, 0]
-    fy += ext[VE_FORCE + 1] - cg * vy + voxel_col[i, 1]
-    fz += ext[VE_FORCE + 2] - cg * vz + voxel_col[i, 2]
+    cg = mt[mi, MV_C_GLOBAL_LIN]
+    fx += ext[i, VE_FORCE] - cg * vx + voxel_col[i, 0]
+    fy += ext[i, VE_FORCE + 1] - cg * vy + voxel_col[i, 1]
+    fz += ext[i, VE_FORCE + 2] - cg * vz + voxel_col[i, 2]
     if gravity:
-        fz -= mt[MV_WEIGHT]
+        fz -= mt[mi, MV_WEIGHT]
     # floor contact and Coulomb friction (section 7)
     frx = 0.0
     fry = 0.0
     pen = 0.0
     if floor:
-        pen = float(f32(0.5 * voxel_size * f32(1.0 + mt[MV_CTE] * voxel_temp[i]) - 0.5 * voxel_size
+        pen = float(f32(0.5 * voxel_size * f32(1.0 + mt[mi, MV_CTE] * voxel_temp[i]) - 0.5 * voxel_size
                         - voxel_pos[i, 2]))
         if pen >= 0.0:
-            normal = float(f32(mt[MV_K_PEN] * pen))
-            fz += normal - mt[MV_C_COLL] * vz
+            normal = float(f32(mt[mi, MV_K_PEN] * pen))
+            fz += normal - mt[mi, MV_C_COLL] * vz
             if voxel_static[i]:
-                lim = mt[MV_MU_S] * normal
+                lim = mt[mi, MV_MU_S] * normal
                 if fx * fx + fy * fy > lim * lim:
                     voxel_static[i] = False
             else:
                 vh = math.sqrt(vx * vx + vy * vy)
                 if vh > 0.0:
-                    fk = mt[MV_MU_K] * normal
+                    fk = mt[mi, MV_MU_K] * normal
                     frx = -fk * vx / vh
                     fry = -fk * vy / vh
                     fx += frx
@@ -282,20 +284,20 @@ def _voxel_step(i, dt, voxel_size, gravity, floor, voxel_mat, mat_voxel, voxel_l
     voxel_pos[i, 1] += mvy
     voxel_pos[i, 2] += mvz
     # rotation: h += M dt; q <- exp(h dt / I) q, a left multiplication (omega is global)
-    inv_i = mt[MV_INV_INERTIA]
-    cr = mt[MV_C_GLOBAL_ROT]
+    inv_i = mt[mi, MV_INV_INERTIA]
+    cr = mt[mi, MV_C_GLOBAL_ROT]
     mx, my, mz = qrot(qw, qx, qy, qz, mlx, mly, mlz)
     hx = voxel_ang[i, 0]
     hy = voxel_ang[i, 1]
     hz = voxel_ang[i, 2]
-    hx += (mx + ext[VE_MOMENT] - cr * hx * inv_i) * dt
-    hy += (my + ext[VE_MOMENT + 1] - cr * hy * inv_i) * dt
-    hz += (mz + ext[VE_MOMENT + 2] - cr * hz * inv_i) * dt
+    hx += (mx + ext[i, VE_MOMENT] - cr * hx * inv_i) * dt
+    hy += (my + ext[i, VE_MOMENT + 1] - cr * hy * inv_i) * dt
+    hz += (mz + ext[i, VE_MOMENT + 2] - cr * hz * inv_i) * dt
     rf = float(f32(dt * inv_i))
     ew, ex, ey, ez = from_rotvec(hx * rf, hy * rf, hz * rf)
     qw, qx, qy, qz = qmul(ew, ex, ey, ez, qw, qx, qy, qz)
     if dof != 0:
-        _apply_partial_fix(i, dof, ext, voxel_rest_pos, voxel_pos, voxel_mom, qw, qx, qy, qz, hx, hy, hz,
+        _apply_partial_fix(i, dof, voxel_ext, voxel_rest_pos, voxel_pos, voxel_mom, qw, qx, qy, qz, hx, hy, hz,
                            voxel_q, voxel_ang)
         return
     voxel_ang[i, 0], voxel_ang[i, 1], voxel_ang[i, 2] = hx, hy, hz
@@ -308,11 +310,11 @@ def _apply_partial_fix(i, dof, ext, voxel_rest_pos, voxel_pos, voxel_mom, qw, qx
     """Fixed translation axes snap to rest + prescribed; fixed rotation components are zeroed (9.9)."""
     for a in range(3):
         if dof & (1 << a):
-            voxel_pos[i, a] = voxel_rest_pos[i, a] + ext[VE_DISP + a]
+            voxel_pos[i, a] = voxel_rest_pos[i, a] + ext[i, VE_DISP + a]
             voxel_mom[i, a] = 0.0
     rot = (dof >> 3) & 7
     if rot == 7:
-        qw, qx, qy, qz = from_rotvec(ext[VE_ROT], ext[VE_ROT + 1], ext[VE_ROT + 2])
+        qw, qx, qy, qz = from_rotvec(ext[i, VE_ROT], ext[i, VE_ROT + 1], ext[i, VE_ROT + 2])
         hx, hy, hz = 0.0, 0.0, 0.0
     elif rot != 0:
         rx, ry, rz = to_rotvec(qw, qx, qy, qz)

@@ -18,12 +18,15 @@ from engine.layout import ML_A1, MV_C_COLL, MV_K_PEN, MV_MASS, MV_ZETA_INT
 F32 = np.float32
 
 # Semi-implicit Euler on x'' = -w^2 x - 2 zeta w x' (damping on the start-of-step velocity) is stable
-# for w dt < 2 (sqrt(1 + zeta^2) - zeta). LATTICE_GAIN bounds a voxel's highest lattice frequency in
-# units of sqrt(k_axial / m) and LATTICE_ZETA its damping ratio per unit bond zeta; both were measured
-# with `voxevo report dt-calibration` (see docs/speed-vs-error.md). SAFETY is the margin kept.
-LATTICE_GAIN = 5.0
-LATTICE_ZETA = 1.0
-SAFETY = 0.5
+# for w dt < 2 (sqrt(1 + zeta^2) - zeta). LATTICE_GAIN is a voxel's highest lattice frequency in units
+# of sqrt(k_axial / m) and LATTICE_ZETA that mode's damping ratio per unit bond zeta. Both were fitted
+# to the measured onset of energy growth of a free 5x5x5 block (random initial velocities, 3000
+# steps) at bond zeta 0, 0.1, 0.3, 0.5 and 1: unstable from 3.37, 3.13, 2.33, 1.78 and 1.05 times the
+# reference step; the fit predicts >= 2.92, 2.21, 1.72 and 1.05 (`python -m engine.timestep`).
+# SAFETY is the margin kept below that onset.
+LATTICE_GAIN = 3.73
+LATTICE_ZETA = 1.44
+SAFETY = 0.75
 
 
 def reference_time_step(mat_voxel, mat_link, voxel_mat, link_ends, link_mat) -> float:
@@ -50,7 +53,7 @@ def safe_time_step(mat_voxel, mat_link, voxel_mat, voxel_links, link_ends, link_
 
     Lattice mode of a voxel: w^2 = LATTICE_GAIN^2 * max over its links of a1 / m, damped with
     LATTICE_ZETA * zeta_internal. Contact mode (floor or self-collision on): w^2 = (k_pen + the
-    lattice bound) / m with the contact damping ratio zeta_c / sqrt(2).
+    lattice bound) / m with the contact damping ratio zeta_c / sqrt(2). Capped at the reference step.
     """
     m = mat_voxel[voxel_mat, MV_MASS]
     k_link = np.zeros(len(voxel_mat))
@@ -66,11 +69,47 @@ def safe_time_step(mat_voxel, mat_link, voxel_mat, voxel_links, link_ends, link_
         w2c = kpen / m + w2_lattice
         zeta_c = mat_voxel[voxel_mat, MV_C_COLL] / (2.0 * np.sqrt(m * kpen))
         limits += [stable_product(z) / math.sqrt(w2) for z, w2 in _distinct(zeta_c, w2c)]
+    ref = reference_time_step(mat_voxel, mat_link, voxel_mat, link_ends, link_mat)
     if not limits:
-        return reference_time_step(mat_voxel, mat_link, voxel_mat, link_ends, link_mat)
-    return float(SAFETY * min(limits))
+        return ref
+    # never above the reference step: undamped scenes could go ~2.5x further and stay stable, but
+    # their energy error grows with dt, and the reference step is what users of Voxelyze know
+    return float(min(SAFETY * min(limits), ref))
 
 
 def _distinct(a: np.ndarray, b: np.ndarray):
     """Distinct (a, b) pairs: one limit per material combination, not per voxel."""
     return {(float(x), float(y)) for x, y in zip(a, b, strict=True)}
+
+
+def measure_onset(zeta: float, shape=(5, 5, 5), steps: int = 3000, lo: float = 0.2, hi: float = 8.0) -> float:
+    """Bisects the smallest multiple of the reference step at which a free block gains energy."""
+    from engine.materials import Material
+    from engine.scene import Scene
+    from engine.simulation import Simulation
+
+    scene = Scene(np.ones(shape, int), [Material(zeta_internal=zeta)], voxel_size=1e-3, dt_rule="reference")
+    dt_ref = Simulation(scene).model.dt_reference
+
+    def grows(frac: float) -> bool:
+        sim = Simulation(scene, dt=dt_ref * frac)
+        sim.set_motion(velocity=np.random.default_rng(0).normal(0, 1e-3, (sim.model.n_voxels, 3)))
+        ke0 = sim.kinetic_energy()
+        sim.step(steps)
+        return sim.status != "ok" or not sim.kinetic_energy() <= ke0
+
+    for _ in range(8):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if grows(mid) else (mid, hi)
+    return hi
+
+
+def predicted_onset(zeta: float) -> float:
+    """The onset (in reference steps) that LATTICE_GAIN and LATTICE_ZETA predict."""
+    return stable_product(LATTICE_ZETA * zeta) / LATTICE_GAIN * 2 * math.pi
+
+
+if __name__ == "__main__":
+    for z in (0.0, 0.1, 0.3, 0.5, 1.0):
+        print(f"bond zeta {z:4.2f}: onset {measure_onset(z):5.3f} x reference step, "  # noqa: T201
+              f"model {predicted_onset(z):5.3f}, safe rule {SAFETY * predicted_onset(z):5.3f}")
