@@ -365,32 +365,32 @@ def measure_startup(repeats: int, cold: bool = True) -> dict:
 
 
 # --- profile -------------------------------------------------------------------------------------
-_PHASES = None
+_PHASES: dict = {}
 
 
-def phase_kernels() -> dict:
-    """Serial loops over the engine's own element kernels, one per phase of a step (compiled on first use)."""
-    global _PHASES
-    if _PHASES is None:
-        _PHASES = _compile_phases()
-    return _PHASES
+def phase_kernels(parallel: bool) -> dict:
+    """Loops over the engine's own element kernels, one per phase of a step (compiled on first use),
+    built like the parallel driver (prange) or the serial one."""
+    if parallel not in _PHASES:
+        _PHASES[parallel] = _compile_phases(parallel)
+    return _PHASES[parallel]
 
 
-def _compile_phases() -> dict:
+def _compile_phases(parallel: bool) -> dict:
     """Builds the phase loops; each inlines the engine kernel it times."""
-    from numba import njit
+    from numba import njit, prange
 
     from engine.collision import _needs_rebuild, _rebuild_candidates
     from engine.drivers import _NJ
     from engine.kernels import _contact_force, _link_forces, _set_temperatures, _voxel_step
 
-    flags = dict(_NJ, cache=False)  # the drivers' compiler flags, so the inlined kernels compile alike
+    flags = dict(_NJ, cache=False, parallel=parallel)  # the drivers' flags: the kernels compile alike
 
     @njit(**flags)
     def links(reps, s, dt, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
               mat_link, link_state, link_flags, link_out):
         for _ in range(reps):
-            for k in range(link_ends.shape[0]):
+            for k in prange(link_ends.shape[0]):
                 _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
                              mat_link, s, dt, link_state, link_flags, link_out)
 
@@ -398,7 +398,7 @@ def _compile_phases() -> dict:
     def contacts(reps, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
                  mat_voxel, voxel_col):
         for _ in range(reps):
-            for si in range(surf_ids.shape[0]):
+            for si in prange(surf_ids.shape[0]):
                 i = surf_ids[si]
                 voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
                     si, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat, mat_voxel,
@@ -409,12 +409,12 @@ def _compile_phases() -> dict:
                voxel_dof, voxel_ext, voxel_temp, voxel_col, voxel_pos, voxel_mom, voxel_q, voxel_ang,
                voxel_static):
         for _ in range(reps):
-            for i in range(voxel_pos.shape[0]):
+            for i in prange(voxel_pos.shape[0]):
                 _voxel_step(i, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
                             voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col, voxel_pos, voxel_mom,
                             voxel_q, voxel_ang, voxel_static)
 
-    @njit(**flags)
+    @njit(**dict(flags, parallel=False))
     def drift(reps, surf_ids, surf_watch, voxel_pos, limit):
         hits = 0
         for _ in range(reps):
@@ -506,8 +506,8 @@ def _count_rebuilds(sim, steps: int) -> int:
     return count
 
 
-def _profile_sim(sim, steps: int | None, seconds: float) -> dict:
-    """Serial step time and per-phase seconds per step of one simulation, after a warm-up in motion."""
+def _profile_sim(sim, steps: int | None, seconds: float, parallel: bool) -> dict:
+    """Step time and per-phase seconds per step of one simulation, after a warm-up in motion."""
     def run(n):
         before = sim.steps
         sim.step(n)
@@ -519,12 +519,13 @@ def _profile_sim(sim, steps: int | None, seconds: float) -> dict:
         t0 = time.perf_counter()
         done = run(n)
         walls.append((time.perf_counter() - t0) / max(done, 1))
-    calls = _phase_calls(sim, phase_kernels())
+    calls = _phase_calls(sim, phase_kernels(parallel))
     phases = {name: _time_phase(call, sim.state, n) for name, call in calls.items()}
     each = phases.pop("collision rebuild (per rebuild)", 0.0)
     watched = min(n, 1000)
     rate = _count_rebuilds(sim, watched) / watched if each else 0.0
-    phases["collision rebuild (amortised)"] = each * rate
+    if sim.model.surf_ids.shape[0]:
+        phases["collision rebuild (amortised)"] = each * rate
     m = sim.model
     return {"step_s": statistics.median(walls), "phase_s": phases, "rebuild_s_each": each,
             "rebuilds_per_step": rate, "voxels": m.n_voxels, "links": m.n_links,
@@ -541,20 +542,23 @@ def _sum_profiles(parts: list[dict]) -> dict:
 
 
 def measure_profile(kind: str, shape, steps: int | None, seconds: float, dt_rule: str,
-                    robots: int = 8) -> dict:
-    """Per-phase seconds of a serial step on one thread: a block, or `robots` batch robots in turn."""
+                    robots: int = 8, driver: str = "auto") -> dict:
+    """Per-phase seconds of a step on one thread: a block, or `robots` batch robots in turn; the
+    phases are built like the parallel driver unless driver is 'serial'."""
     from engine.simulation import Simulation
 
     set_threads(1)
+    parallel = driver != "serial"
     if kind in BATCH_SCENES:
         scenes = batch_scenes(robots, kind == "batch-collide", dt_rule)
-        sims = [Simulation(s, parallel=False) for s in scenes]
+        sims = [Simulation(s, parallel=parallel) for s in scenes]
     else:
-        sims = [Simulation(block_scene(kind, shape, dt_rule), parallel=False)]
+        sims = [Simulation(block_scene(kind, shape, dt_rule), parallel=parallel)]
         if kind != "fixed":
             sims[0].state.voxel_pos[:, 2] += 0.5 * VOXEL_SIZE
-    prof = _sum_profiles([_profile_sim(s, steps, seconds / len(sims)) for s in sims])
-    prof.update(scene=kind, robots=len(sims), rate=prof["voxels"] / prof["step_s"])
+    prof = _sum_profiles([_profile_sim(s, steps, seconds / len(sims), parallel) for s in sims])
+    prof.update(scene=kind, robots=len(sims), driver="parallel" if parallel else "serial",
+                rate=prof["voxels"] / prof["step_s"])
     return prof
 
 
@@ -616,8 +620,9 @@ def format_startup(st: dict) -> str:
 
 def format_profile(pr: dict) -> str:
     """The per-phase profile as a table: seconds per step and share of the serial step."""
-    lines = [f"profile: {pr['scene']} ({pr['robots']} sim), {pr['voxels']} voxels, {pr['links']} links, "
-             f"{pr['surface_voxels']} surface voxels, 1 thread; serial step {pr['step_s'] * 1e6:.1f} us "
+    lines = [f"profile: {pr['scene']} ({pr['robots']} sim, {pr['driver']} driver), {pr['voxels']} voxels, "
+             f"{pr['links']} links, "
+             f"{pr['surface_voxels']} surface voxels, 1 thread; step {pr['step_s'] * 1e6:.1f} us "
              f"({_mega(pr['rate'])} voxel-steps/s)"]
     for name, sec in pr["phase_s"].items():
         lines.append(f"  {name:<38}{sec * 1e6:>10.1f} us  {100 * sec / pr['step_s']:>5.1f} %")
@@ -721,7 +726,7 @@ def cmd_bench(args) -> int:
         print(format_startup(doc["startup"]))
     elif args.profile:
         doc["profile"] = measure_profile(args.scenes[0], args.sizes[0], args.steps, args.seconds,
-                                         args.dt_rule, min(args.robots, 8))
+                                         args.dt_rule, min(args.robots, 8), args.driver)
         print(format_profile(doc["profile"]))
     else:
         doc["machine"]["fork_join_us"] = fork_join_us(args.threads)
