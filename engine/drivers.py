@@ -12,22 +12,27 @@ from numba import njit, prange
 from engine.collision import _needs_rebuild, _rebuild_candidates
 from engine.kernels import _contact_force, _link_forces, _set_temperatures, _voxel_step
 from engine.layout import (
-    LS_STRAIN, MV_INV_MASS, MV_MASS, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
-    RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_PERIOD, RP_START, RP_VOXEL_SIZE, RR_L0,
+    LS_STRAIN, MV_INV_INERTIA, MV_INV_MASS, MV_MASS, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
+    RP_CONTRACT_ONLY, RP_DT, RP_E_FLOOR, RP_ENERGY_CHECK, RP_FLOOR, RP_GRAVITY, RP_KE0, RP_PERIOD, RP_START,
+    RP_VOXEL_SIZE, RP_WEIGHT, RP_Z0, RR_L0,
     RR_L1, RR_S0, RR_S1, RR_V0, RR_V1,
 )
 
 _NJ = {"cache": True, "error_model": "numpy"}
 
 # Divergence codes returned by the drivers.
-OK, NON_FINITE, STRAIN_LIMIT, RUNAWAY = 0, 1, 2, 3
+OK, NON_FINITE, STRAIN_LIMIT, RUNAWAY, ENERGY_GROWTH = 0, 1, 2, 3, 4
+ENERGY_SLACK = 1.5  # KE may exceed its budget by this factor (symplectic Euler's energy wobble)
 
 
 @njit(**_NJ)
-def _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_mat, mat_voxel, link_state, link_ends, dt,
-           voxel_size, strain_limit):
-    """Cheap divergence test: non-finite state, a link strained past the limit, or a voxel moving
-    more than a quarter voxel in one step (no stable explicit step does that). Returns (code, voxel)."""
+def _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel, link_state, link_ends,
+           param, strain_limit):
+    """Cheap divergence test: non-finite state, a link strained past the limit, a voxel moving more
+    than a quarter voxel in one step (no stable explicit step does that), or kinetic energy above
+    what the scene's sources can supply. Returns (code, voxel)."""
+    dt = param[RP_DT]
+    voxel_size = param[RP_VOXEL_SIZE]
     step_limit = 0.25 * voxel_size
     for i in range(v0, v1):
         s = voxel_pos[i, 0] + voxel_pos[i, 1] + voxel_pos[i, 2] + voxel_mom[i, 0] + voxel_mom[i, 1] + voxel_mom[i, 2]
@@ -40,7 +45,27 @@ def _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_mat, mat_voxel, link_stat
     for k in range(l0, l1):
         if abs(link_state[k, LS_STRAIN]) > strain_limit:
             return STRAIN_LIMIT, link_ends[k, 0]
+    if param[RP_ENERGY_CHECK] != 0.0:
+        _, _, cz, ke = _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel)
+        # with no source but gravity: KE <= KE0 + work of gravity (elastic energy starts at zero)
+        budget = param[RP_KE0] + max(0.0, param[RP_WEIGHT] * (param[RP_Z0] - cz))
+        if ke > ENERGY_SLACK * budget + param[RP_E_FLOOR]:
+            return ENERGY_GROWTH, _fastest(v0, v1, voxel_mom, voxel_mat, mat_voxel)
     return OK, -1
+
+
+@njit(**_NJ)
+def _fastest(v0, v1, voxel_mom, voxel_mat, mat_voxel):
+    """The voxel with the highest speed (the one to name when energy runs away)."""
+    best = v0
+    top = -1.0
+    for i in range(v0, v1):
+        im = mat_voxel[voxel_mat[i], MV_INV_MASS]
+        sp = (voxel_mom[i, 0] ** 2 + voxel_mom[i, 1] ** 2 + voxel_mom[i, 2] ** 2) * im * im
+        if sp > top:
+            top = sp
+            best = i
+    return best
 
 
 @njit(**_NJ)
@@ -59,7 +84,7 @@ def _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel):
         cy += m * voxel_pos[i, 1]
         cz += m * voxel_pos[i, 2]
         ke += 0.5 * mv[MV_INV_MASS] * (voxel_mom[i, 0] ** 2 + voxel_mom[i, 1] ** 2 + voxel_mom[i, 2] ** 2)
-        ke += 0.5 * mv[3] * (voxel_ang[i, 0] ** 2 + voxel_ang[i, 1] ** 2 + voxel_ang[i, 2] ** 2)
+        ke += 0.5 * mv[MV_INV_INERTIA] * (voxel_ang[i, 0] ** 2 + voxel_ang[i, 1] ** 2 + voxel_ang[i, 2] ** 2)
     return cx / mt, cy / mt, cz / mt, ke
 
 
@@ -107,8 +132,8 @@ def _advance_parallel(n_steps, step0, robot_param, robot_range, check_every, str
                         voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col,
                         voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
         if (n + 1) % check_every == 0 or n + 1 == n_steps:
-            code, bad = _check(0, nv, 0, nl, voxel_pos, voxel_mom, voxel_mat, mat_voxel, link_state,
-                               link_ends, dt, s, strain_limit)
+            code, bad = _check(0, nv, 0, nl, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel,
+                               link_state, link_ends, robot_param[0], strain_limit)
             if code != OK:
                 return n + 1, code, bad
     return n_steps, OK, -1
@@ -168,6 +193,8 @@ def _run_batch(robot_steps, robot_sample_every, robot_param, robot_range, check_
         every = robot_sample_every[r]
         n_steps = robot_steps[r]
         cx, cy, cz, ke = _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel)
+        robot_param[r, RP_KE0] = ke
+        robot_param[r, RP_Z0] = cz
         sample_t[r, 0] = 0.0
         sample_com[r, 0, 0], sample_com[r, 0, 1], sample_com[r, 0, 2] = cx, cy, cz
         sample_ke[r, 0] = ke
@@ -181,8 +208,8 @@ def _run_batch(robot_steps, robot_sample_every, robot_param, robot_range, check_
                         surf_watch, col_nbr, col_count)
             done = step + 1
             if done % check_every == 0 or done == n_steps:
-                code, bad = _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_mat, mat_voxel,
-                                   link_state, link_ends, dt, robot_param[r, RP_VOXEL_SIZE], strain_limit)
+                code, bad = _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel,
+                                   link_state, link_ends, robot_param[r], strain_limit)
                 if code != OK:
                     robot_status[r, 0], robot_status[r, 1], robot_status[r, 2] = done, code, bad
                     break
@@ -213,8 +240,8 @@ def _advance_serial(n_steps, step0, robot_param, robot_range, check_every, strai
                     surf_ids, excl_ptr, excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static,
                     voxel_temp, voxel_col, link_state, link_flags, link_out, surf_watch, col_nbr, col_count)
         if (n + 1) % check_every == 0 or n + 1 == n_steps:
-            code, bad = _check(0, nv, 0, nl, voxel_pos, voxel_mom, voxel_mat, mat_voxel, link_state,
-                               link_ends, dt, s, strain_limit)
+            code, bad = _check(0, nv, 0, nl, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel,
+                               link_state, link_ends, robot_param[0], strain_limit)
             if code != OK:
                 return n + 1, code, bad
     return n_steps, OK, -1

@@ -69,7 +69,12 @@ RP_CONTRACT_ONLY = 9
 RP_VOXEL_SIZE = 10
 RP_HAS_FIXED = 11
 RP_HAS_EXT = 12
-RP_COLS = 13
+RP_ENERGY_CHECK = 13  # 1 if the scene has no energy source but gravity: KE must stay in budget
+RP_KE0 = 14  # J, kinetic energy at step 0
+RP_Z0 = 15  # m, COM height at step 0
+RP_WEIGHT = 16  # N, total weight (0 without gravity)
+RP_E_FLOOR = 17  # J, absolute slack of the energy budget (1e-9 of sum E s^3)
+RP_COLS = 18
 
 # Per-robot index ranges `robot_range` (n_robots, RR_COLS), half-open.
 RR_V0, RR_V1, RR_L0, RR_L1, RR_S0, RR_S1 = 0, 1, 2, 3, 4, 5  # voxels, links, surface voxels

@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from engine.builder import Model, State, build_model, initial_state
-from engine.drivers import NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance_parallel, _advance_serial
+from engine.drivers import ENERGY_GROWTH, NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance_parallel, _advance_serial
 from engine.errors import SceneError
-from engine.layout import MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS, MV_MASS
+from engine.layout import MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS, MV_MASS, RP_ENERGY_CHECK, RP_KE0, RP_Z0
 from engine.scene import Scene
 
 MAX_STEPS = 1_000_000  # hard cap when a run is bounded only by a stop formula
@@ -23,6 +23,7 @@ REASONS = {
     NON_FINITE: "non-finite state",
     STRAIN_LIMIT: "link strain beyond the limit",
     RUNAWAY: "a voxel moved more than a quarter voxel in one step",
+    ENERGY_GROWTH: "kinetic energy grew beyond what gravity and the initial motion can supply",
 }
 
 
@@ -172,7 +173,13 @@ class Simulation:
         return float(lin + rot)
 
     def set_motion(self, velocity=None, angular_velocity=None) -> None:
-        """Sets voxel velocities (m/s) and/or angular velocities (rad/s): (3,) for all or (n, 3)."""
+        """Sets voxel velocities (m/s) and/or angular velocities (rad/s): (3,) for all or (n, 3).
+
+        Before the first step this is the initial condition; later it is an outside source of
+        energy, so the kinetic-energy budget check is switched off for the rest of the run.
+        """
+        if self.steps > 0:
+            self.model.robot_param[0, RP_ENERGY_CHECK] = 0.0
         if velocity is not None:
             self.state.voxel_mom[:] = np.broadcast_to(velocity, (self.model.n_voxels, 3)) * self._mass[:, None]
         if angular_velocity is not None:
@@ -185,8 +192,12 @@ class Simulation:
         return p.sum(axis=0), (np.cross(self.state.voxel_pos, p) + self.state.voxel_ang).sum(axis=0)
 
     def set_force(self, voxel: int, force) -> None:
-        """Sets the external global force (N) on voxel `voxel` (an index into the arrays)."""
+        """Sets the external global force (N) on voxel `voxel` (an index into the arrays).
+
+        A load is a source of energy, so the kinetic-energy budget check is switched off.
+        """
         self.model.voxel_ext[voxel, 0:3] = force
+        self.model.robot_param[0, RP_ENERGY_CHECK] = 0.0
 
     # --- stepping --------------------------------------------------------------------------------
     def step(self, n: int = 1) -> bool:
@@ -194,6 +205,9 @@ class Simulation:
         if self.status != "ok":
             return False
         m, s = self.model, self.state
+        if self.steps == 0:  # the energy budget starts from the state the run begins in
+            m.robot_param[0, RP_KE0] = self.kinetic_energy()
+            m.robot_param[0, RP_Z0] = self.com()[2]
         done, code, bad = self._advance(
             int(n), self.steps, m.robot_param, m.robot_range, CHECK_EVERY, self.strain_limit,
             m.voxel_mat, m.mat_voxel, m.voxel_links, m.voxel_rest_pos, m.voxel_dof, m.voxel_ext,

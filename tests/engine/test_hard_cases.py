@@ -246,8 +246,10 @@ def test_checkerboard_on_the_reference_rule_settles_only_at_a_quarter(frac, sett
     """The issue's measurement on the C++ reference: the floor's 2Es is ignored by its step."""
     sim = Simulation(checkerboard_cube(dt_rule="reference", dt_frac=frac))
     res = run(sim, 0.2)
-    assert res.status == "ok" or not settles
-    assert settled(sim, res) == settles
+    if settles:
+        assert res.status == "ok" and settled(sim, res)
+    else:  # it gains energy that only gravity could have supplied: reported, not silently "ok"
+        assert res.status == "diverged" and "kinetic energy" in res.reason, (res.status, res.reason)
 
 
 def test_fast_whip_takes_the_large_angle_path_and_stays_bounded():
@@ -280,12 +282,7 @@ def test_reference_step_at_fraction_1_is_stable():
     assert_stable(sim, res)
 
 
-@pytest.mark.parametrize("frac", [
-    pytest.param(1.5, marks=pytest.mark.xfail(strict=True, reason=(
-        "KE grows 4e4x without a source to a bounded chaotic state; the engine detects non-finite state, "
-        "strain and runaway steps only, not energy growth"))),
-    3.0,
-])
+@pytest.mark.parametrize("frac", [1.5, 3.0])
 def test_reference_step_beyond_fraction_1_is_detected(frac):
     sim = _perturbed_block(frac)
     res = run(sim, 0.1)

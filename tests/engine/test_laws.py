@@ -51,7 +51,7 @@ def test_free_body_conserves_linear_and_angular_momentum_with_bond_damping():
 def test_undamped_free_body_keeps_its_energy():
     """No damping: the vibration's kinetic-energy peaks neither grow nor decay over many periods."""
     sim = Simulation(_block((3, 2, 2), Material(zeta_internal=0.0)))
-    sim.state.voxel_pos[0] += [1e-5, -2e-5, 1e-5]
+    sim.set_motion(velocity=np.random.default_rng(5).normal(0, 1e-3, (12, 3)))
     ke = []
     for _ in range(4000):
         sim.step(5)

@@ -108,7 +108,7 @@ def test_axial_period():
     sc = bar(2, material=Material(zeta_internal=0.0), dt_rule="reference",
              boundary_conditions=[clamp((0, 0, 0)), clamp((1, 0, 0), dofs=DOF_ALL & ~DOF_X)])
     sim = Simulation(sc)
-    sim.state.voxel_pos[1, 0] += 1e-7
+    sim.set_motion(velocity=np.array([[0.0, 0.0, 0.0], [1e-7 * math.sqrt(1e9), 0.0, 0.0]]))
     xs = []
     for _ in range(2000):
         sim.step(1)
