@@ -23,7 +23,8 @@ def test_bench_quick_writes_rows(tmp_path):
 
 def test_bench_quick_profile(tmp_path):
     out = tmp_path / "profile.json"
-    assert main(["bench", "--quick", "--profile", "--scenes", "collide", "--json", str(out)]) == 0
+    args = ["bench", "--quick", "--profile", "--scenes", "collide", "--driver", "serial", "--json", str(out)]
+    assert main(args) == 0
     prof = json.loads(out.read_text())["profile"]
     assert prof["step_s"] > 0
     phases = {"link forces", "voxel update (incl. floor, friction)", "collision forces"}
