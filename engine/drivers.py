@@ -139,7 +139,7 @@ def _advance_parallel(n_steps, step0, robot_param, robot_range, check_every, str
     return n_steps, OK, -1
 
 
-@njit(**_NJ)
+@njit(inline="always", **_NJ)
 def _step_robot(r, step, robot_param, robot_range, voxel_mat, mat_voxel, voxel_links, voxel_rest_pos,
                 voxel_dof, voxel_ext, voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr,
                 excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
@@ -221,27 +221,3 @@ def _run_batch(robot_steps, robot_sample_every, robot_param, robot_range, check_
                 ns += 1
         sample_count[r] = ns
 
-
-@njit(**_NJ)
-def _advance_serial(n_steps, step0, robot_param, robot_range, check_every, strain_limit,
-                    voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext,
-                    voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
-                    # outputs (state)
-                    voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
-                    link_state, link_flags, link_out, surf_watch, col_nbr, col_count):
-    """The serial twin of _advance_parallel, for small scenes where thread start-up would dominate."""
-    dt = robot_param[0, RP_DT]
-    s = robot_param[0, RP_VOXEL_SIZE]
-    nv = voxel_pos.shape[0]
-    nl = link_ends.shape[0]
-    for n in range(n_steps):
-        _step_robot(0, step0 + n, robot_param, robot_range, voxel_mat, mat_voxel, voxel_links,
-                    voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase, link_ends, link_mat, mat_link,
-                    surf_ids, excl_ptr, excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static,
-                    voxel_temp, voxel_col, link_state, link_flags, link_out, surf_watch, col_nbr, col_count)
-        if (n + 1) % check_every == 0 or n + 1 == n_steps:
-            code, bad = _check(0, nv, 0, nl, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel,
-                               link_state, link_ends, robot_param[0], strain_limit)
-            if code != OK:
-                return n + 1, code, bad
-    return n_steps, OK, -1

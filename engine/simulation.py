@@ -6,10 +6,11 @@ import math
 import time as _time
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from engine.builder import Model, State, build_model, initial_state
-from engine.drivers import ENERGY_GROWTH, NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance_parallel, _advance_serial
+from engine.drivers import ENERGY_GROWTH, NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance_parallel
 from engine.errors import SceneError
 from engine.layout import MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS, MV_MASS, RP_ENERGY_CHECK, RP_KE0, RP_Z0
 from engine.scene import Scene
@@ -117,7 +118,7 @@ class Simulation:
         self.diverged_voxel: list | None = None
         if parallel is None:
             parallel = self.model.n_voxels >= PARALLEL_MIN_VOXELS
-        self._advance = _advance_parallel if parallel else _advance_serial
+        self.parallel = parallel
         mv = self.model.mat_voxel[self.model.voxel_mat]
         self._mass = mv[:, MV_MASS]
         self._inv_mass = mv[:, MV_INV_MASS]
@@ -208,13 +209,22 @@ class Simulation:
         if self.steps == 0:  # the energy budget starts from the state the run begins in
             m.robot_param[0, RP_KE0] = self.kinetic_energy()
             m.robot_param[0, RP_Z0] = self.com()[2]
-        done, code, bad = self._advance(
-            int(n), self.steps, m.robot_param, m.robot_range, CHECK_EVERY, self.strain_limit,
-            m.voxel_mat, m.mat_voxel, m.voxel_links, m.voxel_rest_pos, m.voxel_dof, m.voxel_ext,
-            m.voxel_phase, m.link_ends, m.link_mat, m.mat_link, m.surf_ids, m.excl_ptr, m.excl_ids,
-            s.voxel_pos, s.voxel_mom, s.voxel_q, s.voxel_ang, s.voxel_static, s.voxel_temp, s.voxel_col,
-            s.link_state, s.link_flags, s.link_out, s.surf_watch, s.col_nbr, s.col_count,
-        )
+        # Small scenes run the same parallel-compiled driver on one thread: waking a second thread
+        # every step costs more than it saves, and Numba's parfor lowering (arrays known not to
+        # alias) makes this driver about 3x faster than a plain serial loop.
+        threads = numba.get_num_threads()
+        if not self.parallel:
+            numba.set_num_threads(1)
+        try:
+            done, code, bad = _advance_parallel(
+                int(n), self.steps, m.robot_param, m.robot_range, CHECK_EVERY, self.strain_limit,
+                m.voxel_mat, m.mat_voxel, m.voxel_links, m.voxel_rest_pos, m.voxel_dof, m.voxel_ext,
+                m.voxel_phase, m.link_ends, m.link_mat, m.mat_link, m.surf_ids, m.excl_ptr, m.excl_ids,
+                s.voxel_pos, s.voxel_mom, s.voxel_q, s.voxel_ang, s.voxel_static, s.voxel_temp, s.voxel_col,
+                s.link_state, s.link_flags, s.link_out, s.surf_watch, s.col_nbr, s.col_count,
+            )
+        finally:
+            numba.set_num_threads(threads)
         self.steps += int(done)
         if code != OK:
             self.status = "diverged"
