@@ -141,3 +141,24 @@ def test_composite_link_is_springs_in_series():
     sim = _static(Simulation(sc))
     k = 2 * 1e6 * 4e6 / (1e6 + 4e6) * 1e-3
     assert rel(sim.positions[1, 0] - 1e-3, 1e-3 / k) < 1e-3
+
+
+@pytest.mark.parametrize(("free", "force", "torque", "expect"), [
+    (DOF_X, (1e-3, 0, 0), (0, 0, 0), 5e-7),  # axial
+    (DOF_Y, (0, 1e-3, 0), (0, 0, 0), 5e-7),  # transverse
+    (DOF_RX, (0, 0, 0), (1e-9, 0, 0), 6e-6),  # torsion
+    (DOF_RZ, (0, 0, 0), (0, 0, 1e-9), 6e-6),  # bending: M = b3 theta when theta1 = -theta2
+])
+def test_free_free_pairs(free, force, torque, expect):
+    """Equal and opposite loads on two voxels with the same DOF masks (section 18)."""
+    neg = tuple(-v for v in force), tuple(-v for v in torque)
+    sc = bar(2, material=Material(zeta_global=0.1), boundary_conditions=[
+        clamp((0, 0, 0), dofs=DOF_ALL & ~free), clamp((1, 0, 0), dofs=DOF_ALL & ~free),
+        load((0, 0, 0), *neg), load((1, 0, 0), force, torque)])
+    sim = _static(Simulation(sc))
+    if free in (DOF_X, DOF_Y):
+        moved = np.abs(sim.positions - sim.model.voxel_rest_pos).max(axis=1)
+    else:
+        q = sim.orientations
+        moved = 2 * np.arctan2(np.linalg.norm(q[:, 1:], axis=1), q[:, 0])
+    np.testing.assert_allclose(moved, [expect, expect], rtol=1e-3)
