@@ -15,7 +15,7 @@ from engine.layout import (
     MV_SQRT_MASS, MV_WEIGHT, MV_ZETA_INT, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
     RP_COLS, RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_HAS_EXT, RP_HAS_FIXED, RP_PERIOD,
     RP_START, RP_VOXEL_SIZE, RR_COLS, VE_COLS, VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT, RP_ENERGY_CHECK,
-    RP_WEIGHT, RP_E_FLOOR,
+    RP_WEIGHT, RP_E_FLOOR, RP_REBUILD_DRIFT,
 )
 from engine.materials import Material
 from engine.scene import Scene
@@ -210,6 +210,7 @@ def _robot_params(scene: Scene, dt: float, dof, ext, mat_voxel, voxel_mat) -> np
     p[0, RP_FLOOR] = float(scene.floor)
     p[0, RP_COLLISIONS] = float(scene.collisions)
     p[0, RP_VOXEL_SIZE] = scene.voxel_size
+    p[0, RP_REBUILD_DRIFT] = scene.collision_rebuild_drift * scene.voxel_size
     p[0, RP_HAS_FIXED] = float(dof.any())
     p[0, RP_HAS_EXT] = float(np.abs(ext[:, :6]).any())
     if actuated:
@@ -246,7 +247,9 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     if dt is None:
         rule = safe_time_step(mat_voxel, mat_link, voxel_mat, voxel_links, link_ends, link_mat, scene)
         dt = (dt_ref if scene.dt_rule == "reference" else rule) * scene.dt_frac
-    if scene.collisions:
+    if scene.collisions and scene.collision_voxels == "all":
+        surf = np.arange(len(index), dtype=np.int64)
+    elif scene.collisions:
         surf = np.nonzero((voxel_links >= 0).sum(axis=1) < 6)[0].astype(np.int64)
     else:
         surf = np.zeros(0, np.int64)

@@ -70,7 +70,12 @@ def _hop_exclusions(voxel_links, link_ends, surf_ids, voxel_surf, depth):
 
 @njit(**_NJ)
 def _needs_rebuild(s0, s1, surf_ids, surf_watch, voxel_pos, limit):
-    """True if any surface voxel of [s0, s1) moved more than `limit` (m) since the last rebuild."""
+    """True if any surface voxel of [s0, s1) moved more than `limit` (m) since the last rebuild.
+
+    A limit of 0 rebuilds every step (the paper-era all-pairs schemes, for comparison).
+    """
+    if limit <= 0.0:
+        return True
     lim2 = limit * limit
     for si in range(s0, s1):
         i = surf_ids[si]

@@ -14,7 +14,7 @@ from engine.kernels import _contact_force, _link_forces, _set_temperatures, _vox
 from engine.layout import (
     LS_STRAIN, MV_INV_INERTIA, MV_INV_MASS, MV_MASS, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
     RP_CONTRACT_ONLY, RP_DT, RP_E_FLOOR, RP_ENERGY_CHECK, RP_FLOOR, RP_GRAVITY, RP_KE0, RP_PERIOD, RP_START,
-    RP_VOXEL_SIZE, RP_WEIGHT, RP_Z0, RR_L0,
+    RP_REBUILD_DRIFT, RP_VOXEL_SIZE, RP_WEIGHT, RP_Z0, RR_L0,
     RR_L1, RR_S0, RR_S1, RR_V0, RR_V1,
 )
 
@@ -119,7 +119,7 @@ def _advance_parallel(n_steps, step0, robot_param, robot_range, check_every, str
             _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
                          mat_link, s, dt_prev, link_state, link_flags, link_out)
         if collide and ns > 0:
-            if _needs_rebuild(0, ns, surf_ids, surf_watch, voxel_pos, 0.5 * s):
+            if _needs_rebuild(0, ns, surf_ids, surf_watch, voxel_pos, p[RP_REBUILD_DRIFT]):
                 _rebuild_candidates(0, ns, surf_ids, voxel_pos, excl_ptr, excl_ids, 2.5 * s,
                                     surf_watch, col_nbr, col_count)
             for si in prange(ns):
@@ -159,7 +159,7 @@ def _step_robot(r, step, robot_param, robot_range, voxel_mat, mat_voxel, voxel_l
         _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
                      mat_link, s, dt_prev, link_state, link_flags, link_out)
     if p[RP_COLLISIONS] != 0.0 and s1 > s0:
-        if _needs_rebuild(s0, s1, surf_ids, surf_watch, voxel_pos, 0.5 * s):
+        if _needs_rebuild(s0, s1, surf_ids, surf_watch, voxel_pos, p[RP_REBUILD_DRIFT]):
             _rebuild_candidates(s0, s1, surf_ids, voxel_pos, excl_ptr, excl_ids, 2.5 * s,
                                 surf_watch, col_nbr, col_count)
         for si in range(s0, s1):

@@ -74,7 +74,8 @@ RP_KE0 = 14  # J, kinetic energy at step 0
 RP_Z0 = 15  # m, COM height at step 0
 RP_WEIGHT = 16  # N, total weight (0 without gravity)
 RP_E_FLOOR = 17  # J, absolute slack of the energy budget (1e-9 of sum E s^3)
-RP_COLS = 18
+RP_REBUILD_DRIFT = 18  # m, candidate lists are rebuilt after this drift (0: every step)
+RP_COLS = 19
 
 # Per-robot index ranges `robot_range` (n_robots, RR_COLS), half-open.
 RR_V0, RR_V1, RR_L0, RR_L1, RR_S0, RR_S1 = 0, 1, 2, 3, 4, 5  # voxels, links, surface voxels

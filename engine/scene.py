@@ -123,6 +123,10 @@ class Scene:
     gravity: float = 0.0  # m/s^2, acting along -z; STANDARD_GRAVITY for 1 g
     floor: bool = False
     collisions: bool = False
+    # which voxels take part in self-collision: "surface" (fewer than 6 links; Voxelyze) or "all"
+    collision_voxels: str = "surface"
+    # candidate lists are rebuilt once a voxel drifts this far (voxels; Voxelyze: 0.5); 0 = every step
+    collision_rebuild_drift: float = 0.5
     actuation: Actuation | None = None
     phase_offset: np.ndarray | None = None  # (X, Y, Z) float, fraction of a period, per voxel
     boundary_conditions: list[BoundaryCondition] = field(default_factory=list)
@@ -159,6 +163,12 @@ class Scene:
             raise SceneError(f"scene '{self.name}': voxel_size = {self.voxel_size!r} must be > 0")
         if not (self.dt_frac > 0 and np.isfinite(self.dt_frac)):
             raise SceneError(f"scene '{self.name}': dt_frac = {self.dt_frac!r} must be > 0")
+        if self.collision_voxels not in ("surface", "all"):
+            raise SceneError(f"scene '{self.name}': collision_voxels must be 'surface' or 'all', "
+                             f"not {self.collision_voxels!r}")
+        if not (self.collision_rebuild_drift >= 0 and np.isfinite(self.collision_rebuild_drift)):
+            raise SceneError(f"scene '{self.name}': collision_rebuild_drift = {self.collision_rebuild_drift!r} "
+                             "must be >= 0")
         if self.dt_rule not in ("safe", "reference"):
             raise SceneError(f"scene '{self.name}': dt_rule must be 'safe' or 'reference', not {self.dt_rule!r}")
         if self.phase_offset is not None and np.shape(self.phase_offset) != g.shape:
