@@ -42,7 +42,7 @@ def _concat(models: list[Model]):
         voxel_mat=cat("voxel_mat", nmv), mat_voxel=cat("mat_voxel"), voxel_links=cat("voxel_links", nl),
         voxel_rest_pos=cat("voxel_rest_pos"), voxel_dof=cat("voxel_dof"), voxel_ext=cat("voxel_ext"),
         voxel_phase=cat("voxel_phase"), link_ends=ends, link_mat=cat("link_mat", nml), mat_link=cat("mat_link"),
-        surf_ids=cat("surf_ids", nv), excl_ptr=ptr.astype(np.int64), excl_ids=cat("excl_ids", nv),
+        surf_ids=cat("surf_ids", nv), excl_ptr=ptr.astype(np.int64), excl_ids=cat("excl_ids", nv).astype(np.int32),
     ), ranges
 
 

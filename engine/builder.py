@@ -41,7 +41,7 @@ class Model:
     mat_link: np.ndarray  # (n_link_materials, ML_COLS) float64
     surf_ids: np.ndarray  # (n_surface,) int64, voxels with fewer than 6 links (collisions only)
     excl_ptr: np.ndarray  # (n_surface + 1,) int64, CSR of hop-excluded surface voxels
-    excl_ids: np.ndarray  # (n_excluded,) int64
+    excl_ids: np.ndarray  # (n_excluded,) int32
     robot_param: np.ndarray  # (1, RP_COLS) float64: dt, features, actuation
     dt: float  # s
     dt_reference: float  # s, Voxelyze's recommendedTimeStep for this scene
@@ -74,7 +74,7 @@ class State:
     link_flags: np.ndarray  # (n_links,) int64
     link_out: np.ndarray  # (n_links, 4, 3): F on neg, F on pos, M on neg, M on pos (local frames)
     surf_watch: np.ndarray  # (n_surface, 3) m, positions at the last candidate rebuild
-    col_nbr: np.ndarray  # (n_surface, MAX_CANDIDATES) int64, candidate voxels
+    col_nbr: np.ndarray  # (n_surface, MAX_CANDIDATES) int32, candidate voxels
     col_count: np.ndarray  # (n_surface,) int64
 
 
@@ -260,7 +260,7 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
         voxel_index=index, voxel_rest_pos=index * float(scene.voxel_size), voxel_mat=voxel_mat,
         voxel_links=voxel_links, voxel_dof=dof, voxel_ext=ext, voxel_phase=_phases(scene, index, voxel_mat),
         mat_voxel=mat_voxel, link_ends=link_ends, link_mat=link_mat, mat_link=mat_link,
-        surf_ids=surf, excl_ptr=excl_ptr, excl_ids=excl_ids,
+        surf_ids=surf, excl_ptr=excl_ptr, excl_ids=excl_ids.astype(np.int32),
         robot_param=_robot_params(scene, float(dt), dof, ext, mat_voxel, voxel_mat), dt=float(dt), dt_reference=float(dt_ref),
     )
 
@@ -275,7 +275,7 @@ def initial_state(model: Model) -> State:
         voxel_ang=np.zeros((n, 3)), voxel_static=np.ones(n, np.bool_), voxel_temp=np.zeros(n),
         voxel_col=np.zeros((n, 3)), link_state=np.zeros((nl, LS_COLS)), link_flags=np.zeros(nl, np.int64),
         link_out=np.zeros((nl, 4, 3)), surf_watch=np.full((ns, 3), np.inf),
-        col_nbr=np.zeros((ns, MAX_CANDIDATES), np.int64), col_count=np.zeros(ns, np.int64),
+        col_nbr=np.zeros((ns, MAX_CANDIDATES), np.int32), col_count=np.zeros(ns, np.int64),
     )
 
 

@@ -16,7 +16,7 @@ WATCH_DISTANCE = 1.0  # voxel units
 WATCH_RADIUS = 2.0 * BOUNDING_RADIUS + WATCH_DISTANCE  # 2.5 voxels: candidates within this distance
 REBUILD_DRIFT = 0.5 * WATCH_DISTANCE  # rebuild after any surface voxel drifts half a voxel
 EXCLUDE_HOPS = 5  # floor(2 * 2.5): voxels this close along links never collide
-MAX_CANDIDATES = 48  # per surface voxel; the nearest are kept
+MAX_CANDIDATES = 32  # per surface voxel; the nearest are kept (a packed pile has about 20 in range)
 
 
 @njit(**_NJ)
