@@ -232,13 +232,33 @@ def _add_report(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "report", help="plots of a run (fitness per generation, champion's ancestry) and a page"
     )
-    p.add_argument("run", type=int, help="run id")
+    p.add_argument("run", type=_report_target, help="run id, or speed-error (the engine's speed-vs-error report)")
     _server_args(p)
-    p.add_argument("--out", type=Path, help="output folder (default report-run<RUN>)")
+    p.add_argument("--out", type=Path, help="output folder (default report-run<RUN>; docs for speed-error)")
+    p.add_argument("--quick", action="store_true", help="speed-error: a short smoke run")
     p.set_defaults(func=_report)
 
 
+def _report_target(text: str) -> int | str:
+    """A run id, or the name of the speed-against-error report."""
+    return text if text == "speed-error" else int(text)
+
+
+def _report_speed_error(args: argparse.Namespace) -> int:
+    from engine.speed_error import write_report
+
+    command = "voxevo report speed-error" + (" --quick" if args.quick else "")
+    if args.out is not None:
+        command += f" --out {args.out}"
+    md, png = write_report(args.out or Path("docs"), quick=args.quick, command=command,
+                           log=lambda msg: print(msg, file=sys.stderr))
+    print(f"wrote {md} and {png}")
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
+    if args.run == "speed-error":
+        return _report_speed_error(args)
     from server.plots import ancestry_png, fitness_png
 
     out = args.out or Path(f"report-run{args.run}")
