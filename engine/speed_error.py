@@ -117,7 +117,7 @@ def clapper_grid(arm: int = 2, depth: int = 4, height: int = 10, gap: int = 4) -
     return grid
 
 
-CLAPPER_FRAC = 0.5  # the safe rule at 1x lets the clapper's arms run away (measured in the report)
+CLAPPER_FRAC = 1.0  # the default step (the safe rule accounts for the stiffening of contracted links)
 
 
 def clapper_scene(voxels: str = "surface", drift: float = 0.5, frac: float = CLAPPER_FRAC):
@@ -541,8 +541,10 @@ def markdown(data: dict, quick: bool, command: str, seconds: float) -> str:
         *horizon_lines(data["horizon"]), "",
         "## Defaults we ship, and why", "",
         "- **dt rule `safe` at fraction 1.** It is the fastest setting that is stable on every hard case; "
-        "the table above gives its price against the reference rule (at most the ratio shown), and the "
-        "measured errors show that below 1x the extra steps buy little (see the dt rows of each problem).",
+        "the table above gives its price against the reference rule (at most the ratio shown). For the "
+        "statics, the modes and the drop, smaller fractions buy little (see the dt rows of each problem); "
+        "the walker's travel does not converge with dt at all (stick-slip friction makes its gait "
+        "sensitive to the step), so it is no argument for a smaller default.",
         "- **collision_rebuild_drift 0.5 voxel** (Voxelyze's value): the cube-on-cube rows show its error "
         "against rebuilding every step, and the clapper its speedup.",
         "- **bond damping as the materials give it** (zeta_internal 1 by default); global damping is a "

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from engine.layout import ML_A1, MV_C_COLL, MV_K_PEN, MV_MASS, MV_ZETA_INT
+from engine.layout import ML_A1, MV_C_COLL, MV_CTE, MV_K_PEN, MV_MASS, MV_ZETA_INT
 
 F32 = np.float32
 
@@ -51,14 +51,18 @@ def stable_product(zeta: float) -> float:
 def safe_time_step(mat_voxel, mat_link, voxel_mat, voxel_links, link_ends, link_mat, scene) -> float:
     """voxevo's default step: each voxel's lattice and contact modes stay inside the stability limit.
 
-    Lattice mode of a voxel: w^2 = LATTICE_GAIN^2 * max over its links of a1 / m, damped with
+    Lattice mode of a voxel: w^2 = LATTICE_GAIN^2 * max over its links of a1 / m (a1 raised by
+    s / L0 for links that contract under the scene's actuation), damped with
     LATTICE_ZETA * zeta_internal. Contact mode (floor or self-collision on): w^2 = (k_pen + the
     lattice bound) / m with the contact damping ratio zeta_c / sqrt(2). Capped at the reference step.
     """
     m = mat_voxel[voxel_mat, MV_MASS]
     k_link = np.zeros(len(voxel_mat))
     if len(link_ends):
-        a1 = mat_link[link_mat, ML_A1]
+        # axial stiffness is E s^2 / L0: a link whose voxels contract under actuation stiffens
+        shrink = _min_size_factor(mat_voxel, scene)[voxel_mat]
+        rest_min = 0.5 * (shrink[link_ends[:, 0]] + shrink[link_ends[:, 1]])
+        a1 = mat_link[link_mat, ML_A1] / rest_min
         np.maximum.at(k_link, link_ends[:, 0], a1)
         np.maximum.at(k_link, link_ends[:, 1], a1)
     w2_lattice = LATTICE_GAIN ** 2 * k_link / m
@@ -75,6 +79,18 @@ def safe_time_step(mat_voxel, mat_link, voxel_mat, voxel_links, link_ends, link_
     # never above the reference step: undamped scenes could go ~2.5x further and stay stable, but
     # their energy error grows with dt, and the reference step is what users of Voxelyze know
     return float(min(SAFETY * min(limits), ref))
+
+
+def _min_size_factor(mat_voxel, scene) -> np.ndarray:
+    """Per material, the smallest rest-size factor 1 + CTE T over the actuation's temperature range."""
+    act = scene.actuation
+    if act is None:
+        return np.ones(len(mat_voxel))
+    temps = np.array([act.base - abs(act.amplitude), act.base + abs(act.amplitude)])
+    if act.contraction_only:
+        temps = np.minimum(temps, 0.0)
+    factors = 1.0 + mat_voxel[:, MV_CTE][:, None] * temps[None, :]
+    return np.clip(factors.min(axis=1), 0.05, 1.0)
 
 
 def _distinct(a: np.ndarray, b: np.ndarray):

@@ -287,3 +287,19 @@ def test_reference_step_beyond_fraction_1_is_detected(frac):
     sim = _perturbed_block(frac)
     res = run(sim, 0.1)
     assert_diverged(res)
+
+
+def test_clapper_with_60_percent_actuation_and_self_contact_is_stable():
+    """The paper's clapper (CTE +-0.02, +-30 degC: rest lengths swing by 60 %) at the default step.
+
+    Contracted links are stiffer (E s^2 / L0); the safe rule must account for it.
+    """
+    from engine.speed_error import clapper_scene
+
+    sim = Simulation(clapper_scene(frac=1.0))
+    contact = 0.0
+    for _ in range(150):
+        sim.step(int(1e-3 / sim.dt) + 1)
+        contact = max(contact, float(np.abs(sim.state.voxel_col).max()))
+    assert sim.status == "ok", sim.reason
+    assert contact > 0.0  # the arms met
