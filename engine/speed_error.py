@@ -188,9 +188,13 @@ def peak_frequency(signal, dt: float, f_lo: float, f_hi: float) -> float:
     return freqs[i] + 0.5 * (a - c) / (a - 2 * b + c) * (freqs[1] - freqs[0])
 
 
-def chain_f1(n_free: int = 19, s: float = S_BEAM, e: float = E_BEAM, rho: float = 1e3) -> float:
-    """First bending eigenfrequency (Hz) of the clamped voxel chain: 4-DOF beam links (b1 = 12EI/L^3,
-    b2 = 6EI/L^2, b3 = 2EI/L), nodes of mass m and rotary inertia m s^2 / 6 (as tests/engine/test_beams.py)."""
+def chain_frequencies(n_free: int = 19, s: float = S_BEAM, e: float = E_BEAM, rho: float = 1e3,
+                      modes: int = 3) -> np.ndarray:
+    """Bending eigenfrequencies (Hz) of the clamped voxel chain from its own stiffness and mass.
+
+    Each link is the 4-DOF Euler-Bernoulli element (w, theta) with b1 = 12EI/L^3, b2 = 6EI/L^2,
+    b3 = 2EI/L (physics.md 2.2); each node carries the voxel mass m and rotary inertia m s^2 / 6.
+    """
     b1, b2, b3 = e * s, e * s**2 / 2, e * s**3 / 6
     ke = np.array([[b1, b2, -b1, b2], [b2, 2 * b3, -b2, b3], [-b1, -b2, b1, -b2], [b2, b3, -b2, 2 * b3]])
     k = np.zeros((2 * (n_free + 1),) * 2)
@@ -198,8 +202,13 @@ def chain_f1(n_free: int = 19, s: float = S_BEAM, e: float = E_BEAM, rho: float 
         k[2 * el:2 * el + 4, 2 * el:2 * el + 4] += ke
     m = rho * s**3
     mass = np.tile([m, m * s**2 / 6], n_free)
-    w2 = np.linalg.eigvalsh(k[2:, 2:] / np.sqrt(np.outer(mass, mass)))
-    return float(math.sqrt(w2.min()) / (2 * math.pi))
+    w2 = np.linalg.eigvalsh(k[2:, 2:] / np.sqrt(np.outer(mass, mass)))  # node 0 clamped
+    return np.sqrt(np.sort(w2)[:modes]) / (2 * math.pi)
+
+
+def chain_f1() -> float:
+    """First bending eigenfrequency (Hz) of the thin cantilever's voxel chain."""
+    return float(chain_frequencies(modes=1)[0])
 
 
 def modal_point(rule: str, frac: float, duration: float, knob: str = "dt", setting: str | None = None) -> Point:

@@ -5,6 +5,7 @@ import math
 import numpy as np
 
 from engine import DOF_ALL, BoundaryCondition, Box, Material, Scene, Simulation
+from engine.speed_error import chain_frequencies, peak_frequency
 from tests.engine.conftest import bar, clamp, load
 
 S = 1e-3
@@ -49,38 +50,6 @@ def test_thick_cantilever_direct_stiffness():
     assert abs(tip - 0.546e-3) / 0.546e-3 < 0.03
 
 
-def chain_frequencies(n_free, s=S, e=E, rho=1e3, modes=3):
-    """Bending eigenfrequencies (Hz) of the clamped voxel chain from its own stiffness and mass.
-
-    Each link is the 4-DOF Euler-Bernoulli element (w, theta) with b1 = 12EI/L^3, b2 = 6EI/L^2,
-    b3 = 2EI/L (physics.md 2.2); each node carries the voxel mass m and rotary inertia m s^2 / 6.
-    """
-    b1, b2, b3 = e * s, e * s**2 / 2, e * s**3 / 6
-    ke = np.array([[b1, b2, -b1, b2], [b2, 2 * b3, -b2, b3], [-b1, -b2, b1, -b2], [b2, b3, -b2, 2 * b3]])
-    n = 2 * (n_free + 1)
-    k = np.zeros((n, n))
-    for el in range(n_free):
-        idx = slice(2 * el, 2 * el + 4)
-        k[idx, idx] += ke
-    k = k[2:, 2:]  # node 0 clamped
-    m = rho * s**3
-    mass = np.tile([m, m * s**2 / 6], n_free)
-    w2 = np.linalg.eigvalsh(k / np.sqrt(np.outer(mass, mass)))
-    return np.sqrt(np.sort(w2)[:modes]) / (2 * math.pi)
-
-
-def _peak_frequency(signal, dt, f_lo, f_hi):
-    """Frequency of the largest spectral peak in [f_lo, f_hi], refined by parabolic interpolation."""
-    n = len(signal)
-    pad = 8 * n
-    spec = np.abs(np.fft.rfft((signal - signal.mean()) * np.hanning(n), pad))
-    freqs = np.fft.rfftfreq(pad, dt)
-    band = np.nonzero((freqs > f_lo) & (freqs < f_hi))[0]
-    i = band[np.argmax(spec[band])]
-    a, b, c = np.log(spec[i - 1 : i + 2])
-    return freqs[i] + 0.5 * (a - c) / (a - 2 * b + c) * (freqs[1] - freqs[0])
-
-
 def test_chain_eigenfrequencies_are_the_reference_values():
     f = chain_frequencies(19)
     np.testing.assert_allclose(f, [13.43, 83.77, 232.6], rtol=5e-4)
@@ -101,5 +70,5 @@ def test_thin_beam_modal_frequencies():
     assert sim.status == "ok"
     expected = chain_frequencies(19)
     for f_ref in expected:
-        f = _peak_frequency(zs, sim.dt * every, 0.7 * f_ref, 1.3 * f_ref)
+        f = peak_frequency(zs, sim.dt * every, 0.7 * f_ref, 1.3 * f_ref)
         assert abs(f - f_ref) / f_ref < 0.005, (f, f_ref)
