@@ -13,7 +13,7 @@ from engine.layout import (
     ML_SA2, ML_SB1, ML_SB2, ML_SB3, MV_C_COLL, MV_C_GLOBAL_LIN, MV_C_GLOBAL_ROT, MV_COLS, MV_CTE,
     MV_E, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS, MV_K_PEN, MV_MASS, MV_MU_K, MV_MU_S,
     MV_SQRT_MASS, MV_WEIGHT, MV_ZETA_INT, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
-    RP_COLS, RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_HAS_EXT, RP_HAS_FIXED, RP_PERIOD,
+    RP_COLS, RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_PERIOD,
     RP_START, RP_VOXEL_SIZE, RR_COLS, VE_COLS, VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT, RP_ENERGY_CHECK,
     RP_WEIGHT, RP_E_FLOOR, RP_REBUILD_DRIFT,
 )
@@ -196,7 +196,7 @@ def _phases(scene: Scene, index, voxel_mat) -> np.ndarray:
     return phase
 
 
-def _robot_params(scene: Scene, dt: float, dof, ext, mat_voxel, voxel_mat) -> np.ndarray:
+def _robot_params(scene: Scene, dt: float, ext, mat_voxel, voxel_mat) -> np.ndarray:
     p = np.zeros((1, RP_COLS), np.float64)
     act = scene.actuation
     actuated = act is not None and (act.amplitude != 0.0 or act.base != 0.0)
@@ -211,8 +211,6 @@ def _robot_params(scene: Scene, dt: float, dof, ext, mat_voxel, voxel_mat) -> np
     p[0, RP_COLLISIONS] = float(scene.collisions)
     p[0, RP_VOXEL_SIZE] = scene.voxel_size
     p[0, RP_REBUILD_DRIFT] = scene.collision_rebuild_drift * scene.voxel_size
-    p[0, RP_HAS_FIXED] = float(dof.any())
-    p[0, RP_HAS_EXT] = float(np.abs(ext[:, :6]).any())
     if actuated:
         p[0, RP_ACTUATED] = 1.0
         p[0, RP_AMPLITUDE] = act.amplitude
@@ -261,7 +259,7 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
         voxel_links=voxel_links, voxel_dof=dof, voxel_ext=ext, voxel_phase=_phases(scene, index, voxel_mat),
         mat_voxel=mat_voxel, link_ends=link_ends, link_mat=link_mat, mat_link=mat_link,
         surf_ids=surf, excl_ptr=excl_ptr, excl_ids=excl_ids.astype(np.int32),
-        robot_param=_robot_params(scene, float(dt), dof, ext, mat_voxel, voxel_mat), dt=float(dt), dt_reference=float(dt_ref),
+        robot_param=_robot_params(scene, float(dt), ext, mat_voxel, voxel_mat), dt=float(dt), dt_reference=float(dt_ref),
     )
 
 

@@ -1,4 +1,8 @@
-"""Provides the column layouts of the engine's flat tables, shared by the builder and the kernels."""
+"""Provides the column layouts of the engine's flat tables, shared by the builder and the kernels.
+
+The kernels freeze these constants at compile time, and Numba's cache watches only the kernels' own
+source files: after changing a layout here, delete engine/__pycache__/*.nbi and *.nbc.
+"""
 
 # Voxel-material table `mat_voxel` (n_materials, MV_COLS), float64 holding float32-rounded values
 # as Voxelyze keeps them (physics.md section 0, "Precision").
@@ -67,15 +71,13 @@ RP_BASE = 7
 RP_START = 8
 RP_CONTRACT_ONLY = 9
 RP_VOXEL_SIZE = 10
-RP_HAS_FIXED = 11
-RP_HAS_EXT = 12
-RP_ENERGY_CHECK = 13  # 1 if the scene has no energy source but gravity: KE must stay in budget
-RP_KE0 = 14  # J, kinetic energy at step 0
-RP_Z0 = 15  # m, COM height at step 0
-RP_WEIGHT = 16  # N, total weight (0 without gravity)
-RP_E_FLOOR = 17  # J, absolute slack of the energy budget (1e-9 of sum E s^3)
-RP_REBUILD_DRIFT = 18  # m, candidate lists are rebuilt after this drift (0: every step)
-RP_COLS = 19
+RP_ENERGY_CHECK = 11  # 1 if the scene has no energy source but gravity: KE must stay in budget
+RP_KE0 = 12  # J, kinetic energy at step 0
+RP_Z0 = 13  # m, COM height at step 0
+RP_WEIGHT = 14  # N, total weight (0 without gravity)
+RP_E_FLOOR = 15  # J, absolute slack of the energy budget (1e-9 of sum E s^3)
+RP_REBUILD_DRIFT = 16  # m, candidate lists are rebuilt after this drift (0: every step)
+RP_COLS = 17
 
 # Per-robot index ranges `robot_range` (n_robots, RR_COLS), half-open.
 RR_V0, RR_V1, RR_L0, RR_L1, RR_S0, RR_S1 = 0, 1, 2, 3, 4, 5  # voxels, links, surface voxels

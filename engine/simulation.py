@@ -244,14 +244,14 @@ class Simulation:
             record_state: keep positions and orientations at every sample.
         """
         n_steps = self._resolve_steps(time, steps)
-        every = n_steps if not record_every else max(1, int(round(record_every / self.dt)))
+        every = max(1, n_steps if not record_every else int(round(record_every / self.dt)))
         trace = Trace(positions=[] if record_state else None, orientations=[] if record_state else None)
         start = _time.perf_counter()
         self._sample(trace)
         formula = self.scene.stop_formula if time is None and steps is None else None
         target = self.steps + n_steps
         while self.steps < target:
-            chunk = min(every - (self.steps % every) if every else target - self.steps, target - self.steps)
+            chunk = min(every - self.steps % every, target - self.steps)
             if formula is not None:
                 chunk = min(chunk, 1000)
             if not self.step(chunk):
