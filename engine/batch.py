@@ -12,8 +12,9 @@ import time as _time
 import numpy as np
 
 from engine.builder import Model, build_model, initial_state
-from engine.drivers import OK, _run_batch
+from engine.drivers import OK, _run_batch, literal_entry
 from engine.errors import SceneError
+from engine.layout import F_COLLIDE, F_MULTI, VE_COLS
 from engine.scene import Scene
 from engine.simulation import CHECK_EVERY, REASONS, STRAIN_LIMIT_DEFAULT, SimResult, Trace, scene_steps, time_steps
 
@@ -31,18 +32,24 @@ def _concat(models: list[Model]):
         parts = []
         for r, m in enumerate(models):
             a = getattr(m, name)
-            parts.append(a if shift is None else np.where(a >= 0, a + shift[r], a))
+            parts.append(a if shift is None else np.where(a >= 0, a + shift[r], a).astype(np.int32))
         return np.concatenate(parts)
 
+    def ext():  # empty unless some robot has fixed voxels or loads; then one row per voxel
+        if all(m.voxel_ext.shape[0] == 0 for m in models):
+            return models[0].voxel_ext
+        return np.concatenate([m.voxel_ext if m.voxel_ext.shape[0] else np.zeros((m.n_voxels, VE_COLS))
+                               for m in models])
+
     ends = np.concatenate([np.column_stack([m.link_ends[:, :2] + nv[r], m.link_ends[:, 2]])
-                           for r, m in enumerate(models)]).astype(np.int64)
+                           for r, m in enumerate(models)]).astype(np.int32)
     ptr = np.concatenate([models[0].excl_ptr[:1] * 0] + [m.excl_ptr[1:] + ne[r] for r, m in enumerate(models)])
     ranges = np.stack([nv[:-1], nv[1:], nl[:-1], nl[1:], ns[:-1], ns[1:]], axis=1).astype(np.int64)
     return dict(
         voxel_mat=cat("voxel_mat", nmv), mat_voxel=cat("mat_voxel"), voxel_links=cat("voxel_links", nl),
-        voxel_rest_pos=cat("voxel_rest_pos"), voxel_dof=cat("voxel_dof"), voxel_ext=cat("voxel_ext"),
+        voxel_rest_pos=cat("voxel_rest_pos"), voxel_dof=cat("voxel_dof"), voxel_ext=ext(),
         voxel_phase=cat("voxel_phase"), link_ends=ends, link_mat=cat("link_mat", nml), mat_link=cat("mat_link"),
-        surf_ids=cat("surf_ids", nv), excl_ptr=ptr.astype(np.int64), excl_ids=cat("excl_ids", nv).astype(np.int32),
+        surf_ids=cat("surf_ids", nv), excl_ptr=ptr.astype(np.int64), excl_ids=cat("excl_ids", nv),
     ), ranges
 
 
@@ -72,6 +79,8 @@ def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | 
     tables, ranges = _concat(models)
     states = [initial_state(m) for m in models]
     st = {f: np.concatenate([getattr(s, f) for s in states]) for f in states[0].__dataclass_fields__}
+    if any(m.features & F_COLLIDE for m in models):  # contact forces: one row per voxel of the batch
+        st["voxel_col"] = np.zeros((sum(m.n_voxels for m in models), 3))
     params = np.concatenate([m.robot_param for m in models])
     n_samples = int((n_steps // every).max()) + 2
     nr = len(models)
@@ -80,13 +89,17 @@ def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | 
     ke_out = np.zeros((nr, n_samples))
     count = np.zeros(nr, np.int64)
     status = np.zeros((nr, 3), np.int64)
-    _run_batch(n_steps, every, params, ranges, CHECK_EVERY, STRAIN_LIMIT_DEFAULT,
-               tables["voxel_mat"], tables["mat_voxel"], tables["voxel_links"], tables["voxel_rest_pos"],
-               tables["voxel_dof"], tables["voxel_ext"], tables["voxel_phase"], tables["link_ends"],
-               tables["link_mat"], tables["mat_link"], tables["surf_ids"], tables["excl_ptr"], tables["excl_ids"],
-               st["voxel_pos"], st["voxel_mom"], st["voxel_q"], st["voxel_ang"], st["voxel_static"],
-               st["voxel_temp"], st["voxel_col"], st["link_state"], st["link_flags"], st["link_out"],
-               st["surf_watch"], st["col_nbr"], st["col_count"], t_out, com_out, ke_out, count, status)
+    features = F_MULTI  # each robot has its own material rows in the shared tables
+    for m in models:
+        features |= m.features
+    args = (features, n_steps, every, params, ranges, CHECK_EVERY, STRAIN_LIMIT_DEFAULT,
+            tables["voxel_mat"], tables["mat_voxel"], tables["voxel_links"], tables["voxel_rest_pos"],
+            tables["voxel_dof"], tables["voxel_ext"], tables["voxel_phase"], tables["link_ends"],
+            tables["link_mat"], tables["mat_link"], tables["surf_ids"], tables["excl_ptr"], tables["excl_ids"],
+            st["voxel_pos"], st["voxel_mom"], st["voxel_q"], st["voxel_ang"], st["voxel_static"],
+            st["voxel_temp"], st["voxel_col"], st["link_state"], st["link_flags"], st["link_out"],
+            st["surf_watch"], st["col_nbr"], st["col_count"], t_out, com_out, ke_out, count, status)
+    literal_entry(_run_batch, args, 1)(*args)
     wall = (_time.perf_counter() - start) / nr
     return [_result(scenes[r], models[r], ranges[r], st, status[r], t_out[r, :count[r]],
                     com_out[r, :count[r]], ke_out[r, :count[r]], wall) for r in range(nr)]

@@ -368,53 +368,51 @@ def measure_startup(repeats: int, cold: bool = True) -> dict:
 _PHASES: dict = {}
 
 
-def phase_kernels(parallel: bool) -> dict:
-    """Loops over the engine's own element kernels, one per phase of a step (compiled on first use),
-    built like the parallel driver (prange) or the serial one."""
-    if parallel not in _PHASES:
-        _PHASES[parallel] = _compile_phases(parallel)
-    return _PHASES[parallel]
+def phase_kernels() -> dict:
+    """Repetition loops over the engine's own step passes (the drivers' parallel passes, compiled
+    for the scene's feature bits), one per phase of a step; built on first use."""
+    if not _PHASES:
+        _PHASES.update(_compile_phases())
+    return _PHASES
 
 
-def _compile_phases(parallel: bool) -> dict:
-    """Builds the phase loops; each inlines the engine kernel it times."""
-    from numba import njit, prange
+def _compile_phases() -> dict:
+    """Builds the phase loops; each calls the driver pass it times."""
+    from numba import literally, njit
 
     from engine.collision import _needs_rebuild, _rebuild_candidates
-    from engine.drivers import _NJ
-    from engine.kernels import _contact_force, _link_forces, _set_temperatures, _voxel_step
+    from engine.drivers import _NJ, _contacts_pass, _links_pass, _voxels_pass
+    from engine.kernels import _set_temperatures
 
-    flags = dict(_NJ, cache=False, parallel=parallel)  # the drivers' flags: the kernels compile alike
+    flags = dict(_NJ, cache=False)
 
     @njit(**flags)
-    def links(reps, s, dt, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
+    def links(features, reps, s, dt, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
               mat_link, link_state, link_flags, link_out):
+        literally(features)
         for _ in range(reps):
-            for k in prange(link_ends.shape[0]):
-                _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
-                             mat_link, s, dt, link_state, link_flags, link_out)
+            _links_pass(features, s, dt, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends,
+                        link_mat, mat_link, link_state, link_flags, link_out)
 
     @njit(**flags)
-    def contacts(reps, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
+    def contacts(features, reps, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
                  mat_voxel, voxel_col):
+        literally(features)
         for _ in range(reps):
-            for si in prange(surf_ids.shape[0]):
-                i = surf_ids[si]
-                voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
-                    si, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat, mat_voxel,
-                    s)
+            _contacts_pass(features, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp,
+                           voxel_mat, mat_voxel, voxel_col)
 
     @njit(**flags)
-    def voxels(reps, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
+    def voxels(features, reps, dt, s, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
                voxel_dof, voxel_ext, voxel_temp, voxel_col, voxel_pos, voxel_mom, voxel_q, voxel_ang,
                voxel_static):
+        literally(features)
         for _ in range(reps):
-            for i in prange(voxel_pos.shape[0]):
-                _voxel_step(i, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
-                            voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col, voxel_pos, voxel_mom,
-                            voxel_q, voxel_ang, voxel_static)
+            _voxels_pass(features, dt, s, True, True, voxel_mat, mat_voxel, voxel_links, link_out,
+                         voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col, voxel_pos, voxel_mom,
+                         voxel_q, voxel_ang, voxel_static)
 
-    @njit(**dict(flags, parallel=False))
+    @njit(**flags)
     def drift(reps, surf_ids, surf_watch, voxel_pos, limit):
         hits = 0
         for _ in range(reps):
@@ -454,9 +452,19 @@ def _time_phase(call, state, reps: int, chunk: int = 8) -> float:
     return total / reps
 
 
+def _bound(loop, features: int, args: tuple):
+    """loop(k, features, *args) as a callable of k, through its entry point for these features."""
+    from engine.drivers import literal_entry
+
+    entry = literal_entry(loop, (features, 1) + args, 1)
+    return lambda k: entry(features, k, *args)
+
+
 def _phase_calls(sim, kern: dict) -> dict:
     """Per-phase callables taking a repetition count, bound to the simulation's arrays."""
-    from engine.layout import RP_AMPLITUDE, RP_BASE, RP_CONTRACT_ONLY, RP_PERIOD, RP_START
+    from engine.layout import (
+        F_CONTACT_PASS, F_LINK_PASS, RP_AMPLITUDE, RP_BASE, RP_CONTRACT_ONLY, RP_PERIOD, RP_START,
+    )
 
     m, st, sc, dt = sim.model, sim.state, sim.scene, sim.dt
     s = float(sc.voxel_size)
@@ -473,21 +481,22 @@ def _phase_calls(sim, kern: dict) -> dict:
             kern["rebuild"](0, ns, m.surf_ids, st.voxel_pos, m.excl_ptr, m.excl_ids, 2.5 * s, st.surf_watch,
                             st.col_nbr, st.col_count)
 
+    f = sim.features
+    links = (s, dt, st.voxel_pos, st.voxel_q, st.voxel_temp, m.voxel_mat, m.mat_voxel, m.link_ends,
+             m.link_mat, m.mat_link, st.link_state, st.link_flags, st.link_out)
+    voxels = (dt, s, m.voxel_mat, m.mat_voxel, m.voxel_links, st.link_out, m.voxel_rest_pos, m.voxel_dof,
+              m.voxel_ext, st.voxel_temp, st.voxel_col, st.voxel_pos, st.voxel_mom, st.voxel_q, st.voxel_ang,
+              st.voxel_static)
     calls = {
-        "link forces": lambda k: kern["links"](
-            k, s, dt, st.voxel_pos, st.voxel_q, st.voxel_temp, m.voxel_mat, m.mat_voxel, m.link_ends,
-            m.link_mat, m.mat_link, st.link_state, st.link_flags, st.link_out),
-        "voxel update (incl. floor, friction)": lambda k: kern["voxels"](
-            k, dt, s, sc.gravity != 0.0, bool(sc.floor), m.voxel_mat, m.mat_voxel, m.voxel_links, st.link_out,
-            m.voxel_rest_pos, m.voxel_dof, m.voxel_ext, st.voxel_temp, st.voxel_col, st.voxel_pos,
-            st.voxel_mom, st.voxel_q, st.voxel_ang, st.voxel_static),
+        "link forces": _bound(kern["links"], f & F_LINK_PASS, links),
+        "voxel update (incl. floor, friction)": _bound(kern["voxels"], f, voxels),
     }
     if sc.actuation is not None:
         calls["temperatures"] = temps
     if ns:
-        calls["collision forces"] = lambda k: kern["contacts"](
-            k, s, m.surf_ids, st.col_nbr, st.col_count, st.voxel_pos, st.voxel_mom, st.voxel_temp,
-            m.voxel_mat, m.mat_voxel, st.voxel_col)
+        contacts = (s, m.surf_ids, st.col_nbr, st.col_count, st.voxel_pos, st.voxel_mom, st.voxel_temp,
+                    m.voxel_mat, m.mat_voxel, st.voxel_col)
+        calls["collision forces"] = _bound(kern["contacts"], f & F_CONTACT_PASS, contacts)
         calls["collision drift test"] = lambda k: kern["drift"](
             k, m.surf_ids, st.surf_watch, st.voxel_pos, 0.5 * s)
         calls["collision rebuild (per rebuild)"] = rebuild
@@ -506,7 +515,7 @@ def _count_rebuilds(sim, steps: int) -> int:
     return count
 
 
-def _profile_sim(sim, steps: int | None, seconds: float, parallel: bool) -> dict:
+def _profile_sim(sim, steps: int | None, seconds: float) -> dict:
     """Step time and per-phase seconds per step of one simulation, after a warm-up in motion."""
     def run(n):
         before = sim.steps
@@ -519,7 +528,7 @@ def _profile_sim(sim, steps: int | None, seconds: float, parallel: bool) -> dict
         t0 = time.perf_counter()
         done = run(n)
         walls.append((time.perf_counter() - t0) / max(done, 1))
-    calls = _phase_calls(sim, phase_kernels(parallel))
+    calls = _phase_calls(sim, phase_kernels())
     phases = {name: _time_phase(call, sim.state, n) for name, call in calls.items()}
     each = phases.pop("collision rebuild (per rebuild)", 0.0)
     watched = min(n, 1000)
@@ -544,7 +553,7 @@ def _sum_profiles(parts: list[dict]) -> dict:
 def measure_profile(kind: str, shape, steps: int | None, seconds: float, dt_rule: str,
                     robots: int = 8, driver: str = "auto") -> dict:
     """Per-phase seconds of a step on one thread: a block, or `robots` batch robots in turn; the
-    phases are built like the parallel driver unless driver is 'serial'."""
+    phases are the driver's own passes, compiled for the scene's features."""
     from engine.simulation import Simulation
 
     set_threads(1)
@@ -556,7 +565,7 @@ def measure_profile(kind: str, shape, steps: int | None, seconds: float, dt_rule
         sims = [Simulation(block_scene(kind, shape, dt_rule), parallel=parallel)]
         if kind != "fixed":
             sims[0].state.voxel_pos[:, 2] += 0.5 * VOXEL_SIZE
-    prof = _sum_profiles([_profile_sim(s, steps, seconds / len(sims), parallel) for s in sims])
+    prof = _sum_profiles([_profile_sim(s, steps, seconds / len(sims)) for s in sims])
     prof.update(scene=kind, robots=len(sims), driver="parallel" if parallel else "serial",
                 rate=prof["voxels"] / prof["step_s"])
     return prof
@@ -672,7 +681,8 @@ def add_bench_command(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="measure engine throughput, memory, start-up and a step profile",
                        description="Benchmark the engine on issue 3's reference scenes and the batch.")
     p.add_argument("--scenes", default=",".join(ALL_SCENES), help=f"comma list of {', '.join(ALL_SCENES)}")
-    p.add_argument("--sizes", default=",".join(map(str, SIZES)), help="block sizes: voxel counts or XxYxZ")
+    p.add_argument("--sizes", default=None,
+                   help="block sizes: voxel counts or XxYxZ (default: the reference table's; 1000 with --features)")
     p.add_argument("--threads", default="1,2", help="comma list of Numba thread counts")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--steps", type=int, default=None, help="steps per measurement")
@@ -690,6 +700,10 @@ def add_bench_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--startup", action="store_true", help="measure start-up in fresh processes instead")
     p.add_argument("--no-cold", action="store_true", help="with --startup: skip the cold compile")
     p.add_argument("--profile", action="store_true", help="time each phase of a step (first scene and size)")
+    p.add_argument("--features", nargs="?", const="all", default=None, metavar="LIST",
+                   help="cost of each engine feature, used and unused, on one block (first size, first "
+                        "thread count); LIST: comma list of gravity, floor, collisions, actuation, fixed, "
+                        "loads, materials (default all)")
     p.set_defaults(func=cmd_bench)
 
 
@@ -704,10 +718,20 @@ def _resolve(args) -> None:
         bad = [s for s in args.scenes if s not in ALL_SCENES]
         if bad:
             raise ValueError(f"unknown scene(s) {bad}; choose from {list(ALL_SCENES)}")
+        if args.sizes is None:
+            args.sizes = "1000" if args.features is not None else ",".join(map(str, SIZES))
         args.sizes = parse_sizes(args.sizes)
         args.threads = [int(t) for t in args.threads.split(",") if t]
         for t in args.threads:
             set_threads(t)
+        if args.features is not None:
+            from engine.bench_features import FEATURES
+
+            args.features = FEATURES if args.features == "all" else tuple(
+                f for f in args.features.split(",") if f)
+            bad = [f for f in args.features if f not in FEATURES]
+            if bad or not args.features:
+                raise ValueError(f"unknown feature(s) {bad}; choose from {list(FEATURES)}")
         if args.repeats < 1 or (args.steps is not None and args.steps < 1) or args.robots < 1:
             raise ValueError("repeats, steps and robots must be >= 1")
     except ValueError as exc:
@@ -724,6 +748,12 @@ def cmd_bench(args) -> int:
     if args.startup:
         doc["startup"] = measure_startup(1 if args.quick else args.repeats, cold=not args.no_cold)
         print(format_startup(doc["startup"]))
+    elif args.features is not None:
+        from engine.bench_features import format_features, measure_features
+
+        doc["features"] = measure_features(args.sizes[0], args.threads[0], args.steps, args.seconds, args.repeats,
+                                           args.features, log)
+        print(format_features(doc["features"]))
     elif args.profile:
         doc["profile"] = measure_profile(args.scenes[0], args.sizes[0], args.steps, args.seconds,
                                          args.dt_rule, min(args.robots, 8), args.driver)

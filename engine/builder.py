@@ -15,7 +15,8 @@ from engine.layout import (
     MV_SQRT_MASS, MV_WEIGHT, MV_ZETA_INT, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
     RP_COLS, RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_PERIOD,
     RP_START, RP_VOXEL_SIZE, RR_COLS, VE_COLS, VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT, RP_ENERGY_CHECK,
-    RP_WEIGHT, RP_E_FLOOR, RP_REBUILD_DRIFT,
+    RP_WEIGHT, RP_E_FLOOR, RP_REBUILD_DRIFT, F_COLLIDE, F_FIXED, F_FLOOR, F_GRAVITY, F_LOADS, F_MULTI,
+    F_THERMAL,
 )
 from engine.materials import Material
 from engine.scene import Scene
@@ -30,21 +31,24 @@ class Model:
 
     voxel_index: np.ndarray  # (n_voxels, 3) int64, lattice (i, j, k)
     voxel_rest_pos: np.ndarray  # (n_voxels, 3) float64, m, index * voxel size
-    voxel_mat: np.ndarray  # (n_voxels,) int64, row of mat_voxel (0-based palette index)
-    voxel_links: np.ndarray  # (n_voxels, 6) int64, link per face (+x, -x, +y, -y, +z, -z) or -1
-    voxel_dof: np.ndarray  # (n_voxels,) int64, fixed-DOF bitmask
-    voxel_ext: np.ndarray  # (n_voxels, VE_COLS) float64, force, moment, displacement, rotation
+    voxel_mat: np.ndarray  # (n_voxels,) int32, row of mat_voxel (0-based palette index)
+    voxel_links: np.ndarray  # (n_voxels, 6) int32, link per face (+x, -x, +y, -y, +z, -z) or -1
+    voxel_dof: np.ndarray  # (n_voxels,) int32, fixed-DOF bitmask
+    # (n_voxels, VE_COLS) float64, force, moment, displacement, rotation; (0, VE_COLS) when the
+    # scene has no fixed voxel and no load (features without F_FIXED and F_LOADS)
+    voxel_ext: np.ndarray
     voxel_phase: np.ndarray  # (n_voxels,) float64, actuation phase, fraction of a period
     mat_voxel: np.ndarray  # (n_materials, MV_COLS) float64
-    link_ends: np.ndarray  # (n_links, 3) int64, (neg voxel, pos voxel, axis)
-    link_mat: np.ndarray  # (n_links,) int64, row of mat_link
+    link_ends: np.ndarray  # (n_links, 3) int32, (neg voxel, pos voxel, axis)
+    link_mat: np.ndarray  # (n_links,) int32, row of mat_link
     mat_link: np.ndarray  # (n_link_materials, ML_COLS) float64
-    surf_ids: np.ndarray  # (n_surface,) int64, voxels with fewer than 6 links (collisions only)
+    surf_ids: np.ndarray  # (n_surface,) int32, voxels with fewer than 6 links (collisions only)
     excl_ptr: np.ndarray  # (n_surface + 1,) int64, CSR of hop-excluded surface voxels
     excl_ids: np.ndarray  # (n_excluded,) int32
     robot_param: np.ndarray  # (1, RP_COLS) float64: dt, features, actuation
     dt: float  # s
     dt_reference: float  # s, Voxelyze's recommendedTimeStep for this scene
+    features: int  # layout.F_* bits: what the scene uses, hence what its kernels compute
 
     @property
     def n_voxels(self) -> int:
@@ -69,13 +73,13 @@ class State:
     voxel_ang: np.ndarray  # (n_voxels, 3) kg m^2/s, angular momentum
     voxel_static: np.ndarray  # (n_voxels,) bool, static friction on the floor
     voxel_temp: np.ndarray  # (n_voxels,) degC, relative temperature
-    voxel_col: np.ndarray  # (n_voxels, 3) N, contact force of this step
+    voxel_col: np.ndarray  # (n_voxels, 3) N, contact force of this step; (0, 3) without F_COLLIDE
     link_state: np.ndarray  # (n_links, LS_COLS)
-    link_flags: np.ndarray  # (n_links,) int64
+    link_flags: np.ndarray  # (n_links,) int32
     link_out: np.ndarray  # (n_links, 4, 3): F on neg, F on pos, M on neg, M on pos (local frames)
     surf_watch: np.ndarray  # (n_surface, 3) m, positions at the last candidate rebuild
     col_nbr: np.ndarray  # (n_surface, MAX_CANDIDATES) int32, candidate voxels
-    col_count: np.ndarray  # (n_surface,) int64
+    col_count: np.ndarray  # (n_surface,) int32
 
 
 def voxel_material_table(materials: list[Material], s: float, gravity: float) -> np.ndarray:
@@ -211,6 +215,7 @@ def _robot_params(scene: Scene, dt: float, ext, mat_voxel, voxel_mat) -> np.ndar
     p[0, RP_COLLISIONS] = float(scene.collisions)
     p[0, RP_VOXEL_SIZE] = scene.voxel_size
     p[0, RP_REBUILD_DRIFT] = scene.collision_rebuild_drift * scene.voxel_size
+    p[0, RP_PERIOD] = 1.0  # an inert actuation (amplitude 0) stays finite if its code is compiled in
     if actuated:
         p[0, RP_ACTUATED] = 1.0
         p[0, RP_AMPLITUDE] = act.amplitude
@@ -219,6 +224,20 @@ def _robot_params(scene: Scene, dt: float, ext, mat_voxel, voxel_mat) -> np.ndar
         p[0, RP_START] = act.start_time
         p[0, RP_CONTRACT_ONLY] = float(act.contraction_only)
     return p
+
+
+def scene_features(scene: Scene, robot_param: np.ndarray, voxel_mat, dof, ext, n_surface: int) -> int:
+    """The feature bits (layout.F_*) of a built scene: only what it uses is compiled into its step."""
+    p = robot_param[0]
+    bits = 0
+    bits |= F_GRAVITY if p[RP_GRAVITY] != 0.0 else 0
+    bits |= F_FLOOR if p[RP_FLOOR] != 0.0 else 0
+    bits |= F_COLLIDE if p[RP_COLLISIONS] != 0.0 and n_surface > 0 else 0
+    bits |= F_THERMAL if p[RP_ACTUATED] != 0.0 else 0
+    bits |= F_FIXED if (dof != 0).any() else 0
+    bits |= F_LOADS if np.abs(ext[:, VE_FORCE:VE_MOMENT + 3]).any() else 0
+    bits |= F_MULTI if len(voxel_mat) and (voxel_mat != voxel_mat[0]).any() else 0
+    return bits
 
 
 def build_model(scene: Scene, dt: float | None = None) -> Model:
@@ -254,12 +273,18 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     voxel_surf = np.full(len(index), -1, np.int64)
     voxel_surf[surf] = np.arange(len(surf))
     excl_ptr, excl_ids = _hop_exclusions(voxel_links, link_ends, surf, voxel_surf, EXCLUDE_HOPS)
+    robot_param = _robot_params(scene, float(dt), ext, mat_voxel, voxel_mat)
+    features = scene_features(scene, robot_param, voxel_mat, dof, ext, len(surf))
+    if not features & (F_FIXED | F_LOADS):
+        ext = np.zeros((0, VE_COLS), np.float64)  # never read: kept empty (Simulation.set_force fills it)
+    i32 = np.int32  # indices in 32 bits: less memory per voxel and link, and less to stream each step
     return Model(
-        voxel_index=index, voxel_rest_pos=index * float(scene.voxel_size), voxel_mat=voxel_mat,
-        voxel_links=voxel_links, voxel_dof=dof, voxel_ext=ext, voxel_phase=_phases(scene, index, voxel_mat),
-        mat_voxel=mat_voxel, link_ends=link_ends, link_mat=link_mat, mat_link=mat_link,
-        surf_ids=surf, excl_ptr=excl_ptr, excl_ids=excl_ids.astype(np.int32),
-        robot_param=_robot_params(scene, float(dt), ext, mat_voxel, voxel_mat), dt=float(dt), dt_reference=float(dt_ref),
+        voxel_index=index, voxel_rest_pos=index * float(scene.voxel_size), voxel_mat=voxel_mat.astype(i32),
+        voxel_links=voxel_links.astype(i32), voxel_dof=dof.astype(i32), voxel_ext=ext,
+        voxel_phase=_phases(scene, index, voxel_mat), mat_voxel=mat_voxel, link_ends=link_ends.astype(i32),
+        link_mat=link_mat.astype(i32), mat_link=mat_link, surf_ids=surf.astype(i32), excl_ptr=excl_ptr,
+        excl_ids=excl_ids.astype(i32), robot_param=robot_param, dt=float(dt), dt_reference=float(dt_ref),
+        features=features,
     )
 
 
@@ -271,9 +296,9 @@ def initial_state(model: Model) -> State:
     return State(
         voxel_pos=model.voxel_rest_pos.copy(), voxel_mom=np.zeros((n, 3)), voxel_q=q,
         voxel_ang=np.zeros((n, 3)), voxel_static=np.ones(n, np.bool_), voxel_temp=np.zeros(n),
-        voxel_col=np.zeros((n, 3)), link_state=np.zeros((nl, LS_COLS)), link_flags=np.zeros(nl, np.int64),
-        link_out=np.zeros((nl, 4, 3)), surf_watch=np.full((ns, 3), np.inf),
-        col_nbr=np.zeros((ns, MAX_CANDIDATES), np.int32), col_count=np.zeros(ns, np.int64),
+        voxel_col=np.zeros((n if model.features & F_COLLIDE else 0, 3)), link_state=np.zeros((nl, LS_COLS)),
+        link_flags=np.zeros(nl, np.int32), link_out=np.zeros((nl, 4, 3)), surf_watch=np.full((ns, 3), np.inf),
+        col_nbr=np.zeros((ns, MAX_CANDIDATES), np.int32), col_count=np.zeros(ns, np.int32),
     )
 
 

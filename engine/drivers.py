@@ -7,12 +7,12 @@ link forces from the previous state, contact forces from the start-of-step state
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import literally, njit, prange, types
 
 from engine.collision import _needs_rebuild, _rebuild_candidates
 from engine.kernels import _contact_force, _link_forces, _set_temperatures, _voxel_step
 from engine.layout import (
-    LS_STRAIN, MV_INV_INERTIA, MV_INV_MASS, MV_MASS, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
+    F_COLLIDE, F_THERMAL, LS_STRAIN, MV_INV_INERTIA, MV_INV_MASS, MV_MASS, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
     RP_CONTRACT_ONLY, RP_DT, RP_E_FLOOR, RP_ENERGY_CHECK, RP_FLOOR, RP_GRAVITY, RP_KE0, RP_PERIOD, RP_START,
     RP_REBUILD_DRIFT, RP_VOXEL_SIZE, RP_WEIGHT, RP_Z0, RR_L0,
     RR_L1, RR_S0, RR_S1, RR_V0, RR_V1,
@@ -55,6 +55,15 @@ def _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel
 
 
 @njit(**_NJ)
+def _has_pairs(s0, s1, col_count):
+    """True if any surface voxel of [s0, s1) has a collision candidate."""
+    for si in range(s0, s1):
+        if col_count[si] > 0:
+            return True
+    return False
+
+
+@njit(**_NJ)
 def _fastest(v0, v1, voxel_mom, voxel_mat, mat_voxel):
     """The voxel with the highest speed (the one to name when energy runs away)."""
     best = v0
@@ -89,48 +98,85 @@ def _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel):
 
 
 @njit(parallel=True, **_NJ)
-def _advance_parallel(n_steps, step0, robot_param, robot_range, check_every, strain_limit,
-                      voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext,
-                      voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
-                      # outputs (state)
-                      voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
-                      link_state, link_flags, link_out, surf_watch, col_nbr, col_count):
-    """Advances one scene (robot 0 of the tables) by up to n_steps, parallel over links and voxels.
+def _links_pass(features, s, dt_prev, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends,
+                link_mat, mat_link,
+                # outputs
+                link_state, link_flags, link_out):
+    """Forces of every link, in parallel (each link writes only its own rows)."""
+    for k in prange(link_ends.shape[0]):
+        _link_forces(k, features, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
+                     mat_link, s, dt_prev, link_state, link_flags, link_out)
 
-    Returns (steps taken, divergence code, voxel).
+
+@njit(parallel=True, **_NJ)
+def _contacts_pass(features, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
+                   mat_voxel,
+                   # outputs
+                   voxel_col):
+    """Self-contact force of every surface voxel from its candidate list, in parallel (gathered)."""
+    for si in prange(surf_ids.shape[0]):
+        i = surf_ids[si]
+        voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
+            si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat, mat_voxel, s)
+
+
+@njit(parallel=True, **_NJ)
+def _voxels_pass(features, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
+                 voxel_dof, voxel_ext, voxel_temp, voxel_col,
+                 # outputs
+                 voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static):
+    """Integrates every voxel, in parallel (each gathers its own links' outputs)."""
+    for i in prange(voxel_pos.shape[0]):
+        _voxel_step(i, features, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
+                    voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col,
+                    voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
+
+
+@njit(**_NJ)
+def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_every, strain_limit,
+             voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext,
+             voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
+             # outputs (state)
+             voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
+             link_state, link_flags, link_out, surf_watch, col_nbr, col_count):
+    """Advances one scene (robot 0 of the tables) by up to n_steps; each pass runs in parallel.
+
+    f_links, f_contacts, f_voxels: the scene's feature bits that each pass reads (layout.F_*),
+    passed as literals so that each pass is compiled for them. Returns (steps taken, code, voxel).
     """
+    literally(f_links)
+    literally(f_contacts)
+    literally(f_voxels)
     p = robot_param[0]
     dt = p[RP_DT]
     s = p[RP_VOXEL_SIZE]
-    gravity = p[RP_GRAVITY] != 0.0
-    floor = p[RP_FLOOR] != 0.0
-    collide = p[RP_COLLISIONS] != 0.0
-    actuated = p[RP_ACTUATED] != 0.0
     nv = voxel_pos.shape[0]
     nl = link_ends.shape[0]
     ns = surf_ids.shape[0]
+    pairs = _has_pairs(0, ns, col_count)
     for n in range(n_steps):
         step = step0 + n
         dt_prev = dt if step > 0 else 0.0
-        if actuated:
+        if f_voxels & F_THERMAL:
             _set_temperatures(0, nv, step * dt, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START],
                               p[RP_CONTRACT_ONLY] != 0.0, voxel_phase, voxel_temp)
-        for k in prange(nl):
-            _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
-                         mat_link, s, dt_prev, link_state, link_flags, link_out)
-        if collide and ns > 0:
+        _links_pass(f_links, s, dt_prev, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends,
+                    link_mat, mat_link, link_state, link_flags, link_out)
+        if f_voxels & F_COLLIDE:
             if _needs_rebuild(0, ns, surf_ids, surf_watch, voxel_pos, p[RP_REBUILD_DRIFT]):
                 _rebuild_candidates(0, ns, surf_ids, voxel_pos, excl_ptr, excl_ids, 2.5 * s,
                                     surf_watch, col_nbr, col_count)
-            for si in prange(ns):
-                i = surf_ids[si]
-                voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
-                    si, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
-                    mat_voxel, s)
-        for i in prange(nv):
-            _voxel_step(i, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
-                        voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col,
-                        voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
+                had = pairs
+                pairs = _has_pairs(0, ns, col_count)
+                if had and not pairs:  # the last contacts ended: no stale forces
+                    for si in range(ns):
+                        voxel_col[surf_ids[si], :] = 0.0
+        if (f_voxels & F_COLLIDE) and pairs:  # no pair in range, no collision work
+            _contacts_pass(f_contacts, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp,
+                           voxel_mat, mat_voxel, voxel_col)
+        _voxels_pass(f_voxels, dt, s, True, True, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
+                     voxel_dof, voxel_ext, voxel_temp, voxel_col, voxel_pos, voxel_mom, voxel_q, voxel_ang,
+                     voxel_static)
         if (n + 1) % check_every == 0 or n + 1 == n_steps:
             code, bad = _check(0, nv, 0, nl, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel,
                                link_state, link_ends, robot_param[0], strain_limit)
@@ -140,42 +186,44 @@ def _advance_parallel(n_steps, step0, robot_param, robot_range, check_every, str
 
 
 @njit(inline="always", **_NJ)
-def _step_robot(r, step, robot_param, robot_range, voxel_mat, mat_voxel, voxel_links, voxel_rest_pos,
+def _step_robot(p, rng, features, step, voxel_mat, mat_voxel, voxel_links, voxel_rest_pos,
                 voxel_dof, voxel_ext, voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr,
                 excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
                 link_state, link_flags, link_out, surf_watch, col_nbr, col_count):
-    """One step of robot r, serially over its own voxel, link and surface ranges."""
-    p = robot_param[r]
-    v0, v1 = robot_range[r, RR_V0], robot_range[r, RR_V1]
-    l0, l1 = robot_range[r, RR_L0], robot_range[r, RR_L1]
-    s0, s1 = robot_range[r, RR_S0], robot_range[r, RR_S1]
+    """One step of a robot (p: its parameter row, rng: its index ranges), serially over its own
+    voxel, link and surface ranges. (At most 30 arguments: beyond that CPython 3.11 compiles the
+    call as f(*args), which Numba cannot inline.)"""
+    v0, v1 = rng[RR_V0], rng[RR_V1]
+    l0, l1 = rng[RR_L0], rng[RR_L1]
+    s0, s1 = rng[RR_S0], rng[RR_S1]
     dt = p[RP_DT]
     s = p[RP_VOXEL_SIZE]
     dt_prev = dt if step > 0 else 0.0
-    if p[RP_ACTUATED] != 0.0:
+    if (features & F_THERMAL) and p[RP_ACTUATED] != 0.0:
         _set_temperatures(v0, v1, step * dt, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START],
                           p[RP_CONTRACT_ONLY] != 0.0, voxel_phase, voxel_temp)
     for k in range(l0, l1):
-        _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
+        _link_forces(k, features, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
                      mat_link, s, dt_prev, link_state, link_flags, link_out)
-    if p[RP_COLLISIONS] != 0.0 and s1 > s0:
+    if (features & F_COLLIDE) and p[RP_COLLISIONS] != 0.0 and s1 > s0:
         if _needs_rebuild(s0, s1, surf_ids, surf_watch, voxel_pos, p[RP_REBUILD_DRIFT]):
             _rebuild_candidates(s0, s1, surf_ids, voxel_pos, excl_ptr, excl_ids, 2.5 * s,
                                 surf_watch, col_nbr, col_count)
         for si in range(s0, s1):
             i = surf_ids[si]
             voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
-                si, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat, mat_voxel, s)
+                si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
+                mat_voxel, s)
     gravity = p[RP_GRAVITY] != 0.0
     floor = p[RP_FLOOR] != 0.0
     for i in range(v0, v1):
-        _voxel_step(i, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
+        _voxel_step(i, features, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
                     voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col,
                     voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
 
 
-@njit(parallel=True, **_NJ)
-def _run_batch(robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
+@njit(**_NJ)
+def _run_batch(features, robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
                voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase,
                link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
                voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
@@ -184,8 +232,28 @@ def _run_batch(robot_steps, robot_sample_every, robot_param, robot_range, check_
                sample_t, sample_com, sample_ke, sample_count, robot_status):
     """Runs every robot to its own step count, robots in parallel; samples COM and KE.
 
+    features: the union of the robots' feature bits, made a literal here so that the robot loop is
+    compiled for it; each robot's own switches still apply within it.
     robot_status[r] = (steps taken, divergence code, voxel).
     """
+    literally(features)
+    _batch_robots(features, robot_steps, robot_sample_every, robot_param, robot_range, check_every,
+                  strain_limit, voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext,
+                  voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids, voxel_pos,
+                  voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col, link_state,
+                  link_flags, link_out, surf_watch, col_nbr, col_count, sample_t, sample_com, sample_ke,
+                  sample_count, robot_status)
+
+
+@njit(parallel=True, **_NJ)
+def _batch_robots(features, robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
+               voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase,
+               link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
+               voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
+               link_state, link_flags, link_out, surf_watch, col_nbr, col_count,
+               # outputs
+               sample_t, sample_com, sample_ke, sample_count, robot_status):
+    """The robot loop of _run_batch (features arrives as a literal)."""
     for r in prange(robot_steps.shape[0]):
         v0, v1 = robot_range[r, RR_V0], robot_range[r, RR_V1]
         l0, l1 = robot_range[r, RR_L0], robot_range[r, RR_L1]
@@ -201,7 +269,7 @@ def _run_batch(robot_steps, robot_sample_every, robot_param, robot_range, check_
         ns = 1
         robot_status[r, 0], robot_status[r, 1], robot_status[r, 2] = n_steps, OK, -1
         for step in range(n_steps):
-            _step_robot(r, step, robot_param, robot_range, voxel_mat, mat_voxel, voxel_links,
+            _step_robot(robot_param[r], robot_range[r], features, step, voxel_mat, mat_voxel, voxel_links,
                         voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase, link_ends, link_mat, mat_link,
                         surf_ids, excl_ptr, excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang,
                         voxel_static, voxel_temp, voxel_col, link_state, link_flags, link_out,
@@ -221,3 +289,18 @@ def _run_batch(robot_steps, robot_sample_every, robot_param, robot_range, check_
                 ns += 1
         sample_count[r] = ns
 
+
+
+def literal_entry(dispatcher, args: tuple, n_literal: int):
+    """The compiled entry point of `dispatcher` for `args`, its first n_literal arguments (ints) taken
+    as literals; compiled (or loaded from the cache) on first use.
+
+    Calling a literal-dispatched function through Numba's dispatcher re-types it on every call (tens
+    of ms); callers that step in chunks keep this entry point and call it directly instead. The
+    entry point does not check argument types: call it with arrays of the types it was made for.
+    """
+    key = tuple([types.literal(int(a)) for a in args[:n_literal]]
+                + [dispatcher.typeof_pyval(a) for a in args[n_literal:]])
+    if key not in dispatcher.overloads:
+        dispatcher.compile(key)
+    return dispatcher.overloads[key].entry_point

@@ -5,6 +5,10 @@ state at the end of the previous step; then every voxel gathers the forces of it
 integrates. Nothing writes another element's data, so the loops can run in `prange` without races.
 Element functions (`_link_forces`, `_voxel_step`) are shared by the single-scene driver, which runs
 them in parallel over elements, and the batch driver, which runs whole robots in parallel.
+
+Each takes `features`, the scene's feature bits (layout.F_*). The drivers pass it as a Numba literal,
+so every `if features & F_...` is decided at compile time: a scene without a floor runs kernels with
+no floor code, one material runs kernels without per-element material lookups, and so on.
 """
 
 import math
@@ -13,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from engine.layout import (
-    LF_FAILED, LF_LARGE, LF_VEL_VALID, LS_ANG1, LS_ANG2, LS_MAX_STRAIN, LS_POS2, LS_STRAIN,
+    F_COLLIDE, F_FIXED, F_FLOOR, F_GRAVITY, F_LOADS, F_MULTI, F_THERMAL, LF_FAILED, LF_LARGE, LF_VEL_VALID, LS_ANG1, LS_ANG2, LS_MAX_STRAIN, LS_POS2, LS_STRAIN,
     ML_A1, ML_A2, ML_AREA, ML_B1, ML_B2, ML_B3, ML_E, ML_FAIL_STRAIN, ML_SA1, ML_SA2, ML_SB1,
     ML_SB2, ML_SB3, MV_C_COLL, MV_C_GLOBAL_LIN, MV_C_GLOBAL_ROT, MV_CTE, MV_INV_INERTIA,
     MV_INV_MASS, MV_K_PEN, MV_MASS, MV_MU_K, MV_MU_S, MV_SQRT_MASS, MV_WEIGHT, MV_ZETA_INT,
@@ -48,7 +52,7 @@ def _set_temperatures(v0, v1, t, amplitude, period, base, start, contraction_onl
 
 
 @njit(inline="always", **_NJ)
-def _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
+def _link_forces(k, features, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
                  mat_link, voxel_size, dt_prev,
                  # outputs
                  link_state, link_flags, link_out):
@@ -57,11 +61,19 @@ def _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_e
     link_out[k] rows: force on neg, force on pos, moment on neg, moment on pos.
     """
     n, p, axis = link_ends[k, 0], link_ends[k, 1], link_ends[k, 2]
-    ml = link_mat[k]
-    mn, mp = voxel_mat[n], voxel_mat[p]
-    # thermal rest length L0 = (b_neg + b_pos) / 2, b = s (1 + cte T) with the factor in float
-    rest = 0.5 * voxel_size * (f32(1.0 + mat_voxel[mn, MV_CTE] * voxel_temp[n])
-                               + f32(1.0 + mat_voxel[mp, MV_CTE] * voxel_temp[p]))
+    if features & F_MULTI:
+        ml = link_mat[k]
+        mn, mp = voxel_mat[n], voxel_mat[p]
+    else:  # one material: one composite row, the same constants for every link
+        ml = link_mat[0]
+        mn = voxel_mat[0]
+        mp = mn
+    if features & F_THERMAL:
+        # thermal rest length L0 = (b_neg + b_pos) / 2, b = s (1 + cte T) with the factor in float
+        rest = 0.5 * voxel_size * (f32(1.0 + mat_voxel[mn, MV_CTE] * voxel_temp[n])
+                                   + f32(1.0 + mat_voxel[mp, MV_CTE] * voxel_temp[p]))
+    else:
+        rest = voxel_size  # the same value the thermal formula gives at T = 0
     # into the bond frame (section 4.1)
     dx, dy, dz = to_axis_x(axis, voxel_pos[p, 0] - voxel_pos[n, 0], voxel_pos[p, 1] - voxel_pos[n, 1],
                            voxel_pos[p, 2] - voxel_pos[n, 2])
@@ -159,23 +171,23 @@ def _link_forces(k, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_e
 
 
 @njit(inline="always", **_NJ)
-def _contact_force(si, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
+def _contact_force(si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
                    mat_voxel, voxel_size):
     """Sum of the self-contact forces on surface voxel `si` from its candidate list (section 8.3)."""
     i = surf_ids[si]
-    mi = voxel_mat[i]
-    bi = voxel_size * f32(1.0 + mat_voxel[mi, MV_CTE] * voxel_temp[i])
+    mi = voxel_mat[i] if features & F_MULTI else voxel_mat[0]
+    bi = voxel_size * f32(1.0 + mat_voxel[mi, MV_CTE] * voxel_temp[i]) if features & F_THERMAL else voxel_size
     sx = 0.0
     sy = 0.0
     sz = 0.0
     for c in range(col_count[si]):
         j = col_nbr[si, c]
-        mj = voxel_mat[j]
+        mj = voxel_mat[j] if features & F_MULTI else mi
         rx = voxel_pos[j, 0] - voxel_pos[i, 0]
         ry = voxel_pos[j, 1] - voxel_pos[i, 1]
         rz = voxel_pos[j, 2] - voxel_pos[i, 2]
         dist = math.sqrt(rx * rx + ry * ry + rz * rz)
-        bj = voxel_size * f32(1.0 + mat_voxel[mj, MV_CTE] * voxel_temp[j])
+        bj = voxel_size * f32(1.0 + mat_voxel[mj, MV_CTE] * voxel_temp[j]) if features & F_THERMAL else voxel_size
         overlap = 0.625 * (bi + bj) - dist
         if overlap <= 0.0 or dist == 0.0:
             continue
@@ -193,16 +205,21 @@ def _contact_force(si, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel
 
 
 @njit(inline="always", **_NJ)
-def _voxel_step(i, dt, voxel_size, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
+def _voxel_step(i, features, dt, voxel_size, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
                 voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col,
                 # outputs
                 voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static):
-    """Semi-implicit Euler for voxel i: momentum first, then position; floor and friction (5-9)."""
-    mi = voxel_mat[i]
+    """Semi-implicit Euler for voxel i: momentum first, then position; floor and friction (5-9).
+
+    `gravity` and `floor` are the robot's own switches (a batch mixes robots); the feature bits
+    decide at compile time whether their code exists at all.
+    """
+    mi = voxel_mat[i] if features & F_MULTI else voxel_mat[0]
     mt = mat_voxel
-    dof = voxel_dof[i]
+    dof = voxel_dof[i] if features & F_FIXED else 0
     ext = voxel_ext
-    if dof == 63:  # fully fixed: jump to the prescribed pose, no forces evaluated
+    on_floor = (features & F_FLOOR) != 0 and floor
+    if (features & F_FIXED) and dof == 63:  # fully fixed: jump to the prescribed pose, no forces evaluated
         for a in range(3):
             voxel_pos[i, a] = voxel_rest_pos[i, a] + ext[i, VE_DISP + a]
             voxel_mom[i, a] = 0.0
@@ -232,18 +249,26 @@ def _voxel_step(i, dt, voxel_size, gravity, floor, voxel_mat, mat_voxel, voxel_l
     vx, vy, vz = voxel_mom[i, 0] * inv_m, voxel_mom[i, 1] * inv_m, voxel_mom[i, 2] * inv_m
     fx, fy, fz = qrot(qw, qx, qy, qz, flx, fly, flz)
     cg = mt[mi, MV_C_GLOBAL_LIN]
-    fx += ext[i, VE_FORCE] - cg * vx + voxel_col[i, 0]
-    fy += ext[i, VE_FORCE + 1] - cg * vy + voxel_col[i, 1]
-    fz += ext[i, VE_FORCE + 2] - cg * vz + voxel_col[i, 2]
-    if gravity:
+    ux, uy, uz = -cg * vx, -cg * vy, -cg * vz  # added as (load - damping) + contact in every variant
+    if features & F_LOADS:
+        ux, uy, uz = ext[i, VE_FORCE] + ux, ext[i, VE_FORCE + 1] + uy, ext[i, VE_FORCE + 2] + uz
+    if features & F_COLLIDE:
+        ux, uy, uz = ux + voxel_col[i, 0], uy + voxel_col[i, 1], uz + voxel_col[i, 2]
+    fx += ux
+    fy += uy
+    fz += uz
+    if (features & F_GRAVITY) and gravity:
         fz -= mt[mi, MV_WEIGHT]
     # floor contact and Coulomb friction (section 7)
     frx = 0.0
     fry = 0.0
     pen = 0.0
-    if floor:
-        pen = float(f32(0.5 * voxel_size * f32(1.0 + mt[mi, MV_CTE] * voxel_temp[i]) - 0.5 * voxel_size
-                        - voxel_pos[i, 2]))
+    if on_floor:
+        if features & F_THERMAL:
+            pen = float(f32(0.5 * voxel_size * f32(1.0 + mt[mi, MV_CTE] * voxel_temp[i]) - 0.5 * voxel_size
+                            - voxel_pos[i, 2]))
+        else:
+            pen = float(f32(0.0 - voxel_pos[i, 2]))
         if pen >= 0.0:
             normal = float(f32(mt[mi, MV_K_PEN] * pen))
             fz += normal - mt[mi, MV_C_COLL] * vz
@@ -266,7 +291,7 @@ def _voxel_step(i, dt, voxel_size, gravity, floor, voxel_mat, mat_voxel, voxel_l
     pz = voxel_mom[i, 2] + fz * dt
     tf = float(f32(dt * inv_m))
     mvx, mvy, mvz = px * tf, py * tf, pz * tf
-    if floor and pen >= 0.0:
+    if on_floor and pen >= 0.0:
         # work-energy test: friction would reverse the motion -> static (section 7)
         work = frx * mvx + fry * mvy
         kin = (px * px + py * py) * 0.5 * inv_m
@@ -277,7 +302,7 @@ def _voxel_step(i, dt, voxel_size, gravity, floor, voxel_mat, mat_voxel, voxel_l
             py = 0.0
             mvx = 0.0
             mvy = 0.0
-    elif floor:
+    elif on_floor:
         voxel_static[i] = False
     voxel_mom[i, 0], voxel_mom[i, 1], voxel_mom[i, 2] = px, py, pz
     voxel_pos[i, 0] += mvx
@@ -290,13 +315,15 @@ def _voxel_step(i, dt, voxel_size, gravity, floor, voxel_mat, mat_voxel, voxel_l
     hx = voxel_ang[i, 0]
     hy = voxel_ang[i, 1]
     hz = voxel_ang[i, 2]
-    hx += (mx + ext[i, VE_MOMENT] - cr * hx * inv_i) * dt
-    hy += (my + ext[i, VE_MOMENT + 1] - cr * hy * inv_i) * dt
-    hz += (mz + ext[i, VE_MOMENT + 2] - cr * hz * inv_i) * dt
+    if features & F_LOADS:
+        mx, my, mz = mx + ext[i, VE_MOMENT], my + ext[i, VE_MOMENT + 1], mz + ext[i, VE_MOMENT + 2]
+    hx += (mx - cr * hx * inv_i) * dt
+    hy += (my - cr * hy * inv_i) * dt
+    hz += (mz - cr * hz * inv_i) * dt
     rf = float(f32(dt * inv_i))
     ew, ex, ey, ez = from_rotvec(hx * rf, hy * rf, hz * rf)
     qw, qx, qy, qz = qmul(ew, ex, ey, ez, qw, qx, qy, qz)
-    if dof != 0:
+    if (features & F_FIXED) and dof != 0:
         _apply_partial_fix(i, dof, voxel_ext, voxel_rest_pos, voxel_pos, voxel_mom, qw, qx, qy, qz, hx, hy, hz,
                            voxel_q, voxel_ang)
         return

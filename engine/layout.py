@@ -82,3 +82,19 @@ RP_COLS = 17
 # Per-robot index ranges `robot_range` (n_robots, RR_COLS), half-open.
 RR_V0, RR_V1, RR_L0, RR_L1, RR_S0, RR_S1 = 0, 1, 2, 3, 4, 5  # voxels, links, surface voxels
 RR_COLS = 6
+
+# Feature bits of a scene (Model.features). The drivers compile one specialisation per set of bits
+# (Numba literal dispatch), so code for a feature the scene lacks is not in its kernels at all.
+F_GRAVITY = 1  # gravity term
+F_FLOOR = 2  # floor contact and friction
+F_COLLIDE = 4  # self-collision (collisions on and surface voxels present)
+F_THERMAL = 8  # actuation: temperature update, thermal rest lengths and contact sizes
+F_FIXED = 16  # fixed degrees of freedom / prescribed poses: the constraint pass
+F_LOADS = 32  # external forces or moments
+F_MULTI = 64  # more than one material: per-element material lookups
+F_ALL = 127
+FEATURE_NAMES = {F_GRAVITY: "gravity", F_FLOOR: "floor", F_COLLIDE: "collisions", F_THERMAL: "actuation",
+                 F_FIXED: "fixed", F_LOADS: "loads", F_MULTI: "materials"}
+# bits each pass of a step reads (the rest do not change its code)
+F_LINK_PASS = F_THERMAL | F_MULTI
+F_CONTACT_PASS = F_THERMAL | F_MULTI

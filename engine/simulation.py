@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time as _time
 from dataclasses import dataclass, field
@@ -10,9 +11,12 @@ import numba
 import numpy as np
 
 from engine.builder import Model, State, build_model, initial_state
-from engine.drivers import ENERGY_GROWTH, NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance_parallel
+from engine.drivers import ENERGY_GROWTH, NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance, literal_entry
 from engine.errors import SceneError
-from engine.layout import MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS, MV_MASS, RP_ENERGY_CHECK, RP_KE0, RP_Z0
+from engine.layout import (
+    F_ALL, F_COLLIDE, F_CONTACT_PASS, F_FIXED, F_LINK_PASS, F_LOADS, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS,
+    MV_MASS, RP_ENERGY_CHECK, RP_KE0, RP_Z0, VE_COLS,
+)
 from engine.scene import Scene
 
 MAX_STEPS = 1_000_000  # hard cap when a run is bounded only by a stop formula
@@ -119,11 +123,33 @@ class Simulation:
         if parallel is None:
             parallel = self.model.n_voxels >= PARALLEL_MIN_VOXELS
         self.parallel = parallel
+        self._features = self.model.features
+        self._entry = None  # (key, the driver compiled for these features)
         mv = self.model.mat_voxel[self.model.voxel_mat]
         self._mass = mv[:, MV_MASS]
         self._inv_mass = mv[:, MV_INV_MASS]
         self._inertia = mv[:, MV_INERTIA]
         self._inv_inertia = mv[:, MV_INV_INERTIA]
+
+    # --- features --------------------------------------------------------------------------------
+    @property
+    def features(self) -> int:
+        """The feature bits (layout.F_*) the step is compiled for: the scene's own by default."""
+        return self._features
+
+    @features.setter
+    def features(self, bits: int) -> None:
+        """Compiles features into the step, e.g. F_LOADS before loads are set. Adding a feature the
+        scene leaves inert (a load of zero, a floor far below) changes no result, only speed."""
+        bits = int(bits)
+        if bits & ~F_ALL:
+            raise SceneError(f"unknown feature bits {bits & ~F_ALL:#x}")
+        m, s = self.model, self.state
+        if bits & (F_FIXED | F_LOADS) and m.voxel_ext.shape[0] == 0:  # left empty by the builder
+            self.model = dataclasses.replace(m, voxel_ext=np.zeros((m.n_voxels, VE_COLS)))
+        if bits & F_COLLIDE and s.voxel_col.shape[0] == 0:
+            self.state = dataclasses.replace(s, voxel_col=np.zeros((m.n_voxels, 3)))
+        self._features = bits
 
     # --- state -----------------------------------------------------------------------------------
     @property
@@ -197,6 +223,7 @@ class Simulation:
 
         A load is a source of energy, so the kinetic-energy budget check is switched off.
         """
+        self.features |= F_LOADS
         self.model.voxel_ext[voxel, 0:3] = force
         self.model.robot_param[0, RP_ENERGY_CHECK] = 0.0
 
@@ -209,20 +236,20 @@ class Simulation:
         if self.steps == 0:  # the energy budget starts from the state the run begins in
             m.robot_param[0, RP_KE0] = self.kinetic_energy()
             m.robot_param[0, RP_Z0] = self.com()[2]
-        # Small scenes run the same parallel-compiled driver on one thread: waking a second thread
+        # Small scenes run the same parallel-compiled passes on one thread: waking a second thread
         # every step costs more than it saves, and Numba's parfor lowering (arrays known not to
-        # alias) makes this driver about 3x faster than a plain serial loop.
+        # alias) makes these passes about 3x faster than plain serial loops.
         threads = numba.get_num_threads()
         if not self.parallel:
             numba.set_num_threads(1)
         try:
-            done, code, bad = _advance_parallel(
-                int(n), self.steps, m.robot_param, m.robot_range, CHECK_EVERY, self.strain_limit,
+            done, code, bad = self._driver(args := (
+                int(n), self.steps, m.robot_param, CHECK_EVERY, self.strain_limit,
                 m.voxel_mat, m.mat_voxel, m.voxel_links, m.voxel_rest_pos, m.voxel_dof, m.voxel_ext,
                 m.voxel_phase, m.link_ends, m.link_mat, m.mat_link, m.surf_ids, m.excl_ptr, m.excl_ids,
                 s.voxel_pos, s.voxel_mom, s.voxel_q, s.voxel_ang, s.voxel_static, s.voxel_temp, s.voxel_col,
                 s.link_state, s.link_flags, s.link_out, s.surf_watch, s.col_nbr, s.col_count,
-            )
+            ))(*self._literals, *args)
         finally:
             numba.set_num_threads(threads)
         self.steps += int(done)
@@ -232,6 +259,20 @@ class Simulation:
             self.reason = f"{REASONS[int(code)]} at t = {self.time:.6g} s, voxel {self.diverged_voxel}"
             return False
         return True
+
+    @property
+    def _literals(self) -> tuple[int, int, int]:
+        """The feature bits each pass of the driver is compiled for: links, contacts, voxels."""
+        f = self.features
+        return f & F_LINK_PASS, f & F_CONTACT_PASS, f
+
+    def _driver(self, args: tuple):
+        """The step driver compiled for this scene's features (kept: Numba's literal dispatch would
+        re-type it on every call)."""
+        key = (self.features, id(self.model), id(self.state))
+        if self._entry is None or self._entry[0] != key:
+            self._entry = (key, literal_entry(_advance, self._literals + args, 3))
+        return self._entry[1]
 
     def run(self, time: float | None = None, steps: int | None = None, record_every: float | None = None,
             record_state: bool = False) -> SimResult:
