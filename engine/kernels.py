@@ -331,7 +331,7 @@ def _voxel_step(i, features, dt, voxel_size, gravity, floor, voxel_mat, mat_voxe
     voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3] = qw, qx, qy, qz
 
 
-@njit(inline="always", **_NJ)
+@njit(**_NJ)  # not inlined: only fixed voxels call it
 def _apply_partial_fix(i, dof, ext, voxel_rest_pos, voxel_pos, voxel_mom, qw, qx, qy, qz, hx, hy, hz,
                        voxel_q, voxel_ang):
     """Fixed translation axes snap to rest + prescribed; fixed rotation components are zeroed (9.9)."""

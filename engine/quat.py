@@ -8,7 +8,7 @@ import math
 
 from numba import njit
 
-_NJ = {"cache": True, "error_model": "numpy", "inline": "always"}
+_NJ = {"cache": True, "error_model": "numpy"}
 
 
 @njit(**_NJ)
