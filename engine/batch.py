@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time as _time
 
+import numba
 import numpy as np
 
 from engine.builder import Model, build_model, initial_state
@@ -74,6 +75,9 @@ def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | 
     if dt_scale != 1.0:
         models = [build_model(s, dt=m.dt * dt_scale) for s, m in zip(scenes, models, strict=True)]
     n_steps = np.array([_steps_for(s, m, time, steps) for s, m in zip(scenes, models, strict=True)], np.int64)
+    order = balanced_order(n_steps * np.array([m.n_links + 0.5 * m.n_voxels for m in models]),
+                           numba.get_num_threads())
+    scenes, models, n_steps = [scenes[i] for i in order], [models[i] for i in order], n_steps[order]
     every = np.array([max(1, int(round(record_every / m.dt))) if record_every else max(1, int(n))
                       for m, n in zip(models, n_steps, strict=True)], np.int64)
     tables, ranges = _concat(models)
@@ -101,8 +105,25 @@ def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | 
             st["surf_watch"], st["col_nbr"], st["col_count"], t_out, com_out, ke_out, count, status)
     literal_entry(_run_batch, args, 1)(*args)
     wall = (_time.perf_counter() - start) / nr
-    return [_result(scenes[r], models[r], ranges[r], st, status[r], t_out[r, :count[r]],
-                    com_out[r, :count[r]], ke_out[r, :count[r]], wall) for r in range(nr)]
+    out = [None] * nr
+    for r in range(nr):
+        out[order[r]] = _result(scenes[r], models[r], ranges[r], st, status[r], t_out[r, :count[r]],
+                                com_out[r, :count[r]], ke_out[r, :count[r]], wall)
+    return out
+
+
+def balanced_order(cost: np.ndarray, threads: int) -> np.ndarray:
+    """The order to run robots in: Numba hands each thread one contiguous block of equally many
+    iterations, so robots are dealt to the blocks in snake order of falling cost, which evens the
+    blocks' work. Results do not depend on the order (each robot runs alone on its thread)."""
+    n = len(cost)
+    if threads <= 1 or n <= threads:
+        return np.arange(n)
+    blocks: list[list[int]] = [[] for _ in range(threads)]
+    for rank, i in enumerate(np.argsort(-np.asarray(cost), kind="stable")):
+        lap, pos = divmod(rank, threads)
+        blocks[pos if lap % 2 == 0 else threads - 1 - pos].append(int(i))
+    return np.array([i for b in blocks for i in b], np.int64)
 
 
 def _steps_for(scene: Scene, model: Model, time, steps) -> int:

@@ -13,8 +13,10 @@ use is not in its kernels. This benchmark shows what that buys, on one block:
 - "collisions, no pair in range": self-collision switched on for a lone block, whose surface voxels
   are all hop-excluded from each other: what the engine itself runs for such a scene.
 
-Rows are timed in turns (one measurement of each per round) so that drift of the machine hits all
-alike; the cost is the median rate of "bare" over the row's median rate, minus one.
+Rows are timed in rounds (a new seeded order every round), each measurement next to one of "bare";
+the cost is the median over rounds of bare's rate over the row's rate in the pair, minus one, so that
+drift of the machine cancels. "bare, second copy" is the bare case again, built anew: its cost is the
+noise of the measurement (where arrays land in memory moves a simulation's speed by a few %).
 """
 
 from __future__ import annotations
@@ -69,7 +71,7 @@ def feature_cases(shape, features=FEATURES) -> list[tuple[str, object]]:
     split = np.ones(shape, np.int64)
     split[:, :, z // 2] = 0  # two slabs one voxel apart: candidate pairs, no contact
     top = Box((0, 0, z - 1), (x, y, z))
-    cases = [("bare", make())]
+    cases = [("bare", make()), ("bare, second copy", make())]  # the second shows the noise floor
     used = {
         "gravity": make(gravity=STANDARD_GRAVITY),
         "floor": make(gravity=STANDARD_GRAVITY, floor=True, lift=0.005),
@@ -97,31 +99,41 @@ def measure_features(shape=(10, 10, 10), threads: int = 1, steps: int | None = N
     from engine.bench import set_threads
 
     set_threads(threads)
-    cases = feature_cases(shape, features)
     sims = {}
-    for name, build in cases:
+    for name, build in feature_cases(shape, features):  # compile (or load) every variant, warm up
         if log:
             log(f"features: compiling / warming '{name}'")
-        sim = build()
-        sim.step(2)
-        sims[name] = sim
+        sims[name] = build()
+        sims[name].step(2)
     n = steps or _steps_for(sims["bare"], seconds)
-    rates = {name: [] for name, _ in cases}
+
+    def rate(sim):
+        t0 = time.perf_counter()
+        sim.step(n)
+        return sim.model.n_voxels * n / (time.perf_counter() - t0)
+
+    rates = {name: [] for name in sims}
+    ratios = {name: [] for name in sims}
+    rng = np.random.default_rng(0)
     for _ in range(repeats):
-        for name, sim in sims.items():
-            t0 = time.perf_counter()
-            sim.step(n)
-            wall = time.perf_counter() - t0
-            rates[name].append(sim.model.n_voxels * n / wall)
-    bare = statistics.median(rates["bare"])
+        for name in rng.permutation(list(sims)):  # a new seeded order each round
+            # each case is timed next to a run of bare, in turn first or second: the pair's ratio
+            # cancels the drift of the machine
+            first = rng.integers(2) == 0
+            a = rate(sims["bare"]) if first else None
+            r = rate(sims[name])
+            b = a if first else rate(sims["bare"])
+            rates[name].append(r)
+            ratios[name].append(b / r)
     rows = []
     for name, sim in sims.items():
-        med = statistics.median(rates[name])
         rows.append({
             "case": name, "voxels": sim.model.n_voxels, "links": sim.model.n_links, "threads": threads,
             "features": _names(sim.features), "steps": n, "repeats": repeats,
-            "voxel_steps_per_s": med, "voxel_steps_per_s_min": min(rates[name]),
-            "voxel_steps_per_s_max": max(rates[name]), "cost_vs_bare": bare / med - 1.0, "status": sim.status,
+            "voxel_steps_per_s": statistics.median(rates[name]), "voxel_steps_per_s_min": min(rates[name]),
+            "voxel_steps_per_s_max": max(rates[name]),
+            "cost_vs_bare": 0.0 if name == "bare" else statistics.median(ratios[name]) - 1.0,
+            "status": sim.status,
         })
     return rows
 

@@ -312,6 +312,22 @@ def walker_errors(fracs, duration: float, converged: float) -> list[float]:
     return [abs(travel(com_run(walker_scene(frac=f), duration)[0]) - travel(ref)) for f in fracs]
 
 
+def walker_sensitivity(duration: float, eps: float = 1e-9, seeds: int = 4, frac: float = 1.0) -> list[float]:
+    """The walker's travel (voxels) after `duration` with its initial positions moved by a seeded normal
+    perturbation of `eps` voxels, one value per seed: how far round-off alone moves the result."""
+    from engine import Simulation
+
+    out = []
+    for seed in range(seeds):
+        sim = Simulation(walker_scene(frac=frac))
+        pos = sim.state.voxel_pos
+        pos += np.random.default_rng(seed).normal(0.0, eps * S_BIG, pos.shape)
+        x0 = sim.com()[0]
+        sim.run(time=duration)
+        out.append(float((sim.com()[0] - x0) / S_BIG))
+    return out
+
+
 # --- the safe rule's cost ------------------------------------------------------------------------
 def dt_ratios() -> list[tuple[str, float, float, float]]:
     """(problem, dt_safe, dt_reference, step ratio dt_ref / dt_safe) per problem, from the builder."""
@@ -411,8 +427,11 @@ def measure(plan: Plan, log=lambda msg: None) -> dict:
     log("measuring the clapper (collision horizon)")
     horizon = horizon_table(plan.clapper_time)
     log("the clapper at dt_frac 1")
+    log("the walker's sensitivity to round-off")
+    short = walker_errors((1.0, 0.5, 0.25, 0.125), duration=0.1, converged=1 / 32)
     return {"points": points, "horizon": horizon, "ratios": dt_ratios(),
-            "clapper_x1": clapper_at_default(0.3)}
+            "clapper_x1": clapper_at_default(0.3),
+            "walker_sensitivity": walker_sensitivity(plan.walk_time), "walker_short": short}
 
 
 def plot(points: list[Point], path: Path) -> None:
@@ -532,7 +551,7 @@ def markdown(data: dict, quick: bool, command: str, seconds: float) -> str:
         "collision on; the knob is `collision_rebuild_drift` (0 = candidate lists rebuilt every step), the "
         "reference is drift 0 at the converged fraction.",
         "- **walker**: scenes/quadruped.yaml (torso and legs of CTE +0.02 / -0.02); error of the COM travel "
-        "along x after the run time against the converged run.", "",
+        "along x after the run time against the converged run.", "", *walker_lines(data, plan_time(quick)), "",
         "Error units differ per problem (see the table). A point on a problem's Pareto front is one no other "
         "setting beats on both wall time and error. Wall time is build plus run with compiled code warm.", "",
         "## Summary", "", *summary_table(pts), "",
@@ -552,8 +571,8 @@ def markdown(data: dict, quick: bool, command: str, seconds: float) -> str:
         "- **dt rule `safe` at fraction 1.** It is the fastest setting that is stable on every hard case; "
         "the table above gives its price against the reference rule (at most the ratio shown). For the "
         "statics, the modes and the drop, smaller fractions buy little (see the dt rows of each problem); "
-        "the walker's travel does not converge with dt at all (stick-slip friction makes its gait "
-        "sensitive to the step), so it is no argument for a smaller default.",
+        "the walker's travel converges at first order over 0.1 s, and beyond that round-off alone moves it "
+        "as much as the step does (above), so it is no argument for a smaller default.",
         "- **collision_rebuild_drift 0.5 voxel** (Voxelyze's value): the cube-on-cube rows show its error "
         "against rebuilding every step, and the clapper its speedup.",
         "- **bond damping as the materials give it** (zeta_internal 1 by default); global damping is a "
@@ -563,6 +582,27 @@ def markdown(data: dict, quick: bool, command: str, seconds: float) -> str:
         "## Every run", "", *points_table(pts), "",
     ]
     return "\n".join(text)
+
+
+def plan_time(quick: bool) -> float:
+    return (QUICK if quick else FULL).walk_time
+
+
+def walker_lines(data: dict, walk_time: float) -> list[str]:
+    """Why the walker's travel does not converge with dt over the full run, and what does converge."""
+    sens = data.get("walker_sensitivity")
+    short = data.get("walker_short")
+    if not sens or not short:
+        return []
+    return [
+        f"**The walker is sensitive to round-off.** Moving its initial positions by 1e-9 voxel (normal, seeds "
+        f"0-{len(sens) - 1}) gives travels of {', '.join(f'{v:.3f}' for v in sens)} voxels after "
+        f"{walk_time:g} s at the default step (spread {max(sens) - min(sens):.3f}): stick-slip switching "
+        "amplifies any difference, so over the full run a single trajectory's travel cannot converge with dt "
+        "and its error against the converged run is bounded below by this spread. Over 0.1 s, before the "
+        "amplification, it converges at first order: the travel error against a 1/32 run is "
+        f"{', '.join(f'{v:.2e}' for v in short)} voxels at fractions 1, 1/2, 1/4, 1/8.",
+    ]
 
 
 def write_report(out: Path, quick: bool = False, log=lambda msg: None,

@@ -41,7 +41,8 @@ def test_bench_quick_features(tmp_path):
     out = tmp_path / "features.json"
     assert main(["bench", "--quick", "--features", "gravity,loads", "--threads", "1", "--json", str(out)]) == 0
     rows = {r["case"]: r for r in json.loads(out.read_text())["features"]}
-    assert set(rows) == {"bare", "gravity unused", "gravity used", "loads unused", "loads used"}
+    assert set(rows) == {"bare", "bare, second copy", "gravity unused", "gravity used", "loads unused",
+                         "loads used"}
     assert rows["bare"]["features"] == "-" and rows["bare"]["cost_vs_bare"] == 0.0
     assert rows["gravity unused"]["features"] == "gravity" and rows["loads used"]["features"] == "loads"
     assert all(r["status"] == "ok" and r["voxel_steps_per_s"] > 0 for r in rows.values())

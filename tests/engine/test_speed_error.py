@@ -1,7 +1,5 @@
 """Smoke test of `voxevo report speed-error --quick` and behavioural checks of its reference problems."""
 
-import pytest
-
 from engine import Simulation
 from engine import speed_error as se
 
@@ -27,12 +25,21 @@ def test_clapper_arms_really_collide():
     assert r["status"] == "ok" and r["peak_force"] > 0
 
 
-@pytest.mark.xfail(reason="measured not monotone: the walker's COM travel vs a 1/32 run is 1.28, 1.54, 0.60, "
-                   "0.79 voxels at fractions 1, 1/2, 1/4, 1/8 over 1 s (friction stick-slip; no dt convergence)",
-                   strict=False)
-def test_walker_error_shrinks_with_dt_fraction():
-    errors = se.walker_errors((1.0, 0.5, 0.25), duration=0.5, converged=1 / 16)
+def test_walker_converges_at_first_order_over_a_short_run():
+    """Over 0.1 s the walker's travel error halves with dt (semi-implicit Euler is first order); over
+    a full second it does not converge, because round-off alone moves it (next test)."""
+    errors = se.walker_errors((1.0, 0.5, 0.25), duration=0.1, converged=1 / 32)
     assert errors[0] > errors[1] > errors[2], errors
+    for a, b in zip(errors, errors[1:]):
+        assert 1.4 < a / b < 2.8, errors
+
+
+def test_walker_travel_is_sensitive_to_round_off_over_a_second():
+    """A 1e-9-voxel change of the initial positions moves the 1-s travel by far more than the dt error of
+    a short run: why the long-run walker is no dt-convergence test."""
+    travels = se.walker_sensitivity(1.0, eps=1e-9, seeds=3)
+    short = se.walker_errors((1.0,), duration=0.1, converged=1 / 32)[0]
+    assert max(travels) - min(travels) > 10 * short, (travels, short)
 
 
 def test_safe_rule_never_exceeds_reference_step():
