@@ -462,9 +462,7 @@ def _bound(loop, features: int, args: tuple):
 
 def _phase_calls(sim, kern: dict) -> dict:
     """Per-phase callables taking a repetition count, bound to the simulation's arrays."""
-    from engine.layout import (
-        F_CONTACT_PASS, F_LINK_PASS, RP_AMPLITUDE, RP_BASE, RP_CONTRACT_ONLY, RP_PERIOD, RP_START,
-    )
+    from engine.layout import RP_AMPLITUDE, RP_BASE, RP_CONTRACT_ONLY, RP_PERIOD, RP_START
 
     m, st, sc, dt = sim.model, sim.state, sim.scene, sim.dt
     s = float(sc.voxel_size)
@@ -481,22 +479,22 @@ def _phase_calls(sim, kern: dict) -> dict:
             kern["rebuild"](0, ns, m.surf_ids, st.voxel_pos, m.excl_ptr, m.excl_ids, 2.5 * s, st.surf_watch,
                             st.col_nbr, st.col_count)
 
-    f = sim.features
+    f_links, f_contacts, f_voxels = sim.pass_features
     links = (s, dt, st.voxel_pos, st.voxel_q, st.voxel_temp, m.voxel_mat, m.mat_voxel, m.link_ends,
              m.link_mat, m.mat_link, st.link_state, st.link_flags, st.link_out)
     voxels = (dt, s, m.voxel_mat, m.mat_voxel, m.voxel_links, st.link_out, m.voxel_rest_pos, m.voxel_dof,
               m.voxel_ext, st.voxel_temp, st.voxel_col, st.voxel_pos, st.voxel_mom, st.voxel_q, st.voxel_ang,
               st.voxel_static)
     calls = {
-        "link forces": _bound(kern["links"], f & F_LINK_PASS, links),
-        "voxel update (incl. floor, friction)": _bound(kern["voxels"], f, voxels),
+        "link forces": _bound(kern["links"], f_links, links),
+        "voxel update (incl. floor, friction)": _bound(kern["voxels"], f_voxels, voxels),
     }
     if sc.actuation is not None:
         calls["temperatures"] = temps
     if ns:
         contacts = (s, m.surf_ids, st.col_nbr, st.col_count, st.voxel_pos, st.voxel_mom, st.voxel_temp,
                     m.voxel_mat, m.mat_voxel, st.voxel_col)
-        calls["collision forces"] = _bound(kern["contacts"], f & F_CONTACT_PASS, contacts)
+        calls["collision forces"] = _bound(kern["contacts"], f_contacts, contacts)
         calls["collision drift test"] = lambda k: kern["drift"](
             k, m.surf_ids, st.surf_watch, st.voxel_pos, 0.5 * s)
         calls["collision rebuild (per rebuild)"] = rebuild

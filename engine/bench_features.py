@@ -96,7 +96,7 @@ def feature_cases(shape, features=FEATURES) -> list[tuple[str, object]]:
 def measure_features(shape=(10, 10, 10), threads: int = 1, steps: int | None = None, seconds: float = 0.5,
                      repeats: int = 5, features=FEATURES, log=None) -> list[dict]:
     """Times every case in turns; returns one row per case with its rate and cost against bare."""
-    from engine.bench import set_threads
+    from engine.bench import _calibrate, set_threads
 
     set_threads(threads)
     sims = {}
@@ -105,7 +105,14 @@ def measure_features(shape=(10, 10, 10), threads: int = 1, steps: int | None = N
             log(f"features: compiling / warming '{name}'")
         sims[name] = build()
         sims[name].step(2)
-    n = steps or _steps_for(sims["bare"], seconds)
+    bare = sims["bare"]
+
+    def advance(k):
+        before = bare.steps
+        bare.step(k)
+        return bare.steps - before
+
+    n, _ = _calibrate(advance, steps, seconds)
 
     def rate(sim):
         t0 = time.perf_counter()
@@ -136,14 +143,6 @@ def measure_features(shape=(10, 10, 10), threads: int = 1, steps: int | None = N
             "status": sim.status,
         })
     return rows
-
-
-def _steps_for(sim, seconds: float) -> int:
-    """Steps that take about `seconds` on this simulation."""
-    t0 = time.perf_counter()
-    sim.step(20)
-    per = (time.perf_counter() - t0) / 20
-    return max(20, int(seconds / max(per, 1e-9)))
 
 
 def _names(bits: int) -> str:

@@ -226,7 +226,7 @@ def _robot_params(scene: Scene, dt: float, ext, mat_voxel, voxel_mat) -> np.ndar
     return p
 
 
-def scene_features(scene: Scene, robot_param: np.ndarray, voxel_mat, dof, ext, n_surface: int) -> int:
+def scene_features(robot_param: np.ndarray, voxel_mat, dof, ext, n_surface: int) -> int:
     """The feature bits (layout.F_*) of a built scene: only what it uses is compiled into its step."""
     p = robot_param[0]
     bits = 0
@@ -274,7 +274,7 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     voxel_surf[surf] = np.arange(len(surf))
     excl_ptr, excl_ids = _hop_exclusions(voxel_links, link_ends, surf, voxel_surf, EXCLUDE_HOPS)
     robot_param = _robot_params(scene, float(dt), ext, mat_voxel, voxel_mat)
-    features = scene_features(scene, robot_param, voxel_mat, dof, ext, len(surf))
+    features = scene_features(robot_param, voxel_mat, dof, ext, len(surf))
     if not features & (F_FIXED | F_LOADS):
         ext = np.zeros((0, VE_COLS), np.float64)  # never read: kept empty (Simulation.set_force fills it)
     i32 = np.int32  # indices in 32 bits: less memory per voxel and link, and less to stream each step

@@ -249,7 +249,7 @@ class Simulation:
                 m.voxel_phase, m.link_ends, m.link_mat, m.mat_link, m.surf_ids, m.excl_ptr, m.excl_ids,
                 s.voxel_pos, s.voxel_mom, s.voxel_q, s.voxel_ang, s.voxel_static, s.voxel_temp, s.voxel_col,
                 s.link_state, s.link_flags, s.link_out, s.surf_watch, s.col_nbr, s.col_count,
-            ))(*self._literals, *args)
+            ))(*self.pass_features, *args)
         finally:
             numba.set_num_threads(threads)
         self.steps += int(done)
@@ -261,7 +261,7 @@ class Simulation:
         return True
 
     @property
-    def _literals(self) -> tuple[int, int, int]:
+    def pass_features(self) -> tuple[int, int, int]:
         """The feature bits each pass of the driver is compiled for: links, contacts, voxels."""
         f = self.features
         return f & F_LINK_PASS, f & F_CONTACT_PASS, f
@@ -271,7 +271,7 @@ class Simulation:
         re-type it on every call)."""
         key = (self.features, id(self.model), id(self.state))
         if self._entry is None or self._entry[0] != key:
-            self._entry = (key, literal_entry(_advance, self._literals + args, 3))
+            self._entry = (key, literal_entry(_advance, self.pass_features + args, 3))
         return self._entry[1]
 
     def run(self, time: float | None = None, steps: int | None = None, record_every: float | None = None,
