@@ -101,7 +101,7 @@ def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | 
             tables["voxel_dof"], tables["voxel_ext"], tables["voxel_phase"], tables["link_ends"],
             tables["link_mat"], tables["mat_link"], tables["surf_ids"], tables["excl_ptr"], tables["excl_ids"],
             st["voxel_pos"], st["voxel_mom"], st["voxel_q"], st["voxel_ang"], st["voxel_static"],
-            st["voxel_temp"], st["voxel_col"], st["link_state"], st["link_flags"], st["link_out"],
+            st["voxel_temp"], st["voxel_len"], st["voxel_col"], st["link_state"], st["link_flags"], st["link_out"],
             st["surf_watch"], st["col_nbr"], st["col_count"], t_out, com_out, ke_out, count, status)
     literal_entry(_run_batch, args, 1)(*args)
     wall = (_time.perf_counter() - start) / nr

@@ -387,29 +387,29 @@ def _compile_phases() -> dict:
     flags = dict(_NJ, cache=False)
 
     @njit(**flags)
-    def links(features, reps, s, dt, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
+    def links(features, reps, s, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends, link_mat,
               mat_link, link_state, link_flags, link_out):
         literally(features)
         for _ in range(reps):
-            _links_pass(features, s, dt, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends,
+            _links_pass(features, s, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends,
                         link_mat, mat_link, link_state, link_flags, link_out)
 
     @njit(**flags)
-    def contacts(features, reps, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
+    def contacts(features, reps, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat,
                  mat_voxel, voxel_col):
         literally(features)
         for _ in range(reps):
-            _contacts_pass(features, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp,
+            _contacts_pass(features, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len,
                            voxel_mat, mat_voxel, voxel_col)
 
     @njit(**flags)
     def voxels(features, reps, dt, s, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
-               voxel_dof, voxel_ext, voxel_temp, voxel_col, voxel_pos, voxel_mom, voxel_q, voxel_ang,
+               voxel_dof, voxel_ext, voxel_len, voxel_col, voxel_pos, voxel_mom, voxel_q, voxel_ang,
                voxel_static):
         literally(features)
         for _ in range(reps):
             _voxels_pass(features, dt, s, True, True, voxel_mat, mat_voxel, voxel_links, link_out,
-                         voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col, voxel_pos, voxel_mom,
+                         voxel_rest_pos, voxel_dof, voxel_ext, voxel_len, voxel_col, voxel_pos, voxel_mom,
                          voxel_q, voxel_ang, voxel_static)
 
     @njit(**flags)
@@ -472,7 +472,8 @@ def _phase_calls(sim, kern: dict) -> dict:
     def temps(k):
         for _ in range(k):
             kern["temperatures"](0, m.n_voxels, sim.time, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE],
-                                 p[RP_START], p[RP_CONTRACT_ONLY] != 0.0, m.voxel_phase, st.voxel_temp)
+                                 p[RP_START], p[RP_CONTRACT_ONLY] != 0.0, m.voxel_phase, m.voxel_mat, m.mat_voxel,
+                                 st.voxel_temp, st.voxel_len)
 
     def rebuild(k):
         for _ in range(k):
@@ -480,10 +481,10 @@ def _phase_calls(sim, kern: dict) -> dict:
                             st.col_nbr, st.col_count)
 
     f_links, f_contacts, f_voxels = sim.pass_features
-    links = (s, dt, st.voxel_pos, st.voxel_q, st.voxel_temp, m.voxel_mat, m.mat_voxel, m.link_ends,
+    links = (s, st.voxel_pos, st.voxel_q, st.voxel_len, m.voxel_mat, m.mat_voxel, m.link_ends,
              m.link_mat, m.mat_link, st.link_state, st.link_flags, st.link_out)
     voxels = (dt, s, m.voxel_mat, m.mat_voxel, m.voxel_links, st.link_out, m.voxel_rest_pos, m.voxel_dof,
-              m.voxel_ext, st.voxel_temp, st.voxel_col, st.voxel_pos, st.voxel_mom, st.voxel_q, st.voxel_ang,
+              m.voxel_ext, st.voxel_len, st.voxel_col, st.voxel_pos, st.voxel_mom, st.voxel_q, st.voxel_ang,
               st.voxel_static)
     calls = {
         "link forces": _bound(kern["links"], f_links, links),
@@ -492,7 +493,7 @@ def _phase_calls(sim, kern: dict) -> dict:
     if sc.actuation is not None:
         calls["temperatures"] = temps
     if ns:
-        contacts = (s, m.surf_ids, st.col_nbr, st.col_count, st.voxel_pos, st.voxel_mom, st.voxel_temp,
+        contacts = (s, m.surf_ids, st.col_nbr, st.col_count, st.voxel_pos, st.voxel_mom, st.voxel_len,
                     m.voxel_mat, m.mat_voxel, st.voxel_col)
         calls["collision forces"] = _bound(kern["contacts"], f_contacts, contacts)
         calls["collision drift test"] = lambda k: kern["drift"](

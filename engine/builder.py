@@ -10,7 +10,7 @@ import numpy as np
 from engine.collision import EXCLUDE_HOPS, MAX_CANDIDATES, _hop_exclusions
 from engine.layout import (
     LS_COLS, ML_A1, ML_A2, ML_AREA, ML_B1, ML_B2, ML_B3, ML_COLS, ML_E, ML_FAIL_STRAIN, ML_SA1,
-    ML_SA2, ML_SB1, ML_SB2, ML_SB3, MV_C_COLL, MV_C_GLOBAL_LIN, MV_C_GLOBAL_ROT, MV_COLS, MV_CTE,
+    ML_SA2, ML_SB1, ML_SB2, ML_SB3, MV_C_BOND, MV_C_COLL, MV_C_GLOBAL_LIN, MV_C_GLOBAL_ROT, MV_COLS, MV_CTE,
     MV_E, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS, MV_K_PEN, MV_MASS, MV_MU_K, MV_MU_S,
     MV_SQRT_MASS, MV_WEIGHT, MV_ZETA_INT, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
     RP_COLS, RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_PERIOD,
@@ -73,6 +73,7 @@ class State:
     voxel_ang: np.ndarray  # (n_voxels, 3) kg m^2/s, angular momentum
     voxel_static: np.ndarray  # (n_voxels,) bool, static friction on the floor
     voxel_temp: np.ndarray  # (n_voxels,) degC, relative temperature
+    voxel_len: np.ndarray  # (n_voxels,) float32, length factor 1 + cte T (what the step kernels read)
     voxel_col: np.ndarray  # (n_voxels, 3) N, contact force of this step; (0, 3) without F_COLLIDE
     link_state: np.ndarray  # (n_links, LS_COLS)
     link_flags: np.ndarray  # (n_links,) int32
@@ -108,6 +109,13 @@ def voxel_material_table(materials: list[Material], s: float, gravity: float) ->
         t[r, MV_WEIGHT] = F32(mass * F32(gravity))
         t[r, MV_E] = e
     return t
+
+
+def set_bond_damping(mat_voxel: np.ndarray, dt: float) -> None:
+    """Fills MV_C_BOND for time step dt: 2 sqrt(m) zeta / dt in float32 (section 4.5), so that each
+    link reads it instead of dividing by dt at both of its ends every step."""
+    for r in range(mat_voxel.shape[0]):
+        mat_voxel[r, MV_C_BOND] = F32(2.0 * mat_voxel[r, MV_SQRT_MASS] * mat_voxel[r, MV_ZETA_INT] / dt)
 
 
 def link_material_row(a: Material, b: Material, s: float) -> np.ndarray:
@@ -273,6 +281,7 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     voxel_surf = np.full(len(index), -1, np.int64)
     voxel_surf[surf] = np.arange(len(surf))
     excl_ptr, excl_ids = _hop_exclusions(voxel_links, link_ends, surf, voxel_surf, EXCLUDE_HOPS)
+    set_bond_damping(mat_voxel, float(dt))
     robot_param = _robot_params(scene, float(dt), ext, mat_voxel, voxel_mat)
     features = scene_features(robot_param, voxel_mat, dof, ext, len(surf))
     if not features & (F_FIXED | F_LOADS):
@@ -296,6 +305,7 @@ def initial_state(model: Model) -> State:
     return State(
         voxel_pos=model.voxel_rest_pos.copy(), voxel_mom=np.zeros((n, 3)), voxel_q=q,
         voxel_ang=np.zeros((n, 3)), voxel_static=np.ones(n, np.bool_), voxel_temp=np.zeros(n),
+        voxel_len=np.ones(n, np.float32),
         voxel_col=np.zeros((n if model.features & F_COLLIDE else 0, 3)), link_state=np.zeros((nl, LS_COLS)),
         link_flags=np.zeros(nl, np.int32), link_out=np.zeros((nl, 4, 3)), surf_watch=np.full((ns, 3), np.inf),
         col_nbr=np.zeros((ns, MAX_CANDIDATES), np.int32), col_count=np.zeros(ns, np.int32),

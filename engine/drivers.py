@@ -98,18 +98,18 @@ def _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel):
 
 
 @njit(parallel=True, **_NJ)
-def _links_pass(features, s, dt_prev, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends,
+def _links_pass(features, s, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends,
                 link_mat, mat_link,
                 # outputs
                 link_state, link_flags, link_out):
     """Forces of every link, in parallel (each link writes only its own rows)."""
     for k in prange(link_ends.shape[0]):
-        _link_forces(k, features, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
-                     mat_link, s, dt_prev, link_state, link_flags, link_out)
+        _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends, link_mat,
+                     mat_link, s, link_state, link_flags, link_out)
 
 
 @njit(parallel=True, **_NJ)
-def _contacts_pass(features, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
+def _contacts_pass(features, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat,
                    mat_voxel,
                    # outputs
                    voxel_col):
@@ -117,18 +117,18 @@ def _contacts_pass(features, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_m
     for si in prange(surf_ids.shape[0]):
         i = surf_ids[si]
         voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
-            si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat, mat_voxel, s)
+            si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat, mat_voxel, s)
 
 
 @njit(parallel=True, **_NJ)
 def _voxels_pass(features, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
-                 voxel_dof, voxel_ext, voxel_temp, voxel_col,
+                 voxel_dof, voxel_ext, voxel_len, voxel_col,
                  # outputs
                  voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static):
     """Integrates every voxel, in parallel (each gathers its own links' outputs)."""
     for i in prange(voxel_pos.shape[0]):
         _voxel_step(i, features, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
-                    voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col,
+                    voxel_rest_pos, voxel_dof, voxel_ext, voxel_len, voxel_col,
                     voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
 
 
@@ -137,7 +137,7 @@ def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_e
              voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext,
              voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
              # outputs (state)
-             voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
+             voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col,
              link_state, link_flags, link_out, surf_watch, col_nbr, col_count):
     """Advances one scene (robot 0 of the tables) by up to n_steps; each pass runs in parallel.
 
@@ -156,11 +156,10 @@ def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_e
     pairs = _has_pairs(0, ns, col_count)
     for n in range(n_steps):
         step = step0 + n
-        dt_prev = dt if step > 0 else 0.0
         if f_voxels & F_THERMAL:
             _set_temperatures(0, nv, step * dt, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START],
-                              p[RP_CONTRACT_ONLY] != 0.0, voxel_phase, voxel_temp)
-        _links_pass(f_links, s, dt_prev, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends,
+                              p[RP_CONTRACT_ONLY] != 0.0, voxel_phase, voxel_mat, mat_voxel, voxel_temp, voxel_len)
+        _links_pass(f_links, s, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends,
                     link_mat, mat_link, link_state, link_flags, link_out)
         if f_voxels & F_COLLIDE:
             if _needs_rebuild(0, ns, surf_ids, surf_watch, voxel_pos, p[RP_REBUILD_DRIFT]):
@@ -172,10 +171,10 @@ def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_e
                     for si in range(ns):
                         voxel_col[surf_ids[si], :] = 0.0
         if (f_voxels & F_COLLIDE) and pairs:  # no pair in range, no collision work
-            _contacts_pass(f_contacts, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp,
+            _contacts_pass(f_contacts, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len,
                            voxel_mat, mat_voxel, voxel_col)
         _voxels_pass(f_voxels, dt, s, True, True, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
-                     voxel_dof, voxel_ext, voxel_temp, voxel_col, voxel_pos, voxel_mom, voxel_q, voxel_ang,
+                     voxel_dof, voxel_ext, voxel_len, voxel_col, voxel_pos, voxel_mom, voxel_q, voxel_ang,
                      voxel_static)
         if (n + 1) % check_every == 0 or n + 1 == n_steps:
             code, bad = _check(0, nv, 0, nl, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel,
@@ -187,24 +186,20 @@ def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_e
 
 @njit(inline="always", **_NJ)
 def _step_robot(p, rng, features, step, voxel_mat, mat_voxel, voxel_links, voxel_rest_pos,
-                voxel_dof, voxel_ext, voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr,
-                excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
+                voxel_dof, voxel_ext, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
+                voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_len, voxel_col,
                 link_state, link_flags, link_out, surf_watch, col_nbr, col_count):
     """One step of a robot (p: its parameter row, rng: its index ranges), serially over its own
-    voxel, link and surface ranges. (At most 30 arguments: beyond that CPython 3.11 compiles the
-    call as f(*args), which Numba cannot inline.)"""
+    voxel, link and surface ranges, after its temperatures for this step are set. (At most 30
+    arguments: beyond that CPython 3.11 compiles the call as f(*args), which Numba cannot inline.)"""
     v0, v1 = rng[RR_V0], rng[RR_V1]
     l0, l1 = rng[RR_L0], rng[RR_L1]
     s0, s1 = rng[RR_S0], rng[RR_S1]
     dt = p[RP_DT]
     s = p[RP_VOXEL_SIZE]
-    dt_prev = dt if step > 0 else 0.0
-    if (features & F_THERMAL) and p[RP_ACTUATED] != 0.0:
-        _set_temperatures(v0, v1, step * dt, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START],
-                          p[RP_CONTRACT_ONLY] != 0.0, voxel_phase, voxel_temp)
     for k in range(l0, l1):
-        _link_forces(k, features, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
-                     mat_link, s, dt_prev, link_state, link_flags, link_out)
+        _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends, link_mat,
+                     mat_link, s, link_state, link_flags, link_out)
     if (features & F_COLLIDE) and p[RP_COLLISIONS] != 0.0 and s1 > s0:
         if _needs_rebuild(s0, s1, surf_ids, surf_watch, voxel_pos, p[RP_REBUILD_DRIFT]):
             _rebuild_candidates(s0, s1, surf_ids, voxel_pos, excl_ptr, excl_ids, 2.5 * s,
@@ -212,13 +207,13 @@ def _step_robot(p, rng, features, step, voxel_mat, mat_voxel, voxel_links, voxel
         for si in range(s0, s1):
             i = surf_ids[si]
             voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
-                si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
+                si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat,
                 mat_voxel, s)
     gravity = p[RP_GRAVITY] != 0.0
     floor = p[RP_FLOOR] != 0.0
     for i in range(v0, v1):
         _voxel_step(i, features, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
-                    voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col,
+                    voxel_rest_pos, voxel_dof, voxel_ext, voxel_len, voxel_col,
                     voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
 
 
@@ -226,7 +221,7 @@ def _step_robot(p, rng, features, step, voxel_mat, mat_voxel, voxel_links, voxel
 def _run_batch(features, robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
                voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase,
                link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
-               voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
+               voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col,
                link_state, link_flags, link_out, surf_watch, col_nbr, col_count,
                # outputs
                sample_t, sample_com, sample_ke, sample_count, robot_status):
@@ -240,7 +235,7 @@ def _run_batch(features, robot_steps, robot_sample_every, robot_param, robot_ran
     _batch_robots(features, robot_steps, robot_sample_every, robot_param, robot_range, check_every,
                   strain_limit, voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext,
                   voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids, voxel_pos,
-                  voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col, link_state,
+                  voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col, link_state,
                   link_flags, link_out, surf_watch, col_nbr, col_count, sample_t, sample_com, sample_ke,
                   sample_count, robot_status)
 
@@ -249,7 +244,7 @@ def _run_batch(features, robot_steps, robot_sample_every, robot_param, robot_ran
 def _batch_robots(features, robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
                voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase,
                link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
-               voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_col,
+               voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col,
                link_state, link_flags, link_out, surf_watch, col_nbr, col_count,
                # outputs
                sample_t, sample_com, sample_ke, sample_count, robot_status):
@@ -268,11 +263,17 @@ def _batch_robots(features, robot_steps, robot_sample_every, robot_param, robot_
         sample_ke[r, 0] = ke
         ns = 1
         robot_status[r, 0], robot_status[r, 1], robot_status[r, 2] = n_steps, OK, -1
+        p = robot_param[r]
+        actuated = (features & F_THERMAL) != 0 and p[RP_ACTUATED] != 0.0
         for step in range(n_steps):
-            _step_robot(robot_param[r], robot_range[r], features, step, voxel_mat, mat_voxel, voxel_links,
-                        voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase, link_ends, link_mat, mat_link,
+            if actuated:
+                _set_temperatures(v0, v1, step * dt, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START],
+                                  p[RP_CONTRACT_ONLY] != 0.0, voxel_phase, voxel_mat, mat_voxel, voxel_temp,
+                                  voxel_len)
+            _step_robot(p, robot_range[r], features, step, voxel_mat, mat_voxel, voxel_links,
+                        voxel_rest_pos, voxel_dof, voxel_ext, link_ends, link_mat, mat_link,
                         surf_ids, excl_ptr, excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang,
-                        voxel_static, voxel_temp, voxel_col, link_state, link_flags, link_out,
+                        voxel_static, voxel_len, voxel_col, link_state, link_flags, link_out,
                         surf_watch, col_nbr, col_count)
             done = step + 1
             if done % check_every == 0 or done == n_steps:

@@ -19,8 +19,8 @@ from numba import njit
 from engine.layout import (
     F_COLLIDE, F_FIXED, F_FLOOR, F_GRAVITY, F_LOADS, F_MULTI, F_THERMAL, LF_FAILED, LF_LARGE, LF_VEL_VALID, LS_ANG1, LS_ANG2, LS_MAX_STRAIN, LS_POS2, LS_STRAIN,
     ML_A1, ML_A2, ML_AREA, ML_B1, ML_B2, ML_B3, ML_E, ML_FAIL_STRAIN, ML_SA1, ML_SA2, ML_SB1,
-    ML_SB2, ML_SB3, MV_C_COLL, MV_C_GLOBAL_LIN, MV_C_GLOBAL_ROT, MV_CTE, MV_INV_INERTIA,
-    MV_INV_MASS, MV_K_PEN, MV_MASS, MV_MU_K, MV_MU_S, MV_SQRT_MASS, MV_WEIGHT, MV_ZETA_INT,
+    ML_SB2, ML_SB3, MV_C_BOND, MV_C_COLL, MV_C_GLOBAL_LIN, MV_C_GLOBAL_ROT, MV_CTE, MV_INV_INERTIA,
+    MV_INV_MASS, MV_K_PEN, MV_MASS, MV_MU_K, MV_MU_S, MV_WEIGHT,
     VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT,
 )
 from engine.quat import align_to_x, from_rotvec, qmul, qrot, qrot_inv, to_axis_original, to_axis_x, to_rotvec
@@ -37,10 +37,13 @@ f32 = njit(inline="always", cache=True)(_f32)
 
 
 @njit(**_NJ)
-def _set_temperatures(v0, v1, t, amplitude, period, base, start, contraction_only, voxel_phase,
+def _set_temperatures(v0, v1, t, amplitude, period, base, start, contraction_only, voxel_phase, voxel_mat,
+                      mat_voxel,
                       # outputs
-                      voxel_temp):
-    """T_v = base + A sin(2 pi ((t - start) / P + phase_v)), T = base before `start` (section 11)."""
+                      voxel_temp, voxel_len):
+    """T_v = base + A sin(2 pi ((t - start) / P + phase_v)), T = base before `start` (section 11), and
+    each voxel's length factor 1 + cte T (float32, as Voxelyze keeps it), which is all that the step
+    kernels read of T."""
     for i in range(v0, v1):
         if t < start:
             temp = base
@@ -49,11 +52,12 @@ def _set_temperatures(v0, v1, t, amplitude, period, base, start, contraction_onl
         if contraction_only and temp > 0.0:
             temp = 0.0
         voxel_temp[i] = temp
+        voxel_len[i] = f32(1.0 + mat_voxel[voxel_mat[i], MV_CTE] * temp)
 
 
 @njit(inline="always", **_NJ)
-def _link_forces(k, features, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_voxel, link_ends, link_mat,
-                 mat_link, voxel_size, dt_prev,
+def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends, link_mat,
+                 mat_link, voxel_size,
                  # outputs
                  link_state, link_flags, link_out):
     """Beam forces and moments of link k in each end's local frame (sections 4.1-4.6).
@@ -70,8 +74,7 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_vox
         mp = mn
     if features & F_THERMAL:
         # thermal rest length L0 = (b_neg + b_pos) / 2, b = s (1 + cte T) with the factor in float
-        rest = 0.5 * voxel_size * (f32(1.0 + mat_voxel[mn, MV_CTE] * voxel_temp[n])
-                                   + f32(1.0 + mat_voxel[mp, MV_CTE] * voxel_temp[p]))
+        rest = 0.5 * voxel_size * (voxel_len[n] + voxel_len[p])
     else:
         rest = voxel_size  # the same value the thermal formula gives at T = 0
     # into the bond frame (section 4.1)
@@ -136,8 +139,8 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_vox
     mpz = m[ml, ML_B2] * y - m[ml, ML_B3] * (t1z + 2.0 * t2z)
     if (flags & LF_VEL_VALID) != 0:
         # bond damping from the bond-frame differences, each end with its own sqrt(m) and zeta (4.5)
-        cn = float(f32(2.0 * mat_voxel[mn, MV_SQRT_MASS] * mat_voxel[mn, MV_ZETA_INT] / dt_prev))
-        cp = float(f32(2.0 * mat_voxel[mp, MV_SQRT_MASS] * mat_voxel[mp, MV_ZETA_INT] / dt_prev))
+        cn = mat_voxel[mn, MV_C_BOND]
+        cp = mat_voxel[mp, MV_C_BOND]
         ux = m[ml, ML_SA1] * ddx
         uy = m[ml, ML_SB1] * ddy - m[ml, ML_SB2] * (d1z + d2z)
         uz = m[ml, ML_SB1] * ddz + m[ml, ML_SB2] * (d1y + d2y)
@@ -171,12 +174,12 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_temp, voxel_mat, mat_vox
 
 
 @njit(inline="always", **_NJ)
-def _contact_force(si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_temp, voxel_mat,
+def _contact_force(si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat,
                    mat_voxel, voxel_size):
     """Sum of the self-contact forces on surface voxel `si` from its candidate list (section 8.3)."""
     i = surf_ids[si]
     mi = voxel_mat[i] if features & F_MULTI else voxel_mat[0]
-    bi = voxel_size * f32(1.0 + mat_voxel[mi, MV_CTE] * voxel_temp[i]) if features & F_THERMAL else voxel_size
+    bi = voxel_size * voxel_len[i] if features & F_THERMAL else voxel_size
     sx = 0.0
     sy = 0.0
     sz = 0.0
@@ -187,7 +190,7 @@ def _contact_force(si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_
         ry = voxel_pos[j, 1] - voxel_pos[i, 1]
         rz = voxel_pos[j, 2] - voxel_pos[i, 2]
         dist = math.sqrt(rx * rx + ry * ry + rz * rz)
-        bj = voxel_size * f32(1.0 + mat_voxel[mj, MV_CTE] * voxel_temp[j]) if features & F_THERMAL else voxel_size
+        bj = voxel_size * voxel_len[j] if features & F_THERMAL else voxel_size
         overlap = 0.625 * (bi + bj) - dist
         if overlap <= 0.0 or dist == 0.0:
             continue
@@ -206,7 +209,7 @@ def _contact_force(si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_
 
 @njit(inline="always", **_NJ)
 def _voxel_step(i, features, dt, voxel_size, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
-                voxel_rest_pos, voxel_dof, voxel_ext, voxel_temp, voxel_col,
+                voxel_rest_pos, voxel_dof, voxel_ext, voxel_len, voxel_col,
                 # outputs
                 voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static):
     """Semi-implicit Euler for voxel i: momentum first, then position; floor and friction (5-9).
@@ -265,8 +268,7 @@ def _voxel_step(i, features, dt, voxel_size, gravity, floor, voxel_mat, mat_voxe
     pen = 0.0
     if on_floor:
         if features & F_THERMAL:
-            pen = float(f32(0.5 * voxel_size * f32(1.0 + mt[mi, MV_CTE] * voxel_temp[i]) - 0.5 * voxel_size
-                            - voxel_pos[i, 2]))
+            pen = float(f32(0.5 * voxel_size * voxel_len[i] - 0.5 * voxel_size - voxel_pos[i, 2]))
         else:
             pen = float(f32(0.0 - voxel_pos[i, 2]))
         if pen >= 0.0:

@@ -21,7 +21,8 @@ MV_MU_K = 11
 MV_CTE = 12
 MV_WEIGHT = 13  # N, m g (float32)
 MV_E = 14
-MV_COLS = 15
+MV_C_BOND = 15  # 2 sqrt(m) zeta / dt, bond damping per unit bond-frame velocity (set with dt)
+MV_COLS = 16
 
 # Link-material table `mat_link` (n_link_materials, ML_COLS): the composite of two voxel materials.
 ML_E = 0  # Pa, harmonic mean (springs in series)

@@ -247,7 +247,8 @@ class Simulation:
                 int(n), self.steps, m.robot_param, CHECK_EVERY, self.strain_limit,
                 m.voxel_mat, m.mat_voxel, m.voxel_links, m.voxel_rest_pos, m.voxel_dof, m.voxel_ext,
                 m.voxel_phase, m.link_ends, m.link_mat, m.mat_link, m.surf_ids, m.excl_ptr, m.excl_ids,
-                s.voxel_pos, s.voxel_mom, s.voxel_q, s.voxel_ang, s.voxel_static, s.voxel_temp, s.voxel_col,
+                s.voxel_pos, s.voxel_mom, s.voxel_q, s.voxel_ang, s.voxel_static, s.voxel_temp, s.voxel_len,
+                s.voxel_col,
                 s.link_state, s.link_flags, s.link_out, s.surf_watch, s.col_nbr, s.col_count,
             ))(*self.pass_features, *args)
         finally:
