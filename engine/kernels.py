@@ -87,14 +87,22 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
     q2w, q2x, q2y, q2z = qmul(aw, -ax, -ay, -az, bw, bx, by, bz)
     flags = link_flags[k]
     large = (flags & LF_LARGE) != 0
-    turn = f32((abs(dz) + abs(dy)) / dx)  # no abs on dx: an inverted link reads as small (section 17)
-    ext = f32(abs(1.0 - dx / rest))
-    if large and turn < 0.05 and ext < 0.5:
-        large = False
-        flags = flags & ~(LF_LARGE | LF_VEL_VALID)
-    elif (not large) and (turn > 0.06 or ext > 0.6):
-        large = True
-        flags = (flags | LF_LARGE) & ~LF_VEL_VALID
+    # mode hysteresis on turn = (|dy| + |dz|) / dx (no abs on dx: an inverted link reads as small,
+    # section 17) and ext = |1 - dx / L0|, both in float. A small link far inside the limits skips
+    # the two divisions: side < 0.059 dx and |dx - L0| < 0.59 L0 cannot round to past 0.06 or 0.6.
+    side = abs(dz) + abs(dy)
+    if large:
+        turn = f32(side / dx)
+        ext = f32(abs(1.0 - dx / rest))
+        if turn < 0.05 and ext < 0.5:
+            large = False
+            flags = flags & ~(LF_LARGE | LF_VEL_VALID)
+    elif not (dx > 0.0 and side < 0.059 * dx and abs(dx - rest) < 0.59 * rest):
+        turn = f32(side / dx)
+        ext = f32(abs(1.0 - dx / rest))
+        if turn > 0.06 or ext > 0.6:
+            large = True
+            flags = (flags | LF_LARGE) & ~LF_VEL_VALID
     if large:
         q1w, q1x, q1y, q1z = align_to_x(dx, dy, dz)
         q2w, q2x, q2y, q2z = qmul(q1w, q1x, q1y, q1z, q2w, q2x, q2y, q2z)
