@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -37,7 +38,7 @@ class Model:
     # (n_voxels, VE_COLS) float64, force, moment, displacement, rotation; (0, VE_COLS) when the
     # scene has no fixed voxel and no load (features without F_FIXED and F_LOADS)
     voxel_ext: np.ndarray
-    voxel_phase: np.ndarray  # (n_voxels,) float64, actuation phase, fraction of a period
+    voxel_phase: np.ndarray  # (n_voxels, 2) float64: cos and sin of 2 pi (actuation phase, fraction of a period)
     mat_voxel: np.ndarray  # (n_materials, MV_COLS) float64
     link_ends: np.ndarray  # (n_links, 3) int32, (neg voxel, pos voxel, axis)
     link_mat: np.ndarray  # (n_links,) int32, row of mat_link
@@ -118,6 +119,12 @@ def set_bond_damping(mat_voxel: np.ndarray, dt: float) -> None:
         mat_voxel[r, MV_C_BOND] = F32(2.0 * mat_voxel[r, MV_SQRT_MASS] * mat_voxel[r, MV_ZETA_INT] / dt)
 
 
+@functools.lru_cache(maxsize=4096)
+def _link_row(a: Material, b: Material, s: float) -> tuple:
+    """link_material_row, remembered: a batch's robots share one palette."""
+    return tuple(link_material_row(a, b, s).tolist())
+
+
 def link_material_row(a: Material, b: Material, s: float) -> np.ndarray:
     """Composite beam constants of a link between materials a and b (section 2.2), in float32."""
     e1, e2 = F32(a.youngs_modulus), F32(b.youngs_modulus)
@@ -177,9 +184,12 @@ def _voxels_and_links(grid: np.ndarray):
 
 def _link_materials(scene: Scene, voxel_mat, link_ends):
     """One composite row per unordered material pair used by a link."""
-    pairs = np.sort(np.stack([voxel_mat[link_ends[:, 0]], voxel_mat[link_ends[:, 1]]], axis=1), axis=1)
-    uniq, inverse = np.unique(pairs, axis=0, return_inverse=True) if len(pairs) else (np.zeros((0, 2), int), [])
-    rows = [link_material_row(scene.materials[a], scene.materials[b], scene.voxel_size) for a, b in uniq]
+    a, b = voxel_mat[link_ends[:, 0]], voxel_mat[link_ends[:, 1]]
+    nm = len(scene.materials)
+    code = np.minimum(a, b) * nm + np.maximum(a, b)  # the sorted pair, ordered as (low, high)
+    uniq, inverse = np.unique(code, return_inverse=True)
+    rows = [_link_row(scene.materials[c // nm], scene.materials[c % nm], float(scene.voxel_size))
+            for c in uniq.tolist()]
     table = np.array(rows, np.float64).reshape(len(rows), ML_COLS)
     return np.asarray(inverse, np.int64).reshape(-1), table
 
@@ -202,10 +212,12 @@ def _boundary_arrays(scene: Scene, ids: np.ndarray, n: int):
 
 
 def _phases(scene: Scene, index, voxel_mat) -> np.ndarray:
+    """(cos, sin) of each voxel's actuation phase angle, the table the temperature kernel expands with."""
     phase = np.array([m.temp_phase for m in scene.materials], np.float64)[voxel_mat]
     if scene.phase_offset is not None:
         phase = phase + np.asarray(scene.phase_offset, np.float64)[index[:, 0], index[:, 1], index[:, 2]]
-    return phase
+    angle = 2.0 * np.pi * np.mod(phase, 1.0)
+    return np.ascontiguousarray(np.stack([np.cos(angle), np.sin(angle)], axis=1))
 
 
 def _robot_params(scene: Scene, dt: float, ext, mat_voxel, voxel_mat) -> np.ndarray:

@@ -43,12 +43,22 @@ def _set_temperatures(v0, v1, t, amplitude, period, base, start, contraction_onl
                       voxel_temp, voxel_len):
     """T_v = base + A sin(2 pi ((t - start) / P + phase_v)), T = base before `start` (section 11), and
     each voxel's length factor 1 + cte T (float32, as Voxelyze keeps it), which is all that the step
-    kernels read of T."""
+    kernels read of T.
+
+    voxel_phase[v] holds (cos, sin) of 2 pi phase_v: the sine of the sum is expanded, so one sine and
+    one cosine per call serve every voxel (and the phase is not rounded into a growing argument).
+    """
+    on = t >= start
+    sa = 0.0
+    ca = 0.0
+    if on:
+        arg = TWO_PI * ((t - start) / period)
+        sa = amplitude * math.sin(arg)
+        ca = amplitude * math.cos(arg)
     for i in range(v0, v1):
-        if t < start:
-            temp = base
-        else:
-            temp = base + amplitude * math.sin(TWO_PI * ((t - start) / period + voxel_phase[i]))
+        temp = base
+        if on:
+            temp = base + (sa * voxel_phase[i, 0] + ca * voxel_phase[i, 1])
         if contraction_only and temp > 0.0:
             temp = 0.0
         voxel_temp[i] = temp

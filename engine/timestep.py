@@ -95,7 +95,7 @@ def _min_size_factor(mat_voxel, scene) -> np.ndarray:
 
 def _distinct(a: np.ndarray, b: np.ndarray):
     """Distinct (a, b) pairs: one limit per material combination, not per voxel."""
-    return {(float(x), float(y)) for x, y in zip(a, b, strict=True)}
+    return set(zip(np.asarray(a, np.float64).tolist(), np.asarray(b, np.float64).tolist(), strict=True))
 
 
 def measure_onset(zeta: float, shape=(5, 5, 5), steps: int = 3000, lo: float = 0.2, hi: float = 8.0) -> float:
