@@ -18,7 +18,7 @@ from engine.layout import (
     RR_L1, RR_S0, RR_S1, RR_V0, RR_V1,
 )
 
-_NJ = {"cache": True, "error_model": "numpy"}
+_NJ = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}  # a * b + c as one FMA
 
 # Divergence codes returned by the drivers.
 OK, NON_FINITE, STRAIN_LIMIT, RUNAWAY, ENERGY_GROWTH = 0, 1, 2, 3, 4

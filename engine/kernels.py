@@ -25,7 +25,7 @@ from engine.layout import (
 )
 from engine.quat import align_to_x, from_rotvec, qmul, qrot, qrot_inv, to_axis_original, to_axis_x, to_rotvec
 
-_NJ = {"cache": True, "error_model": "numpy"}
+_NJ = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}  # a * b + c as one FMA
 TWO_PI = 2.0 * math.pi
 
 

@@ -8,7 +8,7 @@ import math
 
 from numba import njit
 
-_NJ = {"cache": True, "error_model": "numpy"}
+_NJ = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}  # a * b + c as one FMA
 
 
 @njit(**_NJ)
