@@ -703,6 +703,9 @@ def add_bench_command(sub: argparse._SubParsersAction) -> None:
                    help="cost of each engine feature, used and unused, on one block (first size, first "
                         "thread count); LIST: comma list of gravity, floor, collisions, actuation, fixed, "
                         "loads, materials (default all)")
+    p.add_argument("--against", type=Path, default=None, metavar="TREE",
+                   help="this engine against another voxevo checkout's, side by side (one thread each on "
+                        "its own core, cores swapped each round; first scene and size; --repeats rounds)")
     p.set_defaults(func=cmd_bench)
 
 
@@ -753,6 +756,17 @@ def cmd_bench(args) -> int:
         doc["features"] = measure_features(args.sizes[0], args.threads[0], args.steps, args.seconds, args.repeats,
                                            args.features, log)
         print(format_features(doc["features"]))
+    elif args.against is not None:
+        from engine.bench_ab import format_against, measure_against
+
+        try:
+            doc["against"] = measure_against(args.against, args.scenes[0], args.sizes[0], args.robots, args.seed,
+                                             args.dt_rule, args.repeats, args.seconds, log)
+        except ValueError as exc:
+            from voxevo.cli import CliError
+
+            raise CliError(str(exc)) from None
+        print(format_against(doc["against"]))
     elif args.profile:
         doc["profile"] = measure_profile(args.scenes[0], args.sizes[0], args.steps, args.seconds,
                                          args.dt_rule, min(args.robots, 8), args.driver)

@@ -14,7 +14,9 @@ no floor code, one material runs kernels without per-element material lookups, a
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 from engine.layout import (
     F_COLLIDE, F_FIXED, F_FLOOR, F_GRAVITY, F_LOADS, F_MULTI, F_THERMAL, LF_FAILED, LF_LARGE, LF_VEL_VALID, LS_ANG1, LS_ANG2, LS_MAX_STRAIN, LS_POS2, LS_STRAIN,
@@ -34,6 +36,25 @@ def _f32(x):
 
 
 f32 = njit(inline="always", cache=True)(_f32)
+
+
+@intrinsic
+def fma(typingctx, a, b, c):
+    """a * b + c with one rounding (llvm.fma), for float64 arguments.
+
+    The kernels are compiled with FMA contraction, which LLVM applies only to a product with a
+    single use. Where two ends of a link share a constant in one kernel variant and not in another
+    (one material against several), the shared product would be fused in one and not the other;
+    writing those sums as explicit fma keeps every variant's numbers bit for bit the same.
+    """
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, args)
+
+    return sig, codegen
 
 
 @njit(**_NJ)
@@ -162,18 +183,18 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
         ux = m[ml, ML_SA1] * ddx
         uy = m[ml, ML_SB1] * ddy - m[ml, ML_SB2] * (d1z + d2z)
         uz = m[ml, ML_SB1] * ddz + m[ml, ML_SB2] * (d1y + d2y)
-        fx += cn * ux
-        fy += cn * uy
-        fz += cn * uz
-        fpx -= cp * ux
-        fpy -= cp * uy
-        fpz -= cp * uz
+        fx = fma(cn, ux, fx)
+        fy = fma(cn, uy, fy)
+        fz = fma(cn, uz, fz)
+        fpx = fma(-cp, ux, fpx)
+        fpy = fma(-cp, uy, fpy)
+        fpz = fma(-cp, uz, fpz)
         tors = m[ml, ML_SA2] * (d2x - d1x)
         hn, hp = 0.5 * cn, 0.5 * cp
-        mnx -= hn * -tors
+        mnx = fma(hn, tors, mnx)
         mny -= hn * (m[ml, ML_SB2] * ddz + m[ml, ML_SB3] * (2.0 * d1y + d2y))
         mnz -= hn * (-m[ml, ML_SB2] * ddy + m[ml, ML_SB3] * (2.0 * d1z + d2z))
-        mpx -= hp * tors
+        mpx = fma(-hp, tors, mpx)
         mpy -= hp * (m[ml, ML_SB2] * ddz + m[ml, ML_SB3] * (d1y + 2.0 * d2y))
         mpz -= hp * (-m[ml, ML_SB2] * ddy + m[ml, ML_SB3] * (d1z + 2.0 * d2z))
     else:
@@ -270,14 +291,15 @@ def _voxel_step(i, features, dt, voxel_size, gravity, floor, voxel_mat, mat_voxe
     vx, vy, vz = voxel_mom[i, 0] * inv_m, voxel_mom[i, 1] * inv_m, voxel_mom[i, 2] * inv_m
     fx, fy, fz = qrot(qw, qx, qy, qz, flx, fly, flz)
     cg = mt[mi, MV_C_GLOBAL_LIN]
-    ux, uy, uz = -cg * vx, -cg * vy, -cg * vz  # added as (load - damping) + contact in every variant
+    # damping first (contracted into one FMA in every variant), then the optional terms: a term that
+    # is compiled in but zero adds exactly nothing, so inert features leave the numbers bit for bit
+    fx -= cg * vx
+    fy -= cg * vy
+    fz -= cg * vz
     if features & F_LOADS:
-        ux, uy, uz = ext[i, VE_FORCE] + ux, ext[i, VE_FORCE + 1] + uy, ext[i, VE_FORCE + 2] + uz
+        fx, fy, fz = fx + ext[i, VE_FORCE], fy + ext[i, VE_FORCE + 1], fz + ext[i, VE_FORCE + 2]
     if features & F_COLLIDE:
-        ux, uy, uz = ux + voxel_col[i, 0], uy + voxel_col[i, 1], uz + voxel_col[i, 2]
-    fx += ux
-    fy += uy
-    fz += uz
+        fx, fy, fz = fx + voxel_col[i, 0], fy + voxel_col[i, 1], fz + voxel_col[i, 2]
     if (features & F_GRAVITY) and gravity:
         fz -= mt[mi, MV_WEIGHT]
     # floor contact and Coulomb friction (section 7)
@@ -306,28 +328,27 @@ def _voxel_step(i, features, dt, voxel_size, gravity, floor, voxel_mat, mat_voxe
                     fy += fry
         else:
             voxel_static[i] = False
-    px = voxel_mom[i, 0] + fx * dt
-    py = voxel_mom[i, 1] + fy * dt
-    pz = voxel_mom[i, 2] + fz * dt
+    # explicit fma (one rounding, as contraction would give): whether a product is fused must not
+    # depend on which features are compiled in (the floor's test reads it a second time)
+    px = fma(fx, dt, voxel_mom[i, 0])
+    py = fma(fy, dt, voxel_mom[i, 1])
+    pz = fma(fz, dt, voxel_mom[i, 2])
     tf = float(f32(dt * inv_m))
-    mvx, mvy, mvz = px * tf, py * tf, pz * tf
     if on_floor and pen >= 0.0:
         # work-energy test: friction would reverse the motion -> static (section 7)
-        work = frx * mvx + fry * mvy
+        work = frx * (px * tf) + fry * (py * tf)
         kin = (px * px + py * py) * 0.5 * inv_m
         if kin + work <= 0.0:
             voxel_static[i] = True
         if voxel_static[i]:
             px = 0.0
             py = 0.0
-            mvx = 0.0
-            mvy = 0.0
     elif on_floor:
         voxel_static[i] = False
     voxel_mom[i, 0], voxel_mom[i, 1], voxel_mom[i, 2] = px, py, pz
-    voxel_pos[i, 0] += mvx
-    voxel_pos[i, 1] += mvy
-    voxel_pos[i, 2] += mvz
+    voxel_pos[i, 0] = fma(px, tf, voxel_pos[i, 0])
+    voxel_pos[i, 1] = fma(py, tf, voxel_pos[i, 1])
+    voxel_pos[i, 2] = fma(pz, tf, voxel_pos[i, 2])
     # rotation: h += M dt; q <- exp(h dt / I) q, a left multiplication (omega is global)
     inv_i = mt[mi, MV_INV_INERTIA]
     cr = mt[mi, MV_C_GLOBAL_ROT]

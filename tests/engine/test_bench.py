@@ -1,6 +1,7 @@
 """Smoke test of `voxevo bench --quick`: it runs and writes the documented fields; nothing is timed."""
 
 import json
+from pathlib import Path
 
 from voxevo.cli import main
 
@@ -51,3 +52,22 @@ def test_bench_quick_features(tmp_path):
 def test_bench_rejects_unknown_feature(capsys):
     assert main(["bench", "--quick", "--features", "wings"]) == 2
     assert "unknown feature" in capsys.readouterr().err
+
+
+def test_bench_against_same_tree(tmp_path):
+    """--against runs both engines in their own processes and reports a ratio per round."""
+    out = tmp_path / "ab.json"
+    root = str(Path(__file__).resolve().parents[2])
+    args = ["bench", "--quick", "--against", root, "--scenes", "floor", "--repeats", "2", "--seconds", "0.02",
+            "--json", str(out)]
+    assert main(args) == 0
+    res = json.loads(out.read_text())["against"]
+    assert len(res["A"]["rates"]) == len(res["B"]["rates"]) == 2
+    assert all(r > 0 for r in res["A"]["rates"] + res["B"]["rates"])
+    q = res["ratio_b_over_a"]
+    assert q["min"] <= q["median"] <= q["max"]
+
+
+def test_bench_against_rejects_non_checkout(tmp_path, capsys):
+    assert main(["bench", "--quick", "--against", str(tmp_path)]) == 2
+    assert "not a voxevo checkout" in capsys.readouterr().err
