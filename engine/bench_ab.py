@@ -4,8 +4,8 @@ A shared VM's speed drifts by tens of percent over minutes, far more than most e
 worth, so two sweeps taken minutes apart cannot tell a 5 % gain from the weather. Here both engines
 run at the same time, one process each, one thread each, each pinned to its own core, and the
 cores are swapped every round: whatever slows the machine slows both alike, and the ratio of the
-two rates in a round is what is reported (median over rounds, with min and max, and the median of
-the rounds on each core assignment).
+two rates in a round is what is reported: this checkout's rate over the other's (median over rounds,
+with min and max, and the median of the rounds on each core assignment).
 
 TREE is another checkout of voxevo (e.g. `git worktree add /tmp/base HEAD~3`); its own engine,
 with its own Numba cache, is imported in its process. The workload is built by the code of each
@@ -86,7 +86,8 @@ def _commit(tree: Path) -> str:
 
 def measure_against(other: Path, kind: str, size: tuple[int, int, int], robots: int, seed: int, dt_rule: str,
                     rounds: int, seconds: float, log) -> dict:
-    """Runs this tree (A) and `other` (B) side by side for `rounds` rounds; returns rates and ratios."""
+    """Runs this tree (A) and `other` (B) side by side for `rounds` rounds; returns their rates and the
+    ratios A / B (above 1: this checkout is faster)."""
     here = WORKER.parents[1]
     trees = {"A": here, "B": other.resolve()}
     for name, tree in trees.items():
@@ -124,14 +125,14 @@ def measure_against(other: Path, kind: str, size: tuple[int, int, int], robots: 
         for p in procs.values():
             p.stdin.close()
             p.wait(timeout=60)
-    ratio = [b / a for a, b in zip(rates["A"], rates["B"], strict=True)]
+    ratio = [a / b for a, b in zip(rates["A"], rates["B"], strict=True)]
     return {
         "scene": kind, "voxels_shape": list(size), "robots": robots, "rounds": rounds, "together": together,
         "A": {"tree": str(trees["A"]), "commit": _commit(trees["A"]), "rates": rates["A"]},
         "B": {"tree": str(trees["B"]), "commit": _commit(trees["B"]), "rates": rates["B"]},
-        "ratio_b_over_a": {"median": statistics.median(ratio), "min": min(ratio), "max": max(ratio),
-                           "median_a_first_core": statistics.median(ratio[0::2]),
-                           "median_b_first_core": statistics.median(ratio[1::2]) if rounds > 1 else None},
+        "ratio_this_over_other": {"median": statistics.median(ratio), "min": min(ratio), "max": max(ratio),
+                           "median_this_on_first_cpu": statistics.median(ratio[0::2]),
+                           "median_this_on_second_cpu": statistics.median(ratio[1::2]) if rounds > 1 else None},
     }
 
 
@@ -142,10 +143,10 @@ def format_against(res: dict) -> str:
         r = res[name]["rates"]
         lines.append(f"  {name} {res[name]['commit']:>10}  median {statistics.median(r) / 1e6:6.2f}M "
                      f"[{min(r) / 1e6:.2f}M-{max(r) / 1e6:.2f}M] voxel-steps/s   {res[name]['tree']}")
-    q = res["ratio_b_over_a"]
-    split = "" if q["median_b_first_core"] is None else (
-        f"  (by core assignment: {q['median_a_first_core']:.3f} / {q['median_b_first_core']:.3f})")
-    lines.append(f"  B/A median {q['median']:.3f} [{q['min']:.3f}-{q['max']:.3f}]{split}")
+    q = res["ratio_this_over_other"]
+    split = "" if q["median_this_on_second_cpu"] is None else (
+        f"  (by core assignment: {q['median_this_on_first_cpu']:.3f} / {q['median_this_on_second_cpu']:.3f})")
+    lines.append(f"  A/B (this checkout over the other) median {q['median']:.3f} [{q['min']:.3f}-{q['max']:.3f}]{split}")
     return "\n".join(lines)
 
 

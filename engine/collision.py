@@ -9,7 +9,9 @@ import math
 import numpy as np
 from numba import njit
 
-_NJ = {"cache": True, "error_model": "numpy"}
+# fastmath explicit: called from the contracted step drivers, these would otherwise inherit it
+# (Numba passes unset options to callees), so their numbers would depend on who compiled first
+_NJ = {"cache": True, "error_model": "numpy", "fastmath": False}
 
 BOUNDING_RADIUS = 0.75  # voxel units
 WATCH_DISTANCE = 1.0  # voxel units

@@ -19,13 +19,16 @@ from engine.layout import (
 )
 
 _NJ = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}  # a * b + c as one FMA
+# diagnostics: the same sums as NumPy's (trace COM, KE). fastmath is given explicitly: Numba lets a
+# callee compiled for a caller inherit the caller's unset options, and its cache would keep either.
+_NJ_PLAIN = {"cache": True, "error_model": "numpy", "fastmath": False}
 
 # Divergence codes returned by the drivers.
 OK, NON_FINITE, STRAIN_LIMIT, RUNAWAY, ENERGY_GROWTH = 0, 1, 2, 3, 4
 ENERGY_SLACK = 1.5  # KE may exceed its budget by this factor (symplectic Euler's energy wobble)
 
 
-@njit(**_NJ)
+@njit(**_NJ_PLAIN)
 def _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel, link_state, link_ends,
            param, strain_limit):
     """Cheap divergence test: non-finite state, a link strained past the limit, a voxel moving more
@@ -54,7 +57,7 @@ def _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel
     return OK, -1
 
 
-@njit(**_NJ)
+@njit(**_NJ_PLAIN)
 def _has_pairs(s0, s1, col_count):
     """True if any surface voxel of [s0, s1) has a collision candidate."""
     for si in range(s0, s1):
@@ -63,7 +66,7 @@ def _has_pairs(s0, s1, col_count):
     return False
 
 
-@njit(**_NJ)
+@njit(**_NJ_PLAIN)
 def _fastest(v0, v1, voxel_mom, voxel_mat, mat_voxel):
     """The voxel with the highest speed (the one to name when energy runs away)."""
     best = v0
@@ -77,7 +80,7 @@ def _fastest(v0, v1, voxel_mom, voxel_mat, mat_voxel):
     return best
 
 
-@njit(**_NJ)
+@njit(**_NJ_PLAIN)
 def _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel):
     """Mass-weighted centre of mass (m) and kinetic energy (J, translation + rotation)."""
     mt = 0.0

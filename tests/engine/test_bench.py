@@ -64,7 +64,7 @@ def test_bench_against_same_tree(tmp_path):
     res = json.loads(out.read_text())["against"]
     assert len(res["A"]["rates"]) == len(res["B"]["rates"]) == 2
     assert all(r > 0 for r in res["A"]["rates"] + res["B"]["rates"])
-    q = res["ratio_b_over_a"]
+    q = res["ratio_this_over_other"]
     assert q["min"] <= q["median"] <= q["max"]
 
 
