@@ -62,7 +62,7 @@ def worker(argv: list[str]) -> None:
         t0 = time.perf_counter()
         run(n)
         wall = time.perf_counter() - t0
-        if wall >= 0.2 * float(seconds) or n >= 1 << 20:
+        if wall >= 0.5 * float(seconds) or n >= 1 << 20:  # a batch call's set-up is then a small share
             break
         n *= 4
     n = max(1, int(n * float(seconds) / max(wall, 1e-9)))
