@@ -120,14 +120,16 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
     large = (flags & LF_LARGE) != 0
     # mode hysteresis on turn = (|dy| + |dz|) / dx (no abs on dx: an inverted link reads as small,
     # section 17) and ext = |1 - dx / L0|, both in float. A small link far inside the limits skips
-    # the two divisions: side < 0.059 dx and |dx - L0| < 0.59 L0 cannot round to past 0.06 or 0.6.
+    # the two divisions: side < 0.059 dx and |dx - L0| < 0.59 L0 cannot round to past 0.06 or 0.6; a
+    # large one with side > 0.051 dx cannot round to under 0.05.
     side = abs(dz) + abs(dy)
     if large:
-        turn = f32(side / dx)
-        ext = f32(abs(1.0 - dx / rest))
-        if turn < 0.05 and ext < 0.5:
-            large = False
-            flags = flags & ~(LF_LARGE | LF_VEL_VALID)
+        if not (dx > 0.0 and side > 0.051 * dx):  # else turn > 0.05 for sure: it stays large
+            turn = f32(side / dx)
+            ext = f32(abs(1.0 - dx / rest))
+            if turn < 0.05 and ext < 0.5:
+                large = False
+                flags = flags & ~(LF_LARGE | LF_VEL_VALID)
     elif not (dx > 0.0 and side < 0.059 * dx and abs(dx - rest) < 0.59 * rest):
         turn = f32(side / dx)
         ext = f32(abs(1.0 - dx / rest))

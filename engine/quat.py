@@ -85,12 +85,14 @@ def align_to_x(px, py, pz):
         return 1.0 - 0.5 * (qy * qy + qz * qz), 0.0, qy, qz
     n = math.sqrt(px * px + py * py + pz * pz)
     ux, uy, uz = px / n, py / n, pz / n
-    theta = math.acos(min(1.0, max(-1.0, ux)))
-    if theta > math.pi - 1e-7:
+    # the rotation by theta = acos(ux) about (0, uz, -uy) / sin(theta) with no trigonometric call: the
+    # half-way quaternion (1 + cos(theta), sin(theta) axis) = (1 + ux, 0, uz, -uy), normalised
+    # (it equals 2 cos(theta/2) (cos(theta/2), sin(theta/2) axis), and stays accurate near theta = pi)
+    w = 1.0 + min(1.0, max(-1.0, ux))
+    if w < 5e-15:  # theta > pi - 1e-7 (1 + cos(theta) < 1 - cos(1e-7))
         return 0.0, 0.0, 1.0, 0.0
-    rho = math.sqrt(uy * uy + uz * uz)
-    s = math.sin(0.5 * theta) / rho
-    return math.cos(0.5 * theta), 0.0, uz * s, -uy * s
+    inv = 1.0 / math.sqrt(w * w + uy * uy + uz * uz)
+    return w * inv, 0.0, uz * inv, -uy * inv
 
 
 @njit(**_NJ)
