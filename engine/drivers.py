@@ -221,57 +221,6 @@ def _step_robot(p, rng, features, step, voxel_mat, mat_voxel, voxel_links, voxel
 
 
 @njit(**_NJ)
-def _advance_one(features, n_steps, step0, robot_param, robot_range, check_every, strain_limit,
-                 voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase,
-                 link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
-                 # outputs (state)
-                 voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col,
-                 link_state, link_flags, link_out, surf_watch, col_nbr, col_count, status):
-    """Advances one small scene by up to n_steps on one thread, a whole robot step at a time (the
-    batch's step): no parallel region per pass per step. status = (steps taken, code, voxel)."""
-    literally(features)
-    _one_robot(features, n_steps, step0, robot_param, robot_range, check_every, strain_limit, voxel_mat,
-               mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase, link_ends, link_mat,
-               mat_link, surf_ids, excl_ptr, excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static,
-               voxel_temp, voxel_len, voxel_col, link_state, link_flags, link_out, surf_watch, col_nbr,
-               col_count, status)
-
-
-@njit(parallel=True, **_NJ)
-def _one_robot(features, n_steps, step0, robot_param, robot_range, check_every, strain_limit,
-               voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase,
-               link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
-               voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col,
-               link_state, link_flags, link_out, surf_watch, col_nbr, col_count, status):
-    """The loop of _advance_one, in a one-iteration prange: Numba's parfor body treats the arrays as
-    not aliasing, which makes these loops several times faster than in a plain serial function."""
-    for r in prange(1):
-        p = robot_param[r]
-        v0, v1 = robot_range[r, RR_V0], robot_range[r, RR_V1]
-        l0, l1 = robot_range[r, RR_L0], robot_range[r, RR_L1]
-        dt = p[RP_DT]
-        actuated = (features & F_THERMAL) != 0 and p[RP_ACTUATED] != 0.0
-        status[0], status[1], status[2] = n_steps, OK, -1
-        for n in range(n_steps):
-            step = step0 + n
-            if actuated:
-                _set_temperatures(v0, v1, step * dt, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START],
-                                  p[RP_CONTRACT_ONLY] != 0.0, voxel_phase, voxel_mat, mat_voxel, voxel_temp,
-                                  voxel_len)
-            _step_robot(p, robot_range[r], features, step, voxel_mat, mat_voxel, voxel_links,
-                        voxel_rest_pos, voxel_dof, voxel_ext, link_ends, link_mat, mat_link,
-                        surf_ids, excl_ptr, excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang,
-                        voxel_static, voxel_len, voxel_col, link_state, link_flags, link_out,
-                        surf_watch, col_nbr, col_count)
-            if (n + 1) % check_every == 0 or n + 1 == n_steps:
-                code, bad = _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel,
-                                   link_state, link_ends, p, strain_limit)
-                if code != OK:
-                    status[0], status[1], status[2] = n + 1, code, bad
-                    break
-
-
-@njit(**_NJ)
 def _run_batch(features, robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
                voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase,
                link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,

@@ -11,7 +11,7 @@ import numba
 import numpy as np
 
 from engine.builder import Model, State, build_model, initial_state
-from engine.drivers import ENERGY_GROWTH, NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance, _advance_one, literal_entry
+from engine.drivers import ENERGY_GROWTH, NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance, literal_entry
 from engine.errors import SceneError
 from engine.layout import (
     F_ALL, F_COLLIDE, F_CONTACT_PASS, F_FIXED, F_LINK_PASS, F_LOADS, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS,
@@ -125,9 +125,6 @@ class Simulation:
         self.parallel = parallel
         self._features = self.model.features
         self._entry = None  # (key, the driver compiled for these features)
-        m = self.model  # the one robot's index ranges and status row, for the one-thread driver
-        self._range = np.array([[0, m.n_voxels, 0, m.n_links, 0, m.surf_ids.shape[0]]], np.int64)
-        self._status = np.zeros(3, np.int64)
         mv = self.model.mat_voxel[self.model.voxel_mat]
         self._mass = mv[:, MV_MASS]
         self._inv_mass = mv[:, MV_INV_MASS]
@@ -239,21 +236,21 @@ class Simulation:
         if self.steps == 0:  # the energy budget starts from the state the run begins in
             m.robot_param[0, RP_KE0] = self.kinetic_energy()
             m.robot_param[0, RP_Z0] = self.com()[2]
-        # Small scenes run on one thread, a whole step at a time (the batch's robot step): waking a
-        # second thread, or starting a parallel region per pass, costs more than it saves there.
+        # Small scenes run the same parallel-compiled passes on one thread: waking a second thread
+        # every step costs more than it saves, and Numba's parfor lowering (arrays known not to
+        # alias) makes these passes about 3x faster than plain serial loops.
         threads = numba.get_num_threads()
         if not self.parallel:
             numba.set_num_threads(1)
         try:
             done, code, bad = self._driver(args := (
-                int(n), self.steps, m.robot_param, *(() if self.parallel else (self._range,)), CHECK_EVERY,
-                self.strain_limit, m.voxel_mat, m.mat_voxel, m.voxel_links, m.voxel_rest_pos, m.voxel_dof, m.voxel_ext,
+                int(n), self.steps, m.robot_param, CHECK_EVERY, self.strain_limit,
+                m.voxel_mat, m.mat_voxel, m.voxel_links, m.voxel_rest_pos, m.voxel_dof, m.voxel_ext,
                 m.voxel_phase, m.link_ends, m.link_mat, m.mat_link, m.surf_ids, m.excl_ptr, m.excl_ids,
                 s.voxel_pos, s.voxel_mom, s.voxel_q, s.voxel_ang, s.voxel_static, s.voxel_temp, s.voxel_len,
                 s.voxel_col,
                 s.link_state, s.link_flags, s.link_out, s.surf_watch, s.col_nbr, s.col_count,
-                *(() if self.parallel else (self._status,)),
-            ))
+            ))(*self.pass_features, *args)
         finally:
             numba.set_num_threads(threads)
         self.steps += int(done)
@@ -271,18 +268,12 @@ class Simulation:
         return f & F_LINK_PASS, f & F_CONTACT_PASS, f
 
     def _driver(self, args: tuple):
-        """Runs the step driver compiled for this scene's features (its entry point is kept: Numba's
-        literal dispatch would re-type it on every call); returns (steps taken, code, voxel)."""
-        key = (self.features, self.parallel, id(self.model), id(self.state))
+        """The step driver compiled for this scene's features (kept: Numba's literal dispatch would
+        re-type it on every call)."""
+        key = (self.features, id(self.model), id(self.state))
         if self._entry is None or self._entry[0] != key:
-            if self.parallel:
-                self._entry = (key, literal_entry(_advance, self.pass_features + args, 3))
-            else:
-                self._entry = (key, literal_entry(_advance_one, (self.features, *args), 1))
-        if self.parallel:
-            return self._entry[1](*self.pass_features, *args)
-        self._entry[1](self.features, *args)
-        return tuple(int(v) for v in self._status)
+            self._entry = (key, literal_entry(_advance, self.pass_features + args, 3))
+        return self._entry[1]
 
     def run(self, time: float | None = None, steps: int | None = None, record_every: float | None = None,
             record_state: bool = False) -> SimResult:

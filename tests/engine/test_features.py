@@ -108,26 +108,3 @@ def test_batch_with_mixed_features_equals_lone_runs():
         alone = Simulation(scene).run()
         np.testing.assert_array_equal(res.final_positions, alone.final_positions)
 
-
-@pytest.mark.parametrize("kw", [
-    {"grid": _u_shape(), "collisions": True, "gravity": STANDARD_GRAVITY, "floor": True,
-     "actuation": Actuation(amplitude=14.0, period=0.02),
-     "materials": [Material(youngs_modulus=1e6, cte=0.01, mu_static=1.0, mu_kinetic=0.5),
-                   Material(youngs_modulus=5e6, mu_static=1.0, mu_kinetic=0.5)]},
-    {"boundary_conditions": [BoundaryCondition(where=Box((0, 0, 0), (1, 3, 3)), fixed=DOF_ALL),
-                             BoundaryCondition(where=Box((2, 0, 0), (3, 3, 3)), force=(0, 0, -1e-2))]},
-])
-def test_one_thread_driver_equals_parallel_passes(kw):
-    """Small scenes step a whole robot at a time on one thread (_advance_one), large ones pass by
-    pass in parallel (_advance): the same kernels, the same numbers, bit for bit."""
-    if len(kw.get("materials", [])) == 2:  # the U's arms of the second material
-        kw["grid"] = np.where(kw["grid"] > 0, 1 + (np.arange(5)[:, None, None] % 2), 0)
-    one, par = Simulation(_scene(**kw), parallel=False), Simulation(_scene(**kw), parallel=True)
-    for _ in range(3):
-        one.step(150)
-        par.step(150)
-    assert one.status == par.status == "ok"
-    np.testing.assert_array_equal(one.positions, par.positions)
-    np.testing.assert_array_equal(one.orientations, par.orientations)
-    np.testing.assert_array_equal(one.state.voxel_mom, par.state.voxel_mom)
-    np.testing.assert_array_equal(one.state.voxel_temp, par.state.voxel_temp)
