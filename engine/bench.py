@@ -462,7 +462,7 @@ def _bound(loop, features: int, args: tuple):
 
 def _phase_calls(sim, kern: dict) -> dict:
     """Per-phase callables taking a repetition count, bound to the simulation's arrays."""
-    from engine.layout import RP_AMPLITUDE, RP_BASE, RP_CONTRACT_ONLY, RP_PERIOD, RP_START
+    from engine.layout import F_THERMAL, RP_AMPLITUDE, RP_BASE, RP_CONTRACT_ONLY, RP_PERIOD, RP_START
 
     m, st, sc, dt = sim.model, sim.state, sim.scene, sim.dt
     s = float(sc.voxel_size)
@@ -490,7 +490,7 @@ def _phase_calls(sim, kern: dict) -> dict:
         "link forces": _bound(kern["links"], f_links, links),
         "voxel update (incl. floor, friction)": _bound(kern["voxels"], f_voxels, voxels),
     }
-    if sc.actuation is not None:
+    if sim.features & F_THERMAL:
         calls["temperatures"] = temps
     if ns:
         contacts = (s, m.surf_ids, st.col_nbr, st.col_count, st.voxel_pos, st.voxel_mom, st.voxel_len,

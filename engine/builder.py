@@ -38,7 +38,7 @@ class Model:
     # (n_voxels, VE_COLS) float64, force, moment, displacement, rotation; (0, VE_COLS) when the
     # scene has no fixed voxel and no load (features without F_FIXED and F_LOADS)
     voxel_ext: np.ndarray
-    voxel_phase: np.ndarray  # (n_voxels, 2) float64: cos and sin of 2 pi (actuation phase, fraction of a period)
+    voxel_phase: np.ndarray  # (n_voxels, 2) float64: cos and sin of 2 pi (actuation phase, fraction of a period); (0, 2) without F_THERMAL
     mat_voxel: np.ndarray  # (n_materials, MV_COLS) float64
     link_ends: np.ndarray  # (n_links, 3) int32, (neg voxel, pos voxel, axis)
     link_mat: np.ndarray  # (n_links,) int32, row of mat_link
@@ -74,7 +74,7 @@ class State:
     voxel_ang: np.ndarray  # (n_voxels, 3) kg m^2/s, angular momentum
     voxel_static: np.ndarray  # (n_voxels,) bool, static friction on the floor
     voxel_temp: np.ndarray  # (n_voxels,) degC, relative temperature
-    voxel_len: np.ndarray  # (n_voxels,) float32, length factor 1 + cte T (what the step kernels read)
+    voxel_len: np.ndarray  # (n_voxels,) float32, length factor 1 + cte T (what the step kernels read); (0,) without F_THERMAL
     voxel_col: np.ndarray  # (n_voxels, 3) N, contact force of this step; (0, 3) without F_COLLIDE
     link_state: np.ndarray  # (n_links, LS_COLS)
     link_flags: np.ndarray  # (n_links,) int32
@@ -211,7 +211,7 @@ def _boundary_arrays(scene: Scene, ids: np.ndarray, n: int):
     return dof, ext
 
 
-def _phases(scene: Scene, index, voxel_mat) -> np.ndarray:
+def phase_table(scene: Scene, index, voxel_mat) -> np.ndarray:
     """(cos, sin) of each voxel's actuation phase angle, the table the temperature kernel expands with."""
     phase = np.array([m.temp_phase for m in scene.materials], np.float64)[voxel_mat]
     if scene.phase_offset is not None:
@@ -302,7 +302,8 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     return Model(
         voxel_index=index, voxel_rest_pos=index * float(scene.voxel_size), voxel_mat=voxel_mat.astype(i32),
         voxel_links=voxel_links.astype(i32), voxel_dof=dof.astype(i32), voxel_ext=ext,
-        voxel_phase=_phases(scene, index, voxel_mat), mat_voxel=mat_voxel, link_ends=link_ends.astype(i32),
+        voxel_phase=phase_table(scene, index, voxel_mat) if features & F_THERMAL else np.zeros((0, 2)),
+        mat_voxel=mat_voxel, link_ends=link_ends.astype(i32),
         link_mat=link_mat.astype(i32), mat_link=mat_link, surf_ids=surf.astype(i32), excl_ptr=excl_ptr,
         excl_ids=excl_ids.astype(i32), robot_param=robot_param, dt=float(dt), dt_reference=float(dt_ref),
         features=features,
@@ -317,7 +318,7 @@ def initial_state(model: Model) -> State:
     return State(
         voxel_pos=model.voxel_rest_pos.copy(), voxel_mom=np.zeros((n, 3)), voxel_q=q,
         voxel_ang=np.zeros((n, 3)), voxel_static=np.ones(n, np.bool_), voxel_temp=np.zeros(n),
-        voxel_len=np.ones(n, np.float32),
+        voxel_len=np.ones(n if model.features & F_THERMAL else 0, np.float32),
         voxel_col=np.zeros((n if model.features & F_COLLIDE else 0, 3)), link_state=np.zeros((nl, LS_COLS)),
         link_flags=np.zeros(nl, np.int32), link_out=np.zeros((nl, 4, 3)), surf_watch=np.full((ns, 3), np.inf),
         col_nbr=np.zeros((ns, MAX_CANDIDATES), np.int32), col_count=np.zeros(ns, np.int32),

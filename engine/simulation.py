@@ -10,11 +10,11 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from engine.builder import Model, State, build_model, initial_state
+from engine.builder import Model, State, build_model, initial_state, phase_table
 from engine.drivers import ENERGY_GROWTH, NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance, literal_entry
 from engine.errors import SceneError
 from engine.layout import (
-    F_ALL, F_COLLIDE, F_CONTACT_PASS, F_FIXED, F_LINK_PASS, F_LOADS, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS,
+    F_ALL, F_COLLIDE, F_CONTACT_PASS, F_FIXED, F_LINK_PASS, F_LOADS, F_THERMAL, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS,
     MV_MASS, RP_ENERGY_CHECK, RP_KE0, RP_Z0, VE_COLS,
 )
 from engine.scene import Scene
@@ -148,7 +148,13 @@ class Simulation:
         if bits & (F_FIXED | F_LOADS) and m.voxel_ext.shape[0] == 0:  # left empty by the builder
             self.model = dataclasses.replace(m, voxel_ext=np.zeros((m.n_voxels, VE_COLS)))
         if bits & F_COLLIDE and s.voxel_col.shape[0] == 0:
-            self.state = dataclasses.replace(s, voxel_col=np.zeros((m.n_voxels, 3)))
+            self.state = s = dataclasses.replace(s, voxel_col=np.zeros((m.n_voxels, 3)))
+        if bits & F_THERMAL and m.voxel_phase.shape[0] == 0:  # the actuation tables, left empty too
+            m = self.model
+            idx = m.voxel_index
+            grid_mat = np.asarray(self.scene.grid)[idx[:, 0], idx[:, 1], idx[:, 2]].astype(np.int64) - 1
+            self.model = dataclasses.replace(m, voxel_phase=phase_table(self.scene, idx, grid_mat))
+            self.state = dataclasses.replace(s, voxel_len=np.ones(m.n_voxels, np.float32))
         self._features = bits
 
     # --- state -----------------------------------------------------------------------------------
