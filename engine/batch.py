@@ -15,7 +15,7 @@ import numpy as np
 from engine.builder import Model, build_model, initial_state
 from engine.drivers import OK, _run_batch, literal_entry
 from engine.errors import SceneError
-from engine.layout import F_COLLIDE, F_MULTI, F_THERMAL, VE_COLS
+from engine.layout import F_MULTI
 from engine.scene import Scene
 from engine.simulation import CHECK_EVERY, REASONS, STRAIN_LIMIT_DEFAULT, SimResult, Trace, scene_steps, time_steps
 
@@ -36,28 +36,27 @@ def _concat(models: list[Model]):
             parts.append(a if shift is None else np.where(a >= 0, a + shift[r], a).astype(np.int32))
         return np.concatenate(parts)
 
-    def ext():  # empty unless some robot has fixed voxels or loads; then one row per voxel
-        if all(m.voxel_ext.shape[0] == 0 for m in models):
-            return models[0].voxel_ext
-        return np.concatenate([m.voxel_ext if m.voxel_ext.shape[0] else np.zeros((m.n_voxels, VE_COLS))
-                               for m in models])
-
-    def phase():  # empty unless some robot is actuated; then one row per voxel
-        if all(m.voxel_phase.shape[0] == 0 for m in models):
-            return models[0].voxel_phase
-        return np.concatenate([m.voxel_phase if m.voxel_phase.shape[0] else np.zeros((m.n_voxels, 2))
-                               for m in models])
-
     ends = np.concatenate([np.column_stack([m.link_ends[:, :2] + nv[r], m.link_ends[:, 2]])
                            for r, m in enumerate(models)]).astype(np.int32)
     ptr = np.concatenate([models[0].excl_ptr[:1] * 0] + [m.excl_ptr[1:] + ne[r] for r, m in enumerate(models)])
     ranges = np.stack([nv[:-1], nv[1:], nl[:-1], nl[1:], ns[:-1], ns[1:]], axis=1).astype(np.int64)
     return dict(
         voxel_mat=cat("voxel_mat", nmv), mat_voxel=cat("mat_voxel"), voxel_links=cat("voxel_links", nl),
-        voxel_rest_pos=cat("voxel_rest_pos"), voxel_dof=cat("voxel_dof"), voxel_ext=ext(),
-        voxel_phase=phase(), link_ends=ends, link_mat=cat("link_mat", nml), mat_link=cat("mat_link"),
+        voxel_rest_pos=cat("voxel_rest_pos"), voxel_dof=cat("voxel_dof"),
+        voxel_ext=_per_voxel([m.voxel_ext for m in models], models, 0.0),
+        voxel_phase=_per_voxel([m.voxel_phase for m in models], models, 0.0), link_ends=ends, link_mat=cat("link_mat", nml), mat_link=cat("mat_link"),
         surf_ids=cat("surf_ids", nv), excl_ptr=ptr.astype(np.int64), excl_ids=cat("excl_ids", nv),
     ), ranges
+
+
+def _per_voxel(parts: list[np.ndarray], models: list[Model], fill: float) -> np.ndarray:
+    """Concatenates a per-voxel table that a robot leaves empty when it lacks the feature (loads,
+    actuation, contacts): empty if every robot left it empty, else one row per voxel of the batch,
+    a robot's empty part filled with `fill` (what the table holds when the feature is inert)."""
+    if all(a.shape[0] == 0 for a in parts):
+        return parts[0]
+    return np.concatenate([a if a.shape[0] else np.full((m.n_voxels, *a.shape[1:]), fill, a.dtype)
+                           for a, m in zip(parts, models, strict=True)])
 
 
 def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | None = None,
@@ -89,10 +88,8 @@ def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | 
     tables, ranges = _concat(models)
     states = [initial_state(m) for m in models]
     st = {f: np.concatenate([getattr(s, f) for s in states]) for f in states[0].__dataclass_fields__}
-    if any(m.features & F_COLLIDE for m in models):  # contact forces: one row per voxel of the batch
-        st["voxel_col"] = np.zeros((sum(m.n_voxels for m in models), 3))
-    if any(m.features & F_THERMAL for m in models):  # length factors likewise
-        st["voxel_len"] = np.ones(sum(m.n_voxels for m in models), np.float32)
+    st["voxel_col"] = _per_voxel([s.voxel_col for s in states], models, 0.0)  # contact forces
+    st["voxel_len"] = _per_voxel([s.voxel_len for s in states], models, 1.0)  # length factors at T = 0
     params = np.concatenate([m.robot_param for m in models])
     n_samples = int((n_steps // every).max()) + 2
     nr = len(models)

@@ -10,7 +10,8 @@ import numpy as np
 from numba import njit
 
 # fastmath explicit: called from the contracted step drivers, these would otherwise inherit it
-# (Numba passes unset options to callees), so their numbers would depend on who compiled first
+# (Numba passes unset options to callees), so their numbers would depend on who compiled first.
+# The drivers' diagnostics (divergence checks, COM and KE) use the same flags.
 _NJ = {"cache": True, "error_model": "numpy", "fastmath": False}
 
 BOUNDING_RADIUS = 0.75  # voxel units

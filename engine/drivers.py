@@ -9,6 +9,7 @@ import math
 import numpy as np
 from numba import literally, njit, prange, types
 
+from engine.collision import _NJ as _NJ_PLAIN  # diagnostics: no contraction, the same sums as NumPy's
 from engine.collision import _needs_rebuild, _rebuild_candidates
 from engine.kernels import _contact_force, _link_forces, _set_temperatures, _voxel_step
 from engine.layout import (
@@ -19,9 +20,6 @@ from engine.layout import (
 )
 
 _NJ = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}  # a * b + c as one FMA
-# diagnostics: the same sums as NumPy's (trace COM, KE). fastmath is given explicitly: Numba lets a
-# callee compiled for a caller inherit the caller's unset options, and its cache would keep either.
-_NJ_PLAIN = {"cache": True, "error_model": "numpy", "fastmath": False}
 
 # Divergence codes returned by the drivers.
 OK, NON_FINITE, STRAIN_LIMIT, RUNAWAY, ENERGY_GROWTH = 0, 1, 2, 3, 4
@@ -156,6 +154,8 @@ def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_e
     nv = voxel_pos.shape[0]
     nl = link_ends.shape[0]
     ns = surf_ids.shape[0]
+    gravity = p[RP_GRAVITY] != 0.0
+    floor = p[RP_FLOOR] != 0.0
     pairs = _has_pairs(0, ns, col_count)
     for n in range(n_steps):
         step = step0 + n
@@ -176,7 +176,7 @@ def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_e
         if (f_voxels & F_COLLIDE) and pairs:  # no pair in range, no collision work
             _contacts_pass(f_contacts, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len,
                            voxel_mat, mat_voxel, voxel_col)
-        _voxels_pass(f_voxels, dt, s, p[RP_GRAVITY] != 0.0, p[RP_FLOOR] != 0.0, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
+        _voxels_pass(f_voxels, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
                      voxel_dof, voxel_ext, voxel_len, voxel_col, voxel_pos, voxel_mom, voxel_q, voxel_ang,
                      voxel_static)
         if (n + 1) % check_every == 0 or n + 1 == n_steps:

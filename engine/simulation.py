@@ -146,14 +146,12 @@ class Simulation:
             raise SceneError(f"unknown feature bits {bits & ~F_ALL:#x}")
         m, s = self.model, self.state
         if bits & (F_FIXED | F_LOADS) and m.voxel_ext.shape[0] == 0:  # left empty by the builder
-            self.model = dataclasses.replace(m, voxel_ext=np.zeros((m.n_voxels, VE_COLS)))
+            self.model = m = dataclasses.replace(m, voxel_ext=np.zeros((m.n_voxels, VE_COLS)))
         if bits & F_COLLIDE and s.voxel_col.shape[0] == 0:
             self.state = s = dataclasses.replace(s, voxel_col=np.zeros((m.n_voxels, 3)))
         if bits & F_THERMAL and m.voxel_phase.shape[0] == 0:  # the actuation tables, left empty too
-            m = self.model
-            idx = m.voxel_index
-            grid_mat = np.asarray(self.scene.grid)[idx[:, 0], idx[:, 1], idx[:, 2]].astype(np.int64) - 1
-            self.model = dataclasses.replace(m, voxel_phase=phase_table(self.scene, idx, grid_mat))
+            phases = phase_table(self.scene, m.voxel_index, m.voxel_mat)
+            self.model = dataclasses.replace(m, voxel_phase=phases)
             self.state = dataclasses.replace(s, voxel_len=np.ones(m.n_voxels, np.float32))
         self._features = bits
 
