@@ -44,7 +44,8 @@ def _concat(models: list[Model]):
         voxel_mat=cat("voxel_mat", nmv), mat_voxel=cat("mat_voxel"), voxel_links=cat("voxel_links", nl),
         voxel_rest_pos=cat("voxel_rest_pos"), voxel_dof=cat("voxel_dof"),
         voxel_ext=_per_voxel([m.voxel_ext for m in models], models, 0.0),
-        voxel_phase=_per_voxel([m.voxel_phase for m in models], models, 0.0), link_ends=ends, link_mat=cat("link_mat", nml), mat_link=cat("mat_link"),
+        voxel_phase=_per_voxel([m.voxel_phase for m in models], models, 0.0), link_ends=ends,
+        link_mat=cat("link_mat", nml), mat_link=cat("mat_link"),
         surf_ids=cat("surf_ids", nv), excl_ptr=ptr.astype(np.int64), excl_ids=cat("excl_ids", nv),
     ), ranges
 
