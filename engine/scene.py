@@ -39,8 +39,12 @@ class Box:
 class FractionBox:
     """A box in fractions [0, 1] of the workspace, as VXA `FRegion`s give them.
 
-    A voxel belongs to the region when its centre lies inside (VoxCAD's rule): voxel i of n along an
-    axis has its centre at (i + 0.5) / n of the workspace.
+    A voxel belongs to the region when its cube *touches* the box, the rule of VoxCAD, evosoro and
+    voxcraft-sim (`CP_Box::IsTouching` with half a lattice pitch around the voxel centre): voxel i of
+    n along an axis spans [i / n, (i + 1) / n] of the workspace and is in when (i + 1) / n > x and
+    i / n < x + dx on every axis. The inequalities are strict, so a box that ends on a voxel face
+    does not reach the next voxel (to within 1e-9 of a pitch, which absorbs the rounding of i / n),
+    and a face region a hundredth of the workspace thick selects the end layer of voxels.
     """
 
     x: float
@@ -52,10 +56,11 @@ class FractionBox:
 
     def mask(self, shape: tuple[int, int, int]) -> np.ndarray:
         axes = []
-        eps = 1e-9
+        tol = 1e-9  # lattice pitches
         for lo, size, n in zip((self.x, self.y, self.z), (self.dx, self.dy, self.dz), shape, strict=True):
-            centres = (np.arange(n) + 0.5) / n
-            axes.append((centres >= lo - eps) & (centres <= lo + size + eps))
+            i = np.arange(n)
+            hi = lo + size  # as the tools add them, before scaling to the workspace
+            axes.append((i + 1 > lo * n + tol) & (i < hi * n - tol))
         return axes[0][:, None, None] & axes[1][None, :, None] & axes[2][None, None, :]
 
 

@@ -230,7 +230,7 @@ def _build_scene(root: ET.Element, name: str) -> tuple[Scene, VxaInfo]:
     scene = Scene(
         grid=grid, materials=materials, voxel_size=_read_lattice(vxc), gravity=gravity, floor=floor,
         collisions=_read_collisions(ctx, sim_n), actuation=actuation, phase_offset=phase,
-        boundary_conditions=_read_bcs(ctx, env, grid.shape), dt_frac=_read_dt_frac(sim_n),
+        boundary_conditions=_read_bcs(ctx, env, grid), dt_frac=_read_dt_frac(sim_n),
         stop_time=stop_time, stop_steps=stop_steps, stop_formula=formula, name=name, warnings=ctx.warnings,
     )
     _warn_unmodelled(ctx, root)
@@ -596,10 +596,19 @@ def _read_stop_formula(sc: _Node) -> MathTree | None:
 # Boundary conditions
 
 
-def _read_bcs(ctx: _Ctx, env: _Node | None, shape: tuple[int, int, int]) -> list[BoundaryCondition]:
-    """Reads Boundary_Conditions (newer) and Fixed_Regions/Forced_Regions (legacy) FRegions."""
+def _read_bcs(ctx: _Ctx, env: _Node | None, grid) -> list[BoundaryCondition]:
+    """Reads Boundary_Conditions (newer) and Fixed_Regions/Forced_Regions (legacy) FRegions.
+
+    `grid` is the structure (material indices), or just its shape (every cell then counts as a voxel
+    when checking that a region selects something).
+    """
     if env is None:
         return []
+    if isinstance(grid, np.ndarray):
+        shape, occupied = grid.shape, grid > 0
+    else:
+        shape = tuple(int(n) for n in grid)
+        occupied = np.ones(shape, dtype=bool)
     out = []
     for group, count_tag in (("Boundary_Conditions", "NumBCs"), ("Fixed_Regions", "NumFixed"),
                              ("Forced_Regions", "NumForced")):
@@ -614,21 +623,23 @@ def _read_bcs(ctx: _Ctx, env: _Node | None, shape: tuple[int, int, int]) -> list
         for region in regions[:declared]:
             bc = _read_fregion(ctx, region, shape)
             if bc is not None:
-                _check_region_hits(ctx, region.path, bc, shape)
+                _check_region_hits(ctx, region.path, bc, occupied)
                 out.append(bc)
     return out
 
 
-def _check_region_hits(ctx: _Ctx, path: str, bc: BoundaryCondition, shape) -> None:
-    """Warns when a box holds no voxel centre although it overlaps voxels (a thin slab)."""
-    box = bc.where
-    if not isinstance(box, FractionBox) or bc.mask(shape).any():
+def _check_region_hits(ctx: _Ctx, path: str, bc: BoundaryCondition, occupied: np.ndarray) -> None:
+    """Warns about a region that selects no voxel.
+
+    VoxCAD, evosoro and voxcraft-sim run such a file and apply the region to nothing (its force is
+    shared by no voxel), so this is a warning, not an error; the region is kept, and has no effect.
+    """
+    cells = bc.mask(occupied.shape)
+    if (cells & occupied).any():
         return
-    overlap = [((np.arange(n) + 1) / n > lo) & (np.arange(n) / n < lo + size)
-               for lo, size, n in zip((box.x, box.y, box.z), (box.dx, box.dy, box.dz), shape, strict=True)]
-    if all(a.any() for a in overlap):
-        ctx.warn(f"{path}: the box contains no voxel centre, so it applies to no voxel (it only overlaps "
-                 "voxels; voxevo selects voxels by centre)")
+    what = "touches only empty cells" if cells.any() else "touches no voxel of the workspace"
+    ctx.warn(f"{path}: the region {what}, so it fixes and loads nothing (as in VoxCAD, which "
+             "applies it to no voxel)")
 
 
 def _read_fregion(ctx: _Ctx, r: _Node, shape: tuple[int, int, int]) -> BoundaryCondition | None:
@@ -662,19 +673,32 @@ def _read_fregion(ctx: _Ctx, r: _Node, shape: tuple[int, int, int]) -> BoundaryC
 
 
 def _round_region_mask(prim: int, pos, size, radius: float, shape) -> np.ndarray:
-    """Voxels whose centres (workspace fractions) lie in a cylinder (axis pos -> pos + size) or sphere."""
-    centres = np.stack(np.meshgrid(*[(np.arange(n) + 0.5) / n for n in shape], indexing="ij"), axis=-1)
-    rel = centres - np.asarray(pos)
-    eps = 1e-9
+    """The cells a sphere (2) or cylinder (1) FRegion selects, by the reference tools' rules.
+
+    Worked in lattice pitches (the workspace is n pitches along each axis); `Radius` is a fraction
+    of the largest workspace dimension, as `CP_Sphere`/`CP_Cylinder` scale it.
+    - sphere (`CP_Sphere::IsTouching`): the voxel centre is nearer than Radius + sqrt(3)/2 to the
+      centre (X, Y, Z), i.e. the sphere grown by half the voxel's diagonal;
+    - cylinder (`CP_Cylinder::IsTouching`, which is its `IsIn`): axis-aligned only, along the first
+      of dX, dY, dZ that is not 0; the voxel centre lies strictly between X and X + dX along it and
+      nearer than Radius to the axis line. None of dX, dY, dZ set: no voxel.
+    All comparisons strict, to within 1e-9 of a pitch.
+    """
+    n = np.asarray(shape, dtype=float)
+    centres = np.stack(np.meshgrid(*[np.arange(k) + 0.5 for k in shape], indexing="ij"), axis=-1)
+    rel = centres - np.asarray(pos, dtype=float) * n
+    rad = radius * float(n.max())
+    tol = 1e-9
     if prim == 2:
-        return np.linalg.norm(rel, axis=-1) <= radius + eps
-    axis = np.asarray(size, dtype=float)
-    length2 = float(axis @ axis)
-    if length2 == 0:
+        return np.linalg.norm(rel, axis=-1) < rad + np.sqrt(3.0) / 2.0 - tol
+    along = next((a for a in range(3) if size[a] != 0), None)
+    if along is None:
         return np.zeros(shape, dtype=bool)
-    s = rel @ axis / length2
-    radial = np.linalg.norm(rel - s[..., None] * axis, axis=-1)
-    return (s >= -eps) & (s <= 1 + eps) & (radial <= radius + eps)
+    others = [a for a in range(3) if a != along]
+    s = rel[..., along]
+    end = size[along] * n[along]
+    radial = np.linalg.norm(rel[..., others], axis=-1)
+    return (s > tol) & (s < end - tol) & (radial < rad - tol)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -871,7 +895,7 @@ def _write_stop(out: _XmlOut, scene: Scene, lost: list[str]) -> None:
 
 def _write_environment(out: _XmlOut, scene: Scene, lost: list[str]) -> None:
     out.open("Environment")
-    regions = [r for bc in scene.boundary_conditions for r in _bc_regions(bc, scene.grid.shape)]
+    regions = [r for bc in scene.boundary_conditions for r in _bc_regions(bc, np.asarray(scene.grid))]
     out.open("Boundary_Conditions")
     out.leaf("NumBCs", len(regions))
     for region in regions:
@@ -896,23 +920,38 @@ def _thermal_fields(act: Actuation | None, lost: list[str]) -> dict:
             "VaryTempEnabled": vary, "TempPeriod": float(act.period)}
 
 
-def _bc_regions(bc: BoundaryCondition, shape: tuple[int, int, int]) -> list[dict]:
-    """One FRegion box per box-shaped condition, else one per voxel; forces are region totals."""
-    mask = bc.mask(shape)
+def _bc_regions(bc: BoundaryCondition, grid) -> list[dict]:
+    """The FRegions of one condition: one box per Box/FractionBox, else one per voxel.
+
+    `grid` is the structure (or just its shape: then every cell counts as a voxel). Under the
+    tools' touching rule (see FractionBox) a box drawn on voxel faces is ambiguous to rounding, so
+    lattice boxes are written a quarter pitch inside their voxels' faces: they select the same
+    voxels by touching and by centre. VXA splits a region's load among the voxels it selects, so
+    loads are scaled so that each voxel gets what the scene says.
+    """
+    if isinstance(grid, np.ndarray):
+        shape, occupied = grid.shape, grid > 0
+    else:
+        shape = tuple(int(n) for n in grid)
+        occupied = np.ones(shape, dtype=bool)
+    selected = bc.mask(shape) & occupied
+    n_selected = int(selected.sum())
+
+    def lattice_box(lo, hi) -> tuple:
+        return (tuple((a + 0.25) / n for a, n in zip(lo, shape, strict=True))
+                + tuple((b - a - 0.5) / n for a, b, n in zip(lo, hi, shape, strict=True)))
+
     if isinstance(bc.where, FractionBox):
         boxes = [tuple(getattr(bc.where, a) for a in ("x", "y", "z", "dx", "dy", "dz"))]
+        scale = 1.0 if bc.split else float(n_selected)
     elif isinstance(bc.where, Box):
         lo = [min(max(v, 0), n) for v, n in zip(bc.where.lo, shape, strict=True)]
         hi = [min(max(v, 0), n) for v, n in zip(bc.where.hi, shape, strict=True)]
-        boxes = [tuple(a / n for a, n in zip(lo, shape, strict=True))
-                 + tuple((b - a) / n for a, b, n in zip(lo, hi, shape, strict=True))]
+        boxes = [lattice_box(lo, hi)] if all(b > a for a, b in zip(lo, hi, strict=True)) else []
+        scale = 1.0 if bc.split else float(n_selected)
     else:
-        boxes = [tuple(i / n for i, n in zip(ijk, shape, strict=True)) + tuple(1.0 / n for n in shape)
-                 for ijk in np.argwhere(mask)]
-    n_voxels = int(mask.sum())
-    per_region = n_voxels / len(boxes) if boxes else 0
-    # VXA splits a region's load among its voxels; scale so each voxel gets what the scene says.
-    scale = (1.0 / len(boxes) if bc.split else per_region) if boxes else 0.0
+        boxes = [lattice_box(ijk, [v + 1 for v in ijk]) for ijk in np.argwhere(selected).tolist()]
+        scale = 1.0 / n_selected if bc.split and n_selected else 1.0
     out = []
     for x, y, z, dx, dy, dz in boxes:
         region = {"PrimType": 0, "X": x, "Y": y, "Z": z, "dX": dx, "dY": dy, "dZ": dz, "Radius": 0.0,

@@ -108,7 +108,10 @@ def test_example_no_actuation_and_zlib_sample():
     first, second = scene.boundary_conditions
     assert first.fixed == 63 and first.split and second.displacement == (2e-5, 0.0, 0.0)
     assert second.where == FractionBox(0.99, 0.0, 0.0, 0.01, 1.0, 1.0)
-    assert sum("contains no voxel centre" in w for w in scene.warnings) == 2
+    # the face slabs (a hundredth of the workspace) touch the end layers: 25 voxels each, no warning
+    assert [int(bc.mask(scene.grid.shape).sum()) for bc in scene.boundary_conditions] == [25, 25]
+    assert first.mask(scene.grid.shape)[0].all() and second.mask(scene.grid.shape)[9].all()
+    assert not any("region" in w for w in scene.warnings)
     assert any("MatModel" in w and "bilinear" in w for w in scene.warnings)
 
 
@@ -224,7 +227,10 @@ def test_boundary_conditions_new_and_legacy_layouts_and_shapes():
     assert (box.fixed, box.force, box.torque, box.rotation) == (7, (0, 0, -2), (1, 0, 0), (0, 0.1, 0))
     assert box.split
     assert box.mask(scene.grid.shape)[:, :, 0].tolist() == [[True, True], [False, False]]
-    assert np.argwhere(sphere.where).tolist() == [[1, 1, 0]]
+    # VoxCAD's sphere touches a voxel whose centre is nearer than Radius * 2 (the largest workspace
+    # dimension, in pitches) + sqrt(3)/2: 0.2 + 0.866 reaches the two edge neighbours (1 pitch), not the
+    # diagonal one (1.414)
+    assert np.argwhere(sphere.where).tolist() == [[0, 1, 0], [1, 0, 0], [1, 1, 0]]
     assert np.argwhere(cyl.where).tolist() == [[0, 0, 0], [1, 0, 0]] and cyl.fixed == 63
     assert any("PrimType: 3" in w for w in scene.warnings)
 
@@ -426,10 +432,13 @@ def _rich_scene() -> Scene:
 
 
 def _per_voxel_loads(scene: Scene) -> dict:
-    """Per voxel: fixed bits, prescribed motion and summed loads (BC regions may be split differently)."""
+    """Per voxel: fixed bits, prescribed motion and summed loads (BC regions may be split differently).
+
+    Only cells with material count, as in the builder (and VoxCAD): a condition on an empty cell has no effect.
+    """
     out: dict = {}
     for bc in scene.boundary_conditions:
-        mask = bc.mask(scene.grid.shape)
+        mask = bc.mask(scene.grid.shape) & (scene.grid > 0)
         share = 1.0 / max(mask.sum(), 1) if bc.split else 1.0
         for ijk in map(tuple, np.argwhere(mask).tolist()):
             empty = (0, (0, 0, 0), (0, 0, 0), np.zeros(3), np.zeros(3))
