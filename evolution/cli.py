@@ -16,6 +16,8 @@ def add_commands(subparsers: Any) -> None:
     p.add_argument("--out", metavar="DIR", help="write individuals, lineage and the best genome here")
     p.add_argument("--generations", type=int, metavar="N", help="override the config's generations")
     p.add_argument("--seed", type=int, metavar="S", help="override the config's seed")
+    p.add_argument("--no-limits", action="store_true",
+                   help="skip the service's resource limits (population, grid, run cost; see RunLimits)")
     p.set_defaults(func=_evolve)
 
 
@@ -38,7 +40,7 @@ def _progress_printer(total: int):
 
 
 def _evolve(args: argparse.Namespace) -> int:
-    from evolution.config import ConfigError, load_run_config
+    from evolution.config import ConfigError, check_limits, load_run_config
     from evolution.loop import run_local, write_run
     from voxevo.cli import CliError
 
@@ -50,8 +52,11 @@ def _evolve(args: argparse.Namespace) -> int:
         overrides = {k: v for k, v in pairs if v is not None}
         if overrides:
             cfg = load_run_config({**cfg.model_dump(mode="json"), **overrides})
+        if not args.no_limits:
+            check_limits(cfg)
     except ConfigError as exc:
-        raise CliError(str(exc)) from None
+        hint = "" if args.no_limits or exc.source else " (--no-limits lifts the resource limits)"
+        raise CliError(f"{args.config}: {exc}{hint}" if not exc.source else str(exc)) from None
     run = run_local(cfg, progress=_progress_printer(cfg.generations))
     best = run.best
     print(f"done: {run.evaluations} evaluations, {run.simulations} simulated, best "

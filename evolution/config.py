@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Literal
 
@@ -17,6 +18,7 @@ ActivationName = Literal[
 # Objective names and whether each is maximised.
 OBJECTIVE_MAXIMISE = {"fitness": True, "age": False, "num_voxels": False, "energy": False, "fragility": False}
 ObjectiveName = Literal["fitness", "age", "num_voxels", "energy", "fragility"]
+INT64_MAX = 2**63 - 1  # what SQLite (and the service) can store
 
 
 class ConfigError(ValueError):
@@ -29,15 +31,15 @@ class ConfigError(ValueError):
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # .inf / .nan refused
 
 
 class GridConfig(_Frozen):
     """The design space: the bounding lattice the CPPN is evaluated on."""
 
-    x: PositiveInt = 6
-    y: PositiveInt = 6
-    z: PositiveInt = 6
+    x: PositiveInt = Field(6, le=1024)
+    y: PositiveInt = Field(6, le=1024)
+    z: PositiveInt = Field(6, le=1024)
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -48,17 +50,17 @@ class GridConfig(_Frozen):
 class MaterialConfig(_Frozen):
     """One palette material, in SI units (fields as engine.Material)."""
 
-    name: str
-    youngs_modulus: PositiveFloat = 5e6  # Pa
+    name: str = Field(max_length=200)
+    youngs_modulus: PositiveFloat = Field(5e6, le=1e13)  # Pa
     poissons_ratio: float = Field(0.35, ge=0.0, lt=0.5)
-    density: PositiveFloat = 1e6  # kg/m^3, evosoro's value (1 kg per 1 cm voxel)
-    cte: float = 0.0  # 1/degC
-    temp_phase: float = 0.0  # fraction of a period
-    mu_static: float = Field(1.0, ge=0.0)
-    mu_kinetic: float = Field(0.5, ge=0.0)
-    zeta_internal: float = Field(1.0, ge=0.0)
-    zeta_global: float = Field(0.01, ge=0.0)
-    zeta_collision: float = Field(0.8, ge=0.0)
+    density: PositiveFloat = Field(1e6, ge=1e-3, le=1e9)  # kg/m^3, evosoro's value (1 kg per 1 cm voxel)
+    cte: float = Field(0.0, ge=-1.0, le=1.0)  # 1/degC
+    temp_phase: float = Field(0.0, ge=-1e3, le=1e3)  # fraction of a period
+    mu_static: float = Field(1.0, ge=0.0, le=100.0)
+    mu_kinetic: float = Field(0.5, ge=0.0, le=100.0)
+    zeta_internal: float = Field(1.0, ge=0.0, le=100.0)
+    zeta_global: float = Field(0.01, ge=0.0, le=100.0)
+    zeta_collision: float = Field(0.8, ge=0.0, le=100.0)
     color: tuple[float, float, float, float] = (0.5, 0.5, 0.5, 1.0)
 
 
@@ -82,7 +84,7 @@ class PaletteConfig(_Frozen):
 class CppnConfig(_Frozen):
     """CPPN activation functions."""
 
-    hidden_activations: tuple[ActivationName, ...] = Field(EVOSORO_ACTIVATIONS, min_length=1)
+    hidden_activations: tuple[ActivationName, ...] = Field(EVOSORO_ACTIVATIONS, min_length=1, max_length=64)
     output_activation: ActivationName = "sigmoid"
 
 
@@ -99,32 +101,38 @@ class DecoderConfig(_Frozen):
 class MutationConfig(_Frozen):
     """Mutation operators (evolution-reference.md section 5.3) and the random initial genome."""
 
-    max_attempts: PositiveInt = 1500  # neutral-mutation rejection bound
-    weight_sigma: PositiveFloat = 0.5
-    add_link_weight: PositiveFloat = 0.1
-    init_add_node: NonNegativeInt = 5
-    init_remove_node: NonNegativeInt = 0
-    init_add_link: NonNegativeInt = 10
-    init_remove_link: NonNegativeInt = 5
-    init_mutate_function: NonNegativeInt = 100
-    init_mutate_weight: NonNegativeInt = 100
-    max_init_attempts: PositiveInt = 1000  # redraws of a random genome until its body is valid
+    max_attempts: PositiveInt = Field(1500, le=100_000)  # neutral-mutation rejection bound
+    weight_sigma: PositiveFloat = Field(0.5, le=1e3)
+    add_link_weight: PositiveFloat = Field(0.1, le=1e3)
+    init_add_node: NonNegativeInt = Field(5, le=10_000)
+    init_remove_node: NonNegativeInt = Field(0, le=10_000)
+    init_add_link: NonNegativeInt = Field(10, le=10_000)
+    init_remove_link: NonNegativeInt = Field(5, le=10_000)
+    init_mutate_function: NonNegativeInt = Field(100, le=10_000)
+    init_mutate_weight: NonNegativeInt = Field(100, le=10_000)
+    max_init_attempts: PositiveInt = Field(1000, le=10_000)  # redraws of a random genome until its body is valid
+
+    @property
+    def initial_mutations(self) -> int:
+        """Mutations applied to each random genome of generation 0."""
+        return (self.init_add_node + self.init_remove_node + self.init_add_link + self.init_remove_link
+                + self.init_mutate_function + self.init_mutate_weight)
 
 
 class TaskConfig(_Frozen):
     """The task that scores a robot: its environment, timing, actuation and fitness."""
 
     kind: Literal["locomotion", "jumping", "directed"] = "locomotion"
-    sim_time: PositiveFloat = 5.0  # s, including settling
+    sim_time: PositiveFloat = Field(5.0, le=3600.0)  # s, including settling
     settle_time: float = Field(1.0, ge=0.0)  # s, actuation off and COM reference not yet taken
-    frequency: PositiveFloat = 4.0  # Hz
-    amplitude: float = Field(14.0, ge=0.0)  # degC; with CTE 0.01 that is +-14 % size change
-    voxel_size: PositiveFloat = 0.01  # m, lattice pitch
-    gravity: float = Field(9.81, ge=0.0)  # m/s^2 along -z
+    frequency: PositiveFloat = Field(4.0, le=1e4)  # Hz
+    amplitude: float = Field(14.0, ge=0.0, le=1e3)  # degC; with CTE 0.01 that is +-14 % size change
+    voxel_size: PositiveFloat = Field(0.01, ge=1e-6, le=10.0)  # m, lattice pitch
+    gravity: float = Field(9.81, ge=0.0, le=1e3)  # m/s^2 along -z
     floor: bool = True
     collisions: bool = False
-    direction_deg: float = 0.0  # directed travel: heading in the x-y plane, degrees from +x
-    record_every: PositiveFloat = 0.02  # s of simulated time between trace samples
+    direction_deg: float = Field(0.0, ge=-3600.0, le=3600.0)  # directed travel: heading, degrees from +x
+    record_every: PositiveFloat = Field(0.02, ge=1e-6)  # s of simulated time between trace samples
 
     @model_validator(mode="after")
     def _settle_before_end(self) -> TaskConfig:
@@ -136,32 +144,32 @@ class TaskConfig(_Frozen):
 class SimConfig(_Frozen):
     """Engine settings that every scene of the run gets."""
 
-    dt_frac: PositiveFloat = 0.9
+    dt_frac: PositiveFloat = Field(0.9, ge=1e-3, le=1.0)
     dt_rule: Literal["safe", "reference"] = "safe"
 
 
 class RunConfig(_Frozen):
     """Everything that defines an evolution run; with the seed, a run is reproducible."""
 
-    name: str = "run"
-    seed: NonNegativeInt = 1
+    name: str = Field("run", max_length=200)
+    seed: NonNegativeInt = Field(1, le=INT64_MAX)
     grid: GridConfig = GridConfig()
     palette: PaletteConfig = PaletteConfig()
     cppn: CppnConfig = CppnConfig()
     decoder: DecoderConfig = DecoderConfig()
     algorithm: Literal["afpo", "nsga2", "mu_plus_lambda"] = "afpo"
-    population: PositiveInt = 15
-    newcomers: NonNegativeInt = 1  # random individuals added per generation (AFPO only)
-    generations: NonNegativeInt = 1000  # breeding steps after generation 0
-    max_evaluations: PositiveInt | None = None  # stop breeding once this many individuals were evaluated
+    population: PositiveInt = Field(15, le=1_000_000)
+    newcomers: NonNegativeInt = Field(1, le=1_000_000)  # random individuals added per generation (AFPO only)
+    generations: NonNegativeInt = Field(1000, le=100_000_000)  # breeding steps after generation 0
+    max_evaluations: PositiveInt | None = Field(None, le=INT64_MAX)  # stop breeding once this many were evaluated
     objectives: tuple[ObjectiveName, ...] = ("fitness", "age")
     mutation: MutationConfig = MutationConfig()
     task: TaskConfig = TaskConfig()
     sim: SimConfig = SimConfig()
-    fragility_threshold: PositiveFloat = 0.2  # relative fitness change at half dt that flags fragility
+    fragility_threshold: PositiveFloat = Field(0.2, le=1e6)  # relative fitness change at half dt that flags fragility
     reevaluate_best: bool = True  # re-evaluate each new best at half the time step
     fragility_selection: Literal["none", "objective", "min_fitness"] = "none"
-    workers: PositiveInt = 2  # hint for local runs and `voxevo up`
+    workers: PositiveInt = Field(2, le=4096)  # hint for local runs and `voxevo up`
 
     @model_validator(mode="after")
     def _check_objectives(self) -> RunConfig:
@@ -181,6 +189,120 @@ class RunConfig(_Frozen):
     def objective_maximise(self) -> tuple[bool, ...]:
         """Whether each configured objective is maximised, in order."""
         return tuple(OBJECTIVE_MAXIMISE[name] for name in self.objectives)
+
+
+class RunLimits(_Frozen):
+    """What one run may cost. The service applies these to every submitted config (its settings may
+    lower or raise them) and `voxevo evolve --local` applies them unless told `--no-limits`.
+
+    Costs are counted in units that do not depend on the machine: a time step of one voxel
+    (the engine does about 5 M voxel-steps/s per core, docs/performance.md), and a lattice cell decoded
+    or a mutation applied by the breeder (about 35 us each in evolution.loop.initial_population).
+    """
+
+    population: PositiveInt = 10_000
+    newcomers: NonNegativeInt = 10_000
+    generations: NonNegativeInt = 100_000
+    grid_axis: PositiveInt = 64  # lattice cells along any axis
+    grid_cells: PositiveInt = 32 * 32 * 32  # cells of the bounding lattice (the largest body)
+    samples: PositiveInt = 100_000  # trace samples per evaluation: task.sim_time / task.record_every
+    # Breeder work per generation, in the request that creates the run or reports its last result:
+    # (population + newcomers) x (grid cells + initial mutations per genome).
+    breed_cost: PositiveInt = 500_000  # ~20 s of one core
+    # Simulation work of the whole run in voxel-steps: evaluations x grid cells x time steps per evaluation
+    # (1e13 is about 23 core-days at 5 M voxel-steps/s).
+    run_cost: PositiveFloat = 1e13
+
+
+def estimated_steps(data: dict[str, Any]) -> int:
+    """Time steps of one evaluation of a run config (its JSON form): task.sim_time over the time step.
+
+    The step is sim.dt_frac times Voxelyze's reference step of the stiffest, lightest palette material,
+    L sqrt(rho / E) / (2 pi) with L the voxel size; the engine's default (safe) rule is at most this
+    (0.7-0.8 of it for evosoro's materials), so the estimate errs low by at most ~1.4x. A config without a
+    task (a physics-free stand-in) counts one step.
+    """
+    task = data.get("task")
+    if not isinstance(task, dict):
+        return 1
+    defaults = TaskConfig()
+    sim_time = float(task.get("sim_time", defaults.sim_time))
+    size = float(task.get("voxel_size", defaults.voxel_size))
+    palette = data.get("palette") if isinstance(data.get("palette"), dict) else PaletteConfig().model_dump()
+    mats = [m for m in palette.values() if isinstance(m, dict)] or [MaterialConfig(name="x").model_dump()]
+    e_max = max(float(m.get("youngs_modulus", 5e6)) for m in mats)
+    rho_min = min(float(m.get("density", 1e6)) for m in mats)
+    frac = float((data.get("sim") or {}).get("dt_frac", SimConfig().dt_frac))
+    dt = frac * size * math.sqrt(rho_min / e_max) / (2.0 * math.pi)
+    return max(1, math.ceil(sim_time / dt))
+
+
+def _int(data: dict[str, Any], key: str, default: int) -> int:
+    value = data.get(key, default)
+    return value if isinstance(value, int) and not isinstance(value, bool) else default
+
+
+def limit_errors(data: dict[str, Any], limits: RunLimits, prefix: str = "") -> list[str]:
+    """The ways a run config (its JSON form, `model_dump(mode="json")`) is over the limits.
+
+    Works on any config with the usual keys (population, newcomers, generations, grid, task, mutation),
+    so the service can check a stand-in evolution's config too; absent keys count as their defaults.
+
+    Returns:
+        One line per limit broken, each naming the field, its value and the limit; empty when none.
+    """
+    out: list[str] = []
+    population = _int(data, "population", 15)
+    newcomers = _int(data, "newcomers", 0)
+    generations = _int(data, "generations", 0)
+    for key, value, limit in (("population", population, limits.population),
+                              ("newcomers", newcomers, limits.newcomers),
+                              ("generations", generations, limits.generations)):
+        if value > limit:
+            out.append(f"{prefix}{key}: {value} is over the limit {limit}")
+    grid = data.get("grid") if isinstance(data.get("grid"), dict) else {}
+    axes = [_int(grid, axis, 6) for axis in ("x", "y", "z")]
+    for axis, n in zip("xyz", axes):
+        if n > limits.grid_axis:
+            out.append(f"{prefix}grid.{axis}: {n} cells is over the limit {limits.grid_axis}")
+    cells = math.prod(axes)
+    if cells > limits.grid_cells:
+        out.append(f"{prefix}grid: {cells} cells (body size) is over the limit {limits.grid_cells}")
+    task = data.get("task") if isinstance(data.get("task"), dict) else None
+    if task is not None:
+        samples = math.ceil(float(task.get("sim_time", 5.0)) / float(task.get("record_every", 0.02)))
+        if samples > limits.samples:
+            out.append(f"{prefix}task.record_every: sim_time / record_every = {samples} trace samples is "
+                       f"over the limit {limits.samples}")
+    mutation = data.get("mutation") if isinstance(data.get("mutation"), dict) else None
+    mutations = 0 if mutation is None else MutationConfig(**mutation).initial_mutations
+    breed = (population + newcomers) * (cells + mutations)
+    if breed > limits.breed_cost:
+        out.append(f"{prefix}population: breeder cost per generation (population + newcomers) x (grid cells + "
+                   f"initial mutations) = {population + newcomers} x {cells + mutations} = {breed:,} is over "
+                   f"the limit {limits.breed_cost:,}")
+    evaluations = population + generations * (population + newcomers)
+    max_evaluations = data.get("max_evaluations")
+    if isinstance(max_evaluations, int) and not isinstance(max_evaluations, bool):
+        evaluations = min(evaluations, max_evaluations)
+    steps = estimated_steps(data)
+    cost = float(evaluations) * cells * steps
+    if cost > limits.run_cost:
+        out.append(f"{prefix}generations: run cost evaluations x grid cells x time steps = {evaluations:,} x "
+                   f"{cells:,} x {steps:,} = {cost:.3g} voxel-steps is over the limit {limits.run_cost:.3g} "
+                   f"(fewer generations, a smaller population or grid, or a shorter task.sim_time)")
+    return out
+
+
+def check_limits(cfg: RunConfig, limits: RunLimits | None = None) -> None:
+    """Refuse a run config that is over the limits (the defaults when none are given).
+
+    Raises:
+        ConfigError: naming each field over its limit, e.g. "population: 20000 is over the limit 10000".
+    """
+    errors = limit_errors(cfg.model_dump(mode="json"), limits or RunLimits())
+    if errors:
+        raise ConfigError("; ".join(errors), errors=errors)
 
 
 def _format_errors(exc: ValidationError) -> list[str]:

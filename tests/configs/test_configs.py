@@ -55,6 +55,9 @@ def test_errors_name_the_file_and_field_path(tmp_path):
         ({"task": {"sim_time": 1.0, "settle_time": 1.0}}, "task: settle_time (1.0) must be less than"),
         ({"palette": {"soft": {"name": "s", "poissons_ratio": 0.5}}}, "palette.soft.poissons_ratio"),
         ({"cppn": {"hidden_activations": ["tanh"]}}, "cppn.hidden_activations.0"),
+        ({"task": {"sim_time": float("inf")}}, "task.sim_time: Input should be a finite number"),
+        ({"palette": {"soft": {"name": "s", "cte": float("nan")}}}, "palette.soft.cte: Input should be a finite"),
+        ({"seed": 2**63}, "seed: Input should be less than or equal to 9223372036854775807"),
     ],
 )
 def test_bad_fields_are_reported(data, fragment):

@@ -42,3 +42,19 @@ def test_evolve_without_local_or_with_a_bad_config_is_a_user_error(tmp_path):
     args = _parser().parse_args(["evolve", str(bad), "--local"])
     with pytest.raises(CliError, match="population"):
         args.func(args)
+
+
+def test_evolve_local_applies_the_service_limits_unless_told_not_to(tmp_path, monkeypatch, capsys):
+    from voxevo.cli import CliError
+
+    monkeypatch.setattr(evolution.evaluate, "evaluate_batch", fake_evaluate)
+    cfg = tmp_path / "long.yaml"  # 200,000 trace samples per evaluation: over RunLimits.samples
+    cfg.write_text("grid: {x: 4, y: 4, z: 4}\npopulation: 4\ngenerations: 0\ntask: {sim_time: 1.0, "
+                   "settle_time: 0.1, record_every: 0.000005}\n")
+    args = _parser().parse_args(["evolve", str(cfg), "--local"])
+    with pytest.raises(CliError, match=r"task.record_every: .* 200000 trace samples is over the limit "
+                                       r"100000.*--no-limits"):
+        args.func(args)
+    args = _parser().parse_args(["evolve", str(cfg), "--local", "--no-limits"])
+    assert args.func(args) == 0
+    assert "done: 4 evaluations" in capsys.readouterr().out
