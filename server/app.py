@@ -58,7 +58,12 @@ async def _refuse(send: Send, detail: str) -> None:
 
 
 class Sweeper:
-    """A daemon thread that requeues expired leases every `sweep_s` seconds."""
+    """A daemon thread that requeues expired leases every `sweep_s` seconds.
+
+    It starts by giving every lease a grace period of one lease period from then (the server was
+    not listening before, however long start-up took), so the first sweep cannot expire the lease
+    of a worker that kept working while the server was down.
+    """
 
     def __init__(self, pool: ConnectionPool, orchestrator: Orchestrator, every_s: float) -> None:
         self._pool = pool
@@ -68,7 +73,12 @@ class Sweeper:
         self._thread = threading.Thread(target=self._loop, name="voxevo-sweeper", daemon=True)
 
     def start(self) -> None:
-        """Start sweeping."""
+        """Grant the start-up grace, then start sweeping."""
+        conn = self._pool.acquire()
+        try:
+            self._orchestrator.grant_grace(Store(conn))
+        finally:
+            self._pool.give_back(conn)
         self._thread.start()
 
     def stop(self) -> None:

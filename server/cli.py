@@ -127,6 +127,8 @@ def _status(args: argparse.Namespace) -> int:
         f"run {run['id']} {run['name']!r}: {run['status']}" + (f" ({run['error']})" if run["error"] else "")
     )
     print(progress_line(run))
+    if run.get("warning"):
+        print(f"warning: {run['warning']}")
     return 0
 
 

@@ -7,12 +7,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-BUSY_TIMEOUT_S = 5.0
+BUSY_TIMEOUT_S = 15.0  # a writer waits this long for the write lock before "database is locked"
 MIGRATIONS = Path(__file__).parent / "migrations"
 
 
 def connect(path: str | Path) -> sqlite3.Connection:
-    """Open a connection with our pragmas: WAL, NORMAL sync, foreign keys, Row rows.
+    """Open a connection with our pragmas: WAL, NORMAL sync, foreign keys, a busy timeout, Row rows.
 
     Args:
         path: the database file; its folder is created when missing.
@@ -27,6 +27,9 @@ def connect(path: str | Path) -> sqlite3.Connection:
     conn.execute("PRAGMA journal_mode=WAL")
     conn.execute("PRAGMA synchronous=NORMAL")
     conn.execute("PRAGMA foreign_keys=ON")
+    # Short contention (another request's write transaction) waits instead of failing. The write
+    # transactions are short: breeding, the one slow step, runs outside them (Store.breed).
+    conn.execute(f"PRAGMA busy_timeout={int(BUSY_TIMEOUT_S * 1000):d}")
     return conn
 
 

@@ -84,7 +84,7 @@ def start_workers(url: str, processes: int, batch: int, fake_eval_s: float | Non
     from worker.main import WorkerOptions, worker_process
 
     ctx = mp.get_context("spawn")
-    options = WorkerOptions(server=url, batch=batch, fake_eval_s=fake_eval_s)
+    options = WorkerOptions(server=url, batch=batch, fake_eval_s=fake_eval_s, parent_pid=os.getpid())
     children = [ctx.Process(target=worker_process, args=(options, processes > 1)) for _ in range(processes)]
     for child in children:
         child.start()
@@ -110,9 +110,11 @@ def progress_line(run: dict[str, Any]) -> str:
     total = max(p["evaluations_total"], 1)
     filled = int(BAR_WIDTH * min(p["evaluations_done"] / total, 1.0))
     best = "-" if p["best_fitness"] is None else f"{p['best_fitness']:.4g}"
+    failed = f"  failed {p['failed']}" if p.get("failed") else ""
     return (
         f"[{'#' * filled}{'.' * (BAR_WIDTH - filled)}] generation {p['generation']}/{p['generations']}  "
         f"evaluations {p['evaluations_done']}/{p['evaluations_total']}  best {best}  fragile {p['fragile']}"
+        f"{failed}"
     )
 
 
@@ -180,6 +182,7 @@ def run_up(config: Path | None, db: Path, workers: int, batch: int, k: int, fake
     children: list = []
     stop = threading.Event()
     client = ServiceClient(server.url)
+    terminated, previous = _stop_on_sigterm()
     try:
         try:
             run = client.submit(text)
@@ -191,19 +194,46 @@ def run_up(config: Path | None, db: Path, workers: int, batch: int, k: int, fake
             run = _watch(client, run["id"], stop)
         except KeyboardInterrupt:
             print(f"\ninterrupted; the run is saved in {db}: `voxevo serve --db {db}` resumes it")
-            return 130
+            return 128 + signal.SIGTERM if terminated.is_set() else 130
         _summary(client, run, db, k)
         return 0 if run["status"] == "done" else 1
     finally:
+        terminated.set()  # from here on SIGTERM only waits for the clean-up
         stop_workers(children)
         client.close()
         server.stop()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _stop_on_sigterm() -> tuple[threading.Event, Any]:
+    """Make SIGTERM stop `voxevo up` as Ctrl-C does (workers and server stopped, not orphaned).
+
+    The handler raises KeyboardInterrupt in the main thread, so the same clean-up runs. Once the
+    event is set (by a first SIGTERM, or when the clean-up begins) SIGTERM no longer interrupts.
+
+    Returns:
+        The event, and the previous handler to restore (None when not on the main thread).
+    """
+    terminated = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        return terminated, None
+
+    def handler(signum: int, _frame: object) -> None:
+        if terminated.is_set():
+            return
+        terminated.set()
+        raise KeyboardInterrupt
+
+    return terminated, signal.signal(signal.SIGTERM, handler)
 
 
 def _summary(client: Any, run: dict[str, Any], db: Path, k: int) -> None:
     run_id = run["id"]
     url = "http://127.0.0.1:8765"
     print(f"run {run_id}: {run['status']}" + (f" ({run['error']})" if run["error"] else ""))
+    if run.get("warning"):
+        print(f"warning: {run['warning']}")
     print(best_table(client, run_id, k))
     print(f"\nstored in {db.resolve()}; serve it with `voxevo serve --db {db}`, then open:")
     for path in (

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+import threading
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
 
@@ -33,12 +34,22 @@ class RunRequest:
 
 
 class Orchestrator:
+@dataclass
+class _RunTurn:
+    """One thread at a time advances a run; a call that finds it busy leaves a note (`again`)."""
+
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    again: bool = False
+
+
     """Turns evolution's pure functions into stored generations and queued jobs."""
 
     def __init__(self, settings: ServerSettings, evolution: EvolutionApi | None = None) -> None:
         self.settings = settings
         self._evolution = evolution
 
+        self._turns: dict[int, _RunTurn] = {}
+        self._turns_lock = threading.Lock()
     @cached_property
     def evo(self) -> EvolutionApi:
         """The evolution functions, imported on first use."""
@@ -110,7 +121,29 @@ class Orchestrator:
     # -- breeding -------------------------------------------------------------------------------------
 
     def advance(self, store: Store, run_id: int) -> None:
-        """Breed every finished generation of a run (exactly once each) and end it at its budget."""
+        """Breed every finished generation of a run (exactly once each) and end it at its budget.
+
+        Breeding can take long, and it holds no database lock (Store.breed), so requests go on. In
+        this process one thread at a time advances a run: a call that finds another thread at it
+        returns at once, and that thread looks again before it lets go, so no finished generation
+        is left waiting. (Another server process on the same file would only duplicate the work:
+        Store.breed writes each generation once.)
+        """
+        if not store.ready(run_id):
+            return
+        with self._turns_lock:
+            turn = self._turns.setdefault(run_id, _RunTurn())
+        turn.again = True
+        while turn.again:
+            if not turn.lock.acquire(blocking=False):
+                return  # the thread that holds it sees `again` after it lets go
+            try:
+                turn.again = False
+                self._advance(store, run_id)
+            finally:
+                turn.lock.release()
+
+    def _advance(self, store: Store, run_id: int) -> None:
         if not store.ready(run_id):
             return
         for _ in range(MAX_BREEDS_PER_CALL):
@@ -214,8 +247,14 @@ class Orchestrator:
     # -- housekeeping ---------------------------------------------------------------------------------
 
     def resume(self, store: Store) -> None:
-        """After a restart: requeue expired leases and re-run any pending breed of every unfinished run."""
-        self.sweep(store)
+        """After a restart: give every lease a grace period and re-run any pending breed of every
+        unfinished run.
+
+        Leases that ran out while the server was down are not requeued here: their workers may have
+        kept working, so each gets one more lease period (`grant_grace`) to heartbeat or report
+        before the sweeper may expire it.
+        """
+        self.grant_grace(store)
         for run_id in store.unfinished_runs():
             self.advance(store, run_id)
 
@@ -223,3 +262,9 @@ class Orchestrator:
         """Requeue expired leases; look after runs in which a job thereby ended."""
         for run_id in store.requeue_expired():
             self.advance(store, run_id)
+    def grant_grace(self, store: Store) -> None:
+        """Extend every lease to at least one lease period from now (the server was not listening)."""
+        extended = store.grant_grace(self.settings.lease_s)
+        if extended:
+            log.info("%d leases get %.3g s of grace after the restart", extended, self.settings.lease_s)
+

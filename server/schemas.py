@@ -154,6 +154,7 @@ class JobClaim(_In):
     """A worker asks for up to `limit` jobs."""
 
     worker_id: str = WorkerId
+    failed: int = Field(0, description="individuals whose evaluation failed for good (no fitness)")
     limit: int = Field(1, ge=1, le=1024)
 
 
@@ -168,6 +169,7 @@ class RenderSpec(BaseModel):
     stored_fitness: float | None = Field(description="the individual's stored fitness, to compare")
 
 
+    warning: str | None = Field(None, description="what the status alone does not say: failed individuals")
 class JobPayload(BaseModel):
     """Everything needed to evaluate (and later replay) one job."""
 

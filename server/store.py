@@ -39,6 +39,11 @@ class RunStatus(StrEnum):
 FINISHED_RUN = (RunStatus.DONE.value, RunStatus.CANCELLED.value, RunStatus.FAILED.value)
 EVALUATED = ("ok", "diverged", "invalid")
 RENDER_PRIORITY = 2  # above evaluations (0) and robustness checks (1): a user waits for a video
+# A job fails on expiries alone only when its lease ran out on this many different workers, none of
+# which was heard from again (a worker that claims again was alive, and its expiries stop counting):
+# evidence that the genome kills the process that evaluates it. Three deaths are still taken for bad
+# luck (an OOM killer, a node lost, an operator's kill), as are any number of server outages.
+SILENT_WORKERS_TO_FAIL = 5
 
 
 class LeaseLost(Exception):
@@ -63,6 +68,11 @@ def _loads(text: str | None) -> Any:
 
 def _dumps(value: Any) -> str:
     return json.dumps(value, separators=(",", ":"), sort_keys=True)
+
+
+def _breed_state(run: Run) -> tuple:
+    """What must not change between reading a generation and writing its breeding plan."""
+    return (run.status, run.generation, run.bred_final, run.next_local_id)
 
 
 @dataclass(frozen=True)
@@ -192,6 +202,8 @@ class Job:
     error: str | None
     created_at: float
     updated_at: float
+    failures: int = 0  # attempts the evaluation reported as failed (these count to max_attempts)
+    expiries: int = 0  # leases that ran out (infrastructure faults, unless many workers died of it)
 
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> Job:
@@ -545,30 +557,50 @@ class Store:
     # -- orchestration --------------------------------------------------------------------------------
 
     def breed(self, run_id: int, breeder: Breeder, max_attempts: int) -> bool:
-        """Breed a finished generation exactly once, in one transaction.
+        """Breed a finished generation exactly once, without holding the write lock while breeding.
 
-        Inside `BEGIN IMMEDIATE` it re-checks that the run is running, that its last generation is
-        not bred yet and that none of the current generation's candidates is pending; only then does
-        it call `breeder` and write the plan: the population of generation g, the carried survivors
-        and new children as candidates of g + 1, their jobs, the robustness re-evaluations, and the
-        advanced generation. A run whose last generation is bred ends when no job of it is open.
+        It reads the run and the generation's candidates in one read snapshot (which blocks no
+        writer), checks that the run is running, that its last generation is not bred yet and that
+        none of the current generation's candidates is pending, and calls `breeder` with no lock
+        held: claims and reports go on meanwhile. It then writes the plan in one short
+        `BEGIN IMMEDIATE` transaction that first checks that the run has not moved on (generation,
+        budget, status and next id as read; a racing breeder got there first otherwise, and this
+        plan is dropped): the population of generation g, the carried survivors and new children as
+        candidates of g + 1, their jobs, the robustness re-evaluations, and the advanced generation.
+        The inputs cannot change in between: a candidate that is no longer pending keeps its result.
+        A run whose last generation is bred ends when no job of it is open.
 
         Returns:
-            Whether a generation was bred.
+            Whether this call bred a generation.
         """
-        now = time.time()
+        inputs = self._breed_inputs(run_id)
+        if inputs is None:
+            return False
+        plan = breeder(inputs)
+        run = inputs.run
         with transaction(self.conn):
+            now = time.time()
+            again = Run.from_row(self._one("get_run", run_id=run_id))
+            if _breed_state(again) != _breed_state(run):
+                return False
+            self._write_plan(again, plan, max_attempts, now)
+        return True
+
+    def _breed_inputs(self, run_id: int) -> BreedInput | None:
+        """What breeding the run's current generation needs, read in one snapshot; None when not ready."""
+        self.conn.execute("BEGIN")  # deferred and read-only: a consistent snapshot, no lock on writers
+        try:
             run = Run.from_row(self._one("get_run", run_id=run_id))
             g = run.generation
             if run.status != RunStatus.RUNNING.value or run.bred_final:
-                return False
+                return None
             if self._scalar("pending_candidates", run_id=run_id, generation=g):
-                return False
+                return None
             prior = self._scalar("prior_best", run_id=run_id, generation=g)
             sims = int(self._scalar("simulations", run_id=run_id))
-            plan = breeder(BreedInput(run, self.candidates(run_id, g), prior, sims))
-            self._write_plan(run, plan, max_attempts, now)
-        return True
+            return BreedInput(run, self.candidates(run_id, g), prior, sims)
+        finally:
+            self.conn.execute("COMMIT")
 
     def ready(self, run_id: int) -> bool:
         """Cheap read-only check: might `breed` or `finish_if_complete` do something for this run?"""
@@ -580,6 +612,7 @@ class Store:
         return not self._scalar("pending_candidates", run_id=run_id, generation=run.generation)
 
     def _write_plan(self, run: Run, plan: BreedPlan, max_attempts: int, now: float) -> None:
+        """Store a breeding plan (inside the caller's write transaction)."""
         g = run.generation
         for local_id in plan.population:
             self.conn.execute(
@@ -630,6 +663,7 @@ class Store:
         now = time.time()
         token = secrets.token_hex(8)
         with transaction(self.conn):
+            self.conn.execute(self._q["worker_alive"], {"worker_id": worker_id})
             head = self._one("next_claimable")
             if head is None:
                 return token, []
@@ -642,7 +676,8 @@ class Store:
                 run_id=head["run_id"],
                 kind=head["kind"],
                 dt_scale=head["dt_scale"],
-                limit=limit,
+                suspect=head["suspect"],
+                limit=1 if head["suspect"] else limit,
             )
             rows = self._all("claimed_payloads", lease_token=token)
         return token, [ClaimedJob.from_row(r) for r in rows]
@@ -651,7 +686,8 @@ class Store:
         """Extend the leases this worker still holds.
 
         Returns:
-            The ids of the jobs whose lease was extended; the others are lost.
+            The ids of the jobs whose lease was extended, or that this worker already finished under
+            this lease (a heartbeat that crossed the report); the others are lost.
         """
         now = time.time()
         held = []
@@ -665,9 +701,22 @@ class Store:
                     lease_until=now + lease_s,
                     now=now,
                 )
-                if row is not None:
+                if row is not None or self._finished(ref.job_id, worker_id, ref.lease_token):
                     held.append(ref.job_id)
         return held
+
+    def grant_grace(self, lease_s: float) -> int:
+        """After a restart: let every lease run for at least one more lease period from now.
+
+        While the server was down no heartbeat could arrive, so leases that ran out meanwhile say
+        nothing about their workers; those still working heartbeat or report within the grace.
+
+        Returns:
+            How many leases were extended.
+        """
+        now = time.time()
+        with transaction(self.conn):
+            return len(self._all("grace_leases", until=now + lease_s, now=now))
 
     def release(self, worker_id: str, leases: Sequence[LeaseRef]) -> list[int]:
         """Give held jobs back to the queue without counting the attempt; returns the released ids."""
@@ -693,6 +742,11 @@ class Store:
             raise NotFound(f"job {job_id} not found")
         return Job.from_row(row)
 
+    def _finished(self, job_id: int, worker_id: str, token: str) -> Job | None:
+        """The job, when this worker already finished it under this lease (its report is stored)."""
+        row = self._one("finished_lease", job_id=job_id, worker_id=worker_id, lease_token=token)
+        return None if row is None else Job.from_row(row)
+
     def _held(self, job_id: int, worker_id: str, token: str) -> Job:
         row = self._one("held_job", job_id=job_id, worker_id=worker_id, lease_token=token)
         if row is None:
@@ -709,14 +763,18 @@ class Store:
             NotFound: no such job.
         """
         with transaction(self.conn):
-            return self._complete(job_id, worker_id, token, outcome, fragile)
+            return self._finished(job_id, worker_id, token) or self._complete(
+                job_id, worker_id, token, outcome, fragile
+            )
 
     def report_many(
         self, worker_id: str, items: Sequence[tuple[LeaseRef, Outcome | str]], fragile: FragileFn
     ) -> list[tuple[int, str | None, Job | None]]:
         """Record several results (an Outcome) or failed attempts (an error text) in one transaction.
 
-        Each item whose lease is lost is refused on its own; the others are written.
+        Each item whose lease is lost is refused on its own; the others are written. An item this
+        worker already reported under the same lease (a report retried after a lost answer) is
+        accepted again and written once.
 
         Returns:
             `(job_id, refusal or None, job or None)` per item, in order.
@@ -726,6 +784,10 @@ class Store:
         with transaction(self.conn):
             for ref, report in items:
                 try:
+                    done = self._finished(ref.job_id, worker_id, ref.lease_token)
+                    if done is not None:
+                        answers.append((ref.job_id, None, done))
+                        continue
                     if isinstance(report, Outcome):
                         job = self._complete(ref.job_id, worker_id, ref.lease_token, report, fragile)
                     else:
@@ -790,7 +852,8 @@ class Store:
             )
 
     def fail(self, job_id: int, worker_id: str, token: str, error: str) -> Job:
-        """Record a failed attempt: requeue the job, or fail it (and its individual) at max_attempts.
+        """Record a failed attempt: requeue the job, or fail it (and its individual) at max_attempts
+        failures that the evaluation reported (expired leases do not count).
 
         Returns:
             The job as it was before the failure was recorded.
@@ -801,16 +864,26 @@ class Store:
         """
         now = time.time()
         with transaction(self.conn):
+            done = self._finished(job_id, worker_id, token)
+            if done is not None:
+                return done
             job = self._held(job_id, worker_id, token)
             self._fail_attempt(job, error, now)
         return job
 
     def _fail_attempt(self, job: Job, error: str, now: float) -> bool:
-        """Requeue or finally fail a job; returns whether it ended."""
-        if job.attempts < job.max_attempts:
+        """Count a failure the evaluation reported: requeue the job, or fail it at max_attempts
+        failures; returns whether it ended."""
+        failures = job.failures + 1
+        if failures < job.max_attempts:
             self.conn.execute(self._q["requeue_job"], {"job_id": job.id, "error": error, "now": now})
             return False
-        reason = f"failed after {job.attempts} attempts: {error}"
+        self.conn.execute(self._q["count_failure"], {"job_id": job.id})
+        self._end_failed(job, f"failed after {failures} failed attempts: {error}", now)
+        return True
+
+    def _end_failed(self, job: Job, reason: str, now: float) -> None:
+        """Close a job as failed for good; an evaluation's individual (and its waiters) fail with it."""
         self.conn.execute(
             self._q["finish_job"], {"job_id": job.id, "status": "failed", "error": reason, "now": now}
         )
@@ -823,10 +896,14 @@ class Store:
             )
         elif job.kind == "render":
             self.conn.execute(self._q["video_failed"], {"job_id": job.id, "error": reason, "now": now})
-        return True
 
     def requeue_expired(self) -> list[int]:
-        """Return expired leases to the queue, failing jobs that have used up their attempts.
+        """Return expired leases to the queue.
+
+        An expiry is an infrastructure fault (a worker died, the network or the server was away) and
+        never counts as a failed attempt. Only when a job's lease ran out on SILENT_WORKERS_TO_FAIL
+        different workers, none of which claimed again afterwards, is the genome taken to kill its
+        evaluator, and the job fails for good with that reason.
 
         Returns:
             The ids of runs in which a job ended, so the orchestrator can look at them.
@@ -836,7 +913,21 @@ class Store:
         with transaction(self.conn):
             for row in self._all("expired_jobs", now=now):
                 job = Job.from_row(row)
-                if self._fail_attempt(job, f"lease expired (worker {job.worker_id})", now):
+                error = f"lease expired (worker {job.worker_id})"
+                self.conn.execute(self._q["requeue_expired_job"], {"job_id": job.id, "error": error, "now": now})
+                if job.worker_id is None:
+                    continue
+                self.conn.execute(
+                    self._q["record_expiry"], {"job_id": job.id, "worker_id": job.worker_id, "now": now}
+                )
+                silent = [r["worker_id"] for r in self._all("silent_workers", job_id=job.id)]
+                if len(silent) >= SILENT_WORKERS_TO_FAIL:
+                    reason = (
+                        f"failed: its lease ran out on {len(silent)} different workers that were never "
+                        f"heard from again ({', '.join(silent)}), so the genome is taken to kill the "
+                        "process that evaluates it"
+                    )
+                    self._end_failed(job, reason, now)
                     ended.add(job.run_id)
         return sorted(ended)
 

@@ -40,7 +40,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
 
 def _worker(args: argparse.Namespace) -> int:
     from voxevo.cli import CliError
-    from worker.main import WorkerOptions, run_workers
+    from worker.main import WorkerFatal, WorkerOptions, run_workers
 
     if args.processes < 1 or args.batch < 1:
         raise CliError("--processes and --batch must be at least 1")
@@ -51,4 +51,7 @@ def _worker(args: argparse.Namespace) -> int:
         fake_eval_s=args.fake_eval,
         exit_when_idle_s=args.exit_when_idle,
     )
-    return run_workers(options, args.processes)
+    try:
+        return run_workers(options, args.processes)
+    except WorkerFatal as exc:  # wrong token, refused batch size: retrying cannot help
+        raise CliError(str(exc)) from None

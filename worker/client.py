@@ -89,10 +89,11 @@ class ServiceClient:
             "POST", "/jobs/claim", retry_for_s, json={"worker_id": worker_id, "limit": limit}
         ).json()
 
-    def heartbeat(self, worker_id: str, leases: Sequence[dict]) -> dict[str, Any]:
-        """Extend leases; returns HeartbeatOut (held, lost)."""
+    def heartbeat(self, worker_id: str, leases: Sequence[dict], timeout_s: float | None = None) -> dict[str, Any]:
+        """Extend leases; returns HeartbeatOut (held, lost). `timeout_s` bounds the request (no retry)."""
+        extra: dict[str, Any] = {} if timeout_s is None else {"timeout": timeout_s}
         return self.request(
-            "POST", "/jobs/heartbeat", 0.0, json={"worker_id": worker_id, "leases": list(leases)}
+            "POST", "/jobs/heartbeat", 0.0, json={"worker_id": worker_id, "leases": list(leases)}, **extra
         ).json()
 
     def report(self, worker_id: str, reports: Sequence[dict], retry_for_s: float) -> dict[str, Any]:

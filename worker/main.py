@@ -7,11 +7,16 @@ import multiprocessing as mp
 import os
 import signal
 import socket
+import sys
 import tempfile
 import threading
+import time
 import traceback
-from dataclasses import dataclass
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 from worker.client import ServiceClient, ServiceError
 from worker.render import render_job
@@ -33,36 +38,124 @@ class WorkerOptions:
     worker_id: str | None = None
     max_batches: int | None = None  # stop after this many batches (tests)
     exit_when_idle_s: float | None = None  # stop after the queue stayed empty this long
+    parent_pid: int | None = None  # stop when this process (a pool or `voxevo up`) is gone
+
+
+class WorkerFatal(Exception):
+    """The server refuses this worker for good (wrong token, refused batch size, not a voxevo server)."""
+
+
+# Answers to a claim that retrying cannot change: 401/403 (token), 404 (no such endpoint: not a
+# voxevo server), 413/415/422 (the request itself is refused, e.g. the batch size).
+FATAL_CLAIM_STATUSES = (401, 403, 404, 413, 415, 422)
+PARENT_POLL_S = 0.1  # how soon the heartbeat process notices that its worker died
 
 
 class Heartbeat:
-    """A thread that extends the leases of the batch being evaluated, every third of the lease."""
+    """A helper process that extends the leases of the batch in hand, every third of the lease.
 
-    def __init__(self, client: ServiceClient, worker_id: str, tasks: list[Task], lease_s: float) -> None:
-        self._client = client
-        self._worker_id = worker_id
-        self._leases = [{"job_id": t.job_id, "lease_token": t.lease_token} for t in tasks]
-        self._every_s = max(lease_s / 3.0, 0.05)
-        self._done = threading.Event()
-        self._thread = threading.Thread(target=self._loop, name="voxevo-heartbeat", daemon=True)
+    A process, not a thread: the engine's Numba kernels hold the GIL for a whole batch, and a thread
+    could not send a heartbeat until the batch was done. The helper imports no engine. It ignores
+    SIGINT and SIGTERM (the worker stops it after finishing its batch) and exits by itself as soon
+    as the worker process is gone (killed -9 say), so a dead worker's leases still run out.
+    """
 
-    def __enter__(self) -> Heartbeat:
-        self._thread.start()
-        return self
+    def __init__(self, server: str, token: str | None, worker_id: str) -> None:
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(
+            target=_heartbeat_main,
+            args=(child, server, token, worker_id, os.getpid()),
+            name="voxevo-heartbeat",
+            daemon=True,
+        )
+        self._proc.start()
+        child.close()
+        self._seq = 0
+        # wait until it can send (its imports take a while on a busy machine): the first lease
+        # held must not run out while the helper is still starting
+        if not self._conn.poll(60.0) or self._conn.recv()[0] != "ready":
+            raise RuntimeError("the heartbeat process did not start")
 
-    def __exit__(self, *exc: object) -> None:
-        self._done.set()
-        self._thread.join(timeout=5.0)
+    @contextmanager
+    def holding(self, tasks: list[Task], lease_s: float) -> Iterator[set[int]]:
+        """Heartbeat these tasks' leases for the length of the block.
 
-    def _loop(self) -> None:
-        while not self._done.wait(self._every_s):
-            try:
-                lost = self._client.heartbeat(self._worker_id, self._leases)["lost"]
-            except ServiceError as exc:
-                log.warning("heartbeat failed: %s", exc)
-                continue
-            if lost:
-                log.warning("lost the leases of jobs %s; their results will be refused", lost)
+        Yields:
+            A set that, after the block, holds the ids of the jobs whose lease the server said was lost.
+        """
+        self._seq += 1
+        leases = [{"job_id": t.job_id, "lease_token": t.lease_token} for t in tasks]
+        lost: set[int] = set()
+        self._conn.send(("hold", self._seq, leases, float(lease_s)))
+        try:
+            yield lost
+        finally:
+            lost.update(self._drop(lease_s))
+
+    def _drop(self, lease_s: float) -> list[int]:
+        """Stop heartbeating; returns the lost job ids the helper saw for the current batch."""
+        try:
+            self._conn.send(("drop", self._seq))
+            deadline = time.monotonic() + max(lease_s, 1.0) + 5.0
+            while (left := deadline - time.monotonic()) > 0 and self._conn.poll(left):
+                kind, seq, lost = self._conn.recv()
+                if kind == "dropped" and seq == self._seq:
+                    return lost
+        except (OSError, EOFError):
+            log.warning("the heartbeat process is gone")
+        return []
+
+    def close(self) -> None:
+        """Stop the helper process and wait for it."""
+        try:
+            self._conn.send(("stop", self._seq))
+        except OSError:
+            pass
+        self._proc.join(timeout=5.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join()
+        self._conn.close()
+
+
+def _heartbeat_main(conn: Any, server: str, token: str | None, worker_id: str, parent: int) -> None:
+    """The heartbeat process: holds the lease list it is sent and extends it on schedule."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s heartbeat %(process)d %(levelname)s %(message)s")
+    logging.getLogger("httpx").setLevel(logging.WARNING)
+    client = ServiceClient(server, token)
+    conn.send(("ready", 0, []))
+    leases: list[dict] = []
+    lost: set[int] = set()
+    seq, every_s, due = 0, 1.0, float("inf")
+    try:
+        while os.getppid() == parent:
+            if conn.poll(min(PARENT_POLL_S, max(due - time.monotonic(), 0.0))):
+                msg = conn.recv()
+                if msg[0] == "hold":
+                    _, seq, leases, lease_s = msg
+                    every_s = max(lease_s / 3.0, 0.05)
+                    due, lost = time.monotonic() + every_s, set()
+                elif msg[0] == "drop":
+                    conn.send(("dropped", msg[1], sorted(lost)))
+                    leases, due = [], float("inf")
+                else:
+                    return
+            if leases and time.monotonic() >= due:
+                due = time.monotonic() + every_s
+                try:
+                    answer = client.heartbeat(worker_id, leases, timeout_s=max(every_s, 0.5))
+                except ServiceError as exc:  # the server is away: the start-up grace covers it
+                    log.warning("heartbeat failed: %s", exc)
+                    continue
+                lost.update(answer["lost"])
+                leases = [lease for lease in leases if lease["job_id"] not in lost]
+    except (EOFError, OSError):  # the worker closed its end
+        return
+    finally:
+        client.close()
 
 
 class WorkerLoop:
@@ -77,17 +170,29 @@ class WorkerLoop:
         self.client = ServiceClient(options.server, options.token, stop=self.stop)
         self.evaluator = evaluator or choose_evaluator(options.fake_eval_s)
         self.batches = 0
+        self._heartbeat: Heartbeat | None = None
+
+    @property
+    def heartbeat(self) -> Heartbeat:
+        """The heartbeat process, started on first use."""
+        if self._heartbeat is None:
+            self._heartbeat = Heartbeat(self.options.server, self.options.token, self.worker_id)
+        return self._heartbeat
 
     def run(self) -> int:
         """Work until stopped (or a test limit is reached).
 
         Returns:
             How many batches were evaluated.
+
+        Raises:
+            WorkerFatal: the server refuses this worker for good (wrong token, batch size refused).
         """
         idle_s = 0.05
         idle_total = 0.0
         try:
-            while not self.stop.is_set() and not self._limit_reached(idle_total):
+            self.heartbeat  # noqa: B018 - started before the first claim, not while a lease runs
+            while not self.stop.is_set() and not self._limit_reached(idle_total) and self._parent_alive():
                 tasks, lease_s = self._claim()
                 if not tasks:
                     self.stop.wait(idle_s)
@@ -97,8 +202,17 @@ class WorkerLoop:
                 idle_s, idle_total = 0.05, 0.0
                 self._work(tasks, lease_s)
         finally:
+            if self._heartbeat is not None:
+                self._heartbeat.close()
             self.client.close()
         return self.batches
+
+    def _parent_alive(self) -> bool:
+        parent = self.options.parent_pid
+        if parent is None or os.getppid() == parent:
+            return True
+        log.warning("the parent process %d is gone; stopping", parent)
+        return False
 
     def _limit_reached(self, idle_total: float) -> bool:
         opts = self.options
@@ -110,6 +224,8 @@ class WorkerLoop:
         try:
             answer = self.client.claim(self.worker_id, self.options.batch)
         except ServiceError as exc:
+            if exc.status in FATAL_CLAIM_STATUSES:
+                raise WorkerFatal(f"the server at {self.options.server} refuses this worker: {exc}") from None
             if not self.stop.is_set():
                 log.error("claim refused: %s", exc)
                 self.stop.wait(IDLE_MAX_S)
@@ -123,23 +239,30 @@ class WorkerLoop:
         if tasks[0].kind == "render":  # a claim holds jobs of one kind
             self._render(tasks, lease_s)
             return
-        with Heartbeat(self.client, self.worker_id, tasks, lease_s):
+        with self.heartbeat.holding(tasks, lease_s) as lost:
             reports = run_batch(tasks, self.evaluator)
             try:
+                # While the server is unreachable, keep trying: after a restart it gives every
+                # lease a grace period, so the results are still taken.
                 answers = self.client.report(
-                    self.worker_id, [r.to_json() for r in reports], retry_for_s=lease_s
+                    self.worker_id, [r.to_json() for r in reports], retry_for_s=float("inf")
                 )
             except ServiceError as exc:
                 log.error("could not report batch: %s", exc)
                 return
         self.batches += 1
         refused = [a for a in answers["data"] if not a["accepted"]]
-        if refused:
-            log.warning("%d results refused (lease lost): %s", len(refused), refused[0]["detail"])
+        if refused:  # a heartbeat's "lost" for a job whose result was taken is no loss
+            log.warning(
+                "%d results refused (lease lost%s): %s",
+                len(refused),
+                ", as the heartbeat had said" if lost & {a["job_id"] for a in refused} else "",
+                refused[0]["detail"],
+            )
 
     def _render(self, tasks: list[Task], lease_s: float) -> None:
         """Renders each video and uploads it; a render that raises is reported as a failed attempt."""
-        with Heartbeat(self.client, self.worker_id, tasks, lease_s):
+        with self.heartbeat.holding(tasks, lease_s):
             failures = [r for r in (self._render_one(t) for t in tasks) if r is not None]
             if failures:
                 try:
@@ -189,8 +312,15 @@ def _install_stop_handlers(stop: threading.Event) -> None:
     signal.signal(signal.SIGINT, handler)
 
 
-def worker_process(options: WorkerOptions, single_thread: bool) -> None:
-    """Entry point of one worker process."""
+def worker_process(options: WorkerOptions, single_thread: bool, fatal: Any = None) -> None:
+    """Entry point of one worker process.
+
+    Args:
+        options: how to work.
+        single_thread: run Numba on one thread (several processes share the cores).
+        fatal: a queue for the reason the server refused this worker for good; the process then
+            exits with FATAL_EXIT. Without one, WorkerFatal propagates.
+    """
     if single_thread:
         # several processes share the cores: each runs the engine's batch path on one thread
         os.environ.setdefault("NUMBA_NUM_THREADS", "1")
@@ -198,31 +328,56 @@ def worker_process(options: WorkerOptions, single_thread: bool) -> None:
     logging.getLogger("httpx").setLevel(logging.WARNING)  # not one line per request
     stop = threading.Event()
     _install_stop_handlers(stop)
-    WorkerLoop(options, stop=stop).run()
+    try:
+        WorkerLoop(options, stop=stop).run()
+    except WorkerFatal as exc:
+        if fatal is None:
+            raise
+        fatal.put(str(exc))
+        sys.exit(FATAL_EXIT)
+
+
+FATAL_EXIT = 2  # a worker process the server refused for good
 
 
 def run_workers(options: WorkerOptions, processes: int) -> int:
     """Run `processes` worker processes (in this process when 1) until SIGTERM/SIGINT.
 
+    The worker processes stop by themselves when this process dies.
+
     Returns:
         The exit code: 0, or 1 when a worker process died abnormally.
+
+    Raises:
+        WorkerFatal: the server refuses the workers for good (the first reason; the others are stopped).
     """
     if processes <= 1:
         worker_process(options, single_thread=False)
         return 0
     ctx = mp.get_context("spawn")
+    fatal = ctx.SimpleQueue()
+    options = replace(options, parent_pid=os.getpid())
     children = [
-        ctx.Process(target=worker_process, args=(options, True), daemon=False) for _ in range(processes)
+        ctx.Process(target=worker_process, args=(options, True, fatal), daemon=False)
+        for _ in range(processes)
     ]
     for child in children:
         child.start()
     stop = threading.Event()
     _install_stop_handlers(stop)
+    refused = None
     while not stop.is_set() and any(c.is_alive() for c in children):
-        stop.wait(0.5)
+        if any(c.exitcode == FATAL_EXIT for c in children):
+            refused = fatal.get()
+            break
+        stop.wait(0.2)
     for child in children:
         if child.is_alive() and child.pid is not None:
             os.kill(child.pid, signal.SIGTERM)
     for child in children:
         child.join()
+    if refused is None and any(c.exitcode == FATAL_EXIT for c in children):
+        refused = fatal.get()
+    if refused is not None:
+        raise WorkerFatal(refused)
     return 0 if all(c.exitcode in (0, -signal.SIGTERM) for c in children) else 1

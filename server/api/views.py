@@ -37,6 +37,7 @@ def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
         best_fitness=run.best_fitness,
         best_individual_id=run.best_individual_id,
         fragile=counts.fragile,
+        failed=counts.individuals.get("failed", 0),
     )
     return RunPublic(
         id=run.id,
@@ -48,7 +49,18 @@ def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
         updated_at=run.updated_at,
         finished_at=run.finished_at,
         progress=progress,
+        warning=_failed_warning(progress.failed),
         config=run.config if with_config else None,
+    )
+
+
+def _failed_warning(failed: int) -> str | None:
+    """A run's warning when individuals failed for good (their `error` says why)."""
+    if not failed:
+        return None
+    return (
+        f"{failed} individual{'s' if failed != 1 else ''} failed for good and competed without a fitness; "
+        "GET /individuals/{id} gives each one's error"
     )
 
 

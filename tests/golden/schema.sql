@@ -10,6 +10,8 @@ CREATE INDEX job_queue ON job (status, priority DESC, id);
 
 CREATE INDEX job_run ON job (run_id, status);
 
+CREATE INDEX lease_expiry_worker ON lease_expiry (worker_id);
+
 CREATE TABLE candidate (
     run_id        INTEGER NOT NULL REFERENCES run (id) ON DELETE CASCADE,
     generation    INTEGER NOT NULL,
@@ -62,6 +64,13 @@ CREATE TABLE job (
     error         TEXT,
     created_at    REAL    NOT NULL,
     updated_at    REAL    NOT NULL
+, failures INTEGER NOT NULL DEFAULT 0, expiries INTEGER NOT NULL DEFAULT 0);
+
+CREATE TABLE lease_expiry (
+    job_id     INTEGER NOT NULL REFERENCES job (id) ON DELETE CASCADE,
+    worker_id  TEXT    NOT NULL,
+    expired_at REAL    NOT NULL,
+    PRIMARY KEY (job_id, worker_id)
 );
 
 CREATE TABLE parent (

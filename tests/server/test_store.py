@@ -71,18 +71,17 @@ def test_claim_batches_one_run_and_carries_the_payload(store):
     assert jobs[0].genome == {"w": [0]} and '"seed":1' in jobs[0].config_json
 
 
-def test_expired_lease_is_requeued_then_fails_at_max_attempts(store):
+def test_expired_leases_requeue_and_never_count_as_failed_attempts(store):
     run_id = _run_with_jobs(store, 1, max_attempts=2)
-    for attempt in (1, 2):
+    for attempt in (1, 2, 3):  # more expiries than max_attempts: an expiry is no evaluation failure
         _, jobs = store.claim("w", 1, lease_s=0.01)
         assert jobs[0].job.attempts == attempt
         time.sleep(0.05)
-        ended = store.requeue_expired()
-    assert ended == [run_id]
+        assert store.requeue_expired() == []
     job = store.get_job(jobs[0].job.id)
-    assert job.status == "failed" and "lease expired" in job.error
-    ind = store.get_individual(job.individual_id)
-    assert ind.status == "failed" and ind.fitness is None and "after 2 attempts" in ind.error
+    assert (job.status, job.expiries, job.failures) == ("queued", 3, 0) and "lease expired" in job.error
+    assert store.get_individual(job.individual_id).status == "pending"
+    assert store.get_run(run_id).status == "running"
 
 
 def test_requeued_job_goes_to_another_worker(store):

@@ -9,7 +9,7 @@ from fastapi.testclient import TestClient
 from server_helpers import settings_for
 
 from server.app import create_app
-from server.db import MIGRATIONS, connect, migrate
+from server.db import MIGRATIONS, connect, migrate, migration_files
 
 FAKE_MP4 = b"\x00\x00\x00\x18ftypisom" + bytes(64)  # enough of an MP4 for the server's check
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -129,7 +129,7 @@ def test_migration_0002_keeps_the_queued_jobs_of_a_0001_database(tmp_path):
         "INSERT INTO job (run_id, individual_id, kind, created_at, updated_at) "
         "VALUES (1, 1, 'evaluate', 0, 0)"
     )
-    assert migrate(conn) == 2
+    assert migrate(conn) == migration_files()[-1][0]  # 0002 and every later migration
     assert [tuple(r) for r in conn.execute("SELECT id, kind, status FROM job")] == [(1, "evaluate", "queued")]
     conn.execute(
         "INSERT INTO job (run_id, individual_id, kind, created_at, updated_at) VALUES (1, 1, 'render', 0, 0)"
