@@ -33,7 +33,6 @@ class RunRequest:
     name: str
 
 
-class Orchestrator:
 @dataclass
 class _RunTurn:
     """One thread at a time advances a run; a call that finds it busy leaves a note (`again`)."""
@@ -42,14 +41,15 @@ class _RunTurn:
     again: bool = False
 
 
+class Orchestrator:
     """Turns evolution's pure functions into stored generations and queued jobs."""
 
     def __init__(self, settings: ServerSettings, evolution: EvolutionApi | None = None) -> None:
         self.settings = settings
         self._evolution = evolution
-
         self._turns: dict[int, _RunTurn] = {}
         self._turns_lock = threading.Lock()
+
     @cached_property
     def evo(self) -> EvolutionApi:
         """The evolution functions, imported on first use."""
@@ -258,13 +258,13 @@ class _RunTurn:
         for run_id in store.unfinished_runs():
             self.advance(store, run_id)
 
-    def sweep(self, store: Store) -> None:
-        """Requeue expired leases; look after runs in which a job thereby ended."""
-        for run_id in store.requeue_expired():
-            self.advance(store, run_id)
     def grant_grace(self, store: Store) -> None:
         """Extend every lease to at least one lease period from now (the server was not listening)."""
         extended = store.grant_grace(self.settings.lease_s)
         if extended:
             log.info("%d leases get %.3g s of grace after the restart", extended, self.settings.lease_s)
 
+    def sweep(self, store: Store) -> None:
+        """Requeue expired leases; look after runs in which a job thereby ended."""
+        for run_id in store.requeue_expired():
+            self.advance(store, run_id)

@@ -45,6 +45,7 @@ class RunProgress(BaseModel):
     best_fitness: float | None
     best_individual_id: int | None
     fragile: int = Field(description="re-evaluated individuals whose fitness changed too much at half dt")
+    failed: int = Field(0, description="individuals whose evaluation failed for good (no fitness)")
 
 
 class RunPublic(BaseModel):
@@ -59,6 +60,7 @@ class RunPublic(BaseModel):
     updated_at: float
     finished_at: float | None
     progress: RunProgress
+    warning: str | None = Field(None, description="what the status alone does not say: failed individuals")
     config: dict[str, Any] | None = None
 
 
@@ -154,7 +156,6 @@ class JobClaim(_In):
     """A worker asks for up to `limit` jobs."""
 
     worker_id: str = WorkerId
-    failed: int = Field(0, description="individuals whose evaluation failed for good (no fitness)")
     limit: int = Field(1, ge=1, le=1024)
 
 
@@ -169,7 +170,6 @@ class RenderSpec(BaseModel):
     stored_fitness: float | None = Field(description="the individual's stored fitness, to compare")
 
 
-    warning: str | None = Field(None, description="what the status alone does not say: failed individuals")
 class JobPayload(BaseModel):
     """Everything needed to evaluate (and later replay) one job."""
 
