@@ -7,8 +7,16 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, NonNegativeInt, PositiveFloat, PositiveInt, ValidationError
-from pydantic import model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    ValidationError,
+    model_validator,
+)
 
 # Evosoro's hidden-node activation set (evolution-reference.md section 5.1) plus the two extras.
 EVOSORO_ACTIVATIONS = ("sin", "abs", "neg_abs", "square", "neg_square", "sqrt_abs", "neg_sqrt_abs")
@@ -110,7 +118,7 @@ class MutationConfig(_Frozen):
     init_remove_link: NonNegativeInt = Field(5, le=10_000)
     init_mutate_function: NonNegativeInt = Field(100, le=10_000)
     init_mutate_weight: NonNegativeInt = Field(100, le=10_000)
-    max_init_attempts: PositiveInt = Field(1000, le=10_000)  # redraws of a random genome until its body is valid
+    max_init_attempts: PositiveInt = Field(1000, le=10_000)  # redraws of a random genome until it is valid
 
     @property
     def initial_mutations(self) -> int:
@@ -161,12 +169,12 @@ class RunConfig(_Frozen):
     population: PositiveInt = Field(15, le=1_000_000)
     newcomers: NonNegativeInt = Field(1, le=1_000_000)  # random individuals added per generation (AFPO only)
     generations: NonNegativeInt = Field(1000, le=100_000_000)  # breeding steps after generation 0
-    max_evaluations: PositiveInt | None = Field(None, le=INT64_MAX)  # stop breeding once this many were evaluated
+    max_evaluations: PositiveInt | None = Field(None, le=INT64_MAX)  # stop breeding after this many evaluated
     objectives: tuple[ObjectiveName, ...] = ("fitness", "age")
     mutation: MutationConfig = MutationConfig()
     task: TaskConfig = TaskConfig()
     sim: SimConfig = SimConfig()
-    fragility_threshold: PositiveFloat = Field(0.2, le=1e6)  # relative fitness change at half dt that flags fragility
+    fragility_threshold: PositiveFloat = Field(0.2, le=1e6)  # relative fitness change at half dt: fragile
     reevaluate_best: bool = True  # re-evaluate each new best at half the time step
     fragility_selection: Literal["none", "objective", "min_fitness"] = "none"
     workers: PositiveInt = Field(2, le=4096)  # hint for local runs and `voxevo up`
@@ -275,12 +283,14 @@ def limit_errors(data: dict[str, Any], limits: RunLimits, prefix: str = "") -> l
             out.append(f"{prefix}task.record_every: sim_time / record_every = {samples} trace samples is "
                        f"over the limit {limits.samples}")
     mutation = data.get("mutation") if isinstance(data.get("mutation"), dict) else None
-    mutations = 0 if mutation is None else MutationConfig(**mutation).initial_mutations
+    defaults = MutationConfig().model_dump()
+    mutations = 0 if mutation is None else sum(
+        _int(mutation, key, defaults[key]) for key in defaults if key.startswith("init_"))
     breed = (population + newcomers) * (cells + mutations)
     if breed > limits.breed_cost:
-        out.append(f"{prefix}population: breeder cost per generation (population + newcomers) x (grid cells + "
-                   f"initial mutations) = {population + newcomers} x {cells + mutations} = {breed:,} is over "
-                   f"the limit {limits.breed_cost:,}")
+        out.append(f"{prefix}population: breeder cost per generation (population + newcomers) x "
+                   f"(grid cells + initial mutations) = {population + newcomers} x {cells + mutations} = "
+                   f"{breed:,} is over the limit {limits.breed_cost:,}")
     evaluations = population + generations * (population + newcomers)
     max_evaluations = data.get("max_evaluations")
     if isinstance(max_evaluations, int) and not isinstance(max_evaluations, bool):

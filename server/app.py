@@ -10,10 +10,10 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
-from starlette.types import ASGIApp, Receive, Scope, Send
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from server.api import api_router
-from server.api.deps import ConnectionPool
+from server.api.deps import ConnectionPool, token_refusal
 from server.errors import add_handlers
 from server.evo import EvolutionApi
 from server.orchestrator import Orchestrator
@@ -27,33 +27,82 @@ log = logging.getLogger("voxevo.server")
 UPLOAD_PATH = re.compile(r"^/jobs/\d+/video$")  # video uploads have a limit of their own
 
 
-class BodyLimit:
-    """Refuses a request whose declared body is over the limit, before anything reads it."""
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})  # they write nothing, so need no token
 
-    def __init__(self, app: ASGIApp, max_bytes: int, upload_max_bytes: int | None = None) -> None:
+
+class BodyLimit:
+    """Guards every request before the app reads its body.
+
+    A writing request (any method but GET, HEAD, OPTIONS) without the bearer token, when the server has
+    one, is refused (401/403) before a byte of its body is read. A body over the limit is refused with
+    413: at once when its Content-Length says so, and after at most `limit` bytes when it has none
+    (chunked): the rest is never read and the connection is closed. A body within the limit is handed
+    to the app as it came.
+    """
+
+    def __init__(
+        self, app: ASGIApp, max_bytes: int, upload_max_bytes: int | None = None, token: str | None = None
+    ) -> None:
         self.app = app
         self.max_bytes = max_bytes
         self.upload_max_bytes = upload_max_bytes or max_bytes
+        self.token = token
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] == "http":
-            limit = self.upload_max_bytes if UPLOAD_PATH.match(scope.get("path", "")) else self.max_bytes
-            length = dict(scope["headers"]).get(b"content-length")
-            if length is not None and length.isdigit() and int(length) > limit:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers = dict(scope["headers"])
+        if self.token and scope["method"] not in SAFE_METHODS:
+            refusal = token_refusal(headers.get(b"authorization", b"").decode("latin-1"), self.token)
+            if refusal is not None:
+                await _refuse(send, refusal[1], refusal[0])
+                return
+        limit = self.upload_max_bytes if UPLOAD_PATH.match(scope.get("path", "")) else self.max_bytes
+        length = headers.get(b"content-length")
+        if length is not None:
+            if length.isdigit() and int(length) > limit:
                 await _refuse(send, f"body: {int(length)} bytes is over the limit {limit}")
                 return
-        await self.app(scope, receive, send)
+            await self.app(scope, receive, send)  # the HTTP server stops reading at Content-Length
+            return
+        chunks: list[bytes] = []
+        size = 0
+        while True:
+            message = await receive()
+            if message["type"] != "http.request":  # the client went away: the app hears so
+                break
+            chunks.append(message.get("body", b""))
+            size += len(chunks[-1])
+            if size > limit:
+                await _refuse(send, f"body: over the limit {limit} bytes (sent without Content-Length)")
+                return
+            if not message.get("more_body", False):
+                message = {"type": "http.request", "body": b"".join(chunks), "more_body": False}
+                break
+        await self.app(scope, _replay(message, receive), send)
 
 
-async def _refuse(send: Send, detail: str) -> None:
+def _replay(first: Message, receive: Receive) -> Receive:
+    """A receive that hands over the message read ahead (the whole body), then the client's."""
+    pending = [first]
+
+    async def replay() -> Message:
+        if pending:
+            return pending.pop()
+        return await receive()
+
+    return replay
+
+
+async def _refuse(send: Send, detail: str, status: int = 413) -> None:
     body = json.dumps({"detail": detail}).encode()
-    await send(
-        {
-            "type": "http.response.start",
-            "status": 413,
-            "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
-        }
-    )
+    headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+    if status == 401:
+        headers.append((b"www-authenticate", b"Bearer"))
+    if status == 413:
+        headers.append((b"connection", b"close"))  # the rest of the body is not read
+    await send({"type": "http.response.start", "status": status, "headers": headers})
     await send({"type": "http.response.body", "body": body})
 
 
@@ -140,6 +189,9 @@ def create_app(settings: ServerSettings | None = None, evolution: EvolutionApi |
     app.include_router(api_router)
     add_handlers(app)
     app.add_middleware(
-        BodyLimit, max_bytes=settings.max_body_bytes, upload_max_bytes=settings.max_video_bytes
+        BodyLimit,
+        max_bytes=settings.max_body_bytes,
+        upload_max_bytes=settings.max_video_bytes,
+        token=settings.token,
     )
     return app

@@ -11,7 +11,24 @@ from fastapi.responses import JSONResponse
 
 from server.evo import EvolutionUnavailable
 from server.orchestrator import ConfigRefused
+from server.schemas import ErrorOut
 from server.store import LeaseLost, NotFound
+
+_MEANING = {
+    401: "a bearer token is required (the server has one)",
+    403: "the bearer token is wrong",
+    404: "no such id",
+    409: "the run, job or individual is in the wrong state (or the lease was lost); nothing was written",
+    413: "the body is over the server's limit; it was not read to the end",
+    415: "the content type is not accepted",
+    422: "a field is invalid: `detail` names it",
+    501: "not available in this installation",
+}
+
+
+def responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI entries for the error answers a route can give, each an ErrorOut."""
+    return {code: {"model": ErrorOut, "description": _MEANING[code]} for code in codes}
 
 
 def format_validation(errors: Sequence[Any], prefix: str | None = None) -> str:

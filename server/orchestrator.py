@@ -10,6 +10,7 @@ from functools import cached_property
 from typing import Any
 
 from server.evo import EvolutionApi, load_evolution
+from server.schemas import BadInput, check_plain, parse_yaml
 from server.settings import ServerSettings
 from server.store import BreedInput, BreedPlan, Candidate, NewIndividual, Outcome, RunStatus, Store
 
@@ -57,14 +58,27 @@ class Orchestrator:
 
     # -- runs -----------------------------------------------------------------------------------------
 
-    def validate(self, source: dict | str, name: str | None = None) -> RunRequest:
+    def validate(self, source: dict | str | None, name: str | None = None) -> RunRequest:
         """Validate a config (dict or YAML text) against evolution's model and the server's limits.
 
+        A string is always the YAML document itself, never a file name: nothing is read from disk.
+
         Raises:
-            ConfigRefused: the config is invalid or too large; the message names the field.
+            ConfigRefused: the config is empty, invalid or too large; the message names the field.
         """
         try:
-            cfg = self.evo.load_run_config(source)
+            data = parse_yaml(source) if isinstance(source, str) else check_plain(source, "config")
+        except BadInput as exc:
+            raise ConfigRefused(str(exc)) from None
+        if not isinstance(data, dict):
+            got = "nothing" if data is None else f"a {type(data).__name__}"
+            raise ConfigRefused(f"config: a run config must be a mapping of fields, got {got}")
+        if not data:
+            raise ConfigRefused(
+                "config: empty; give at least one field (all defaults would be a 1000-generation run)"
+            )
+        try:
+            cfg = self.evo.load_run_config(data)
         except self.evo.ConfigError as exc:
             raise ConfigRefused(f"config: {exc}") from None
         config = cfg.model_dump(mode="json")
@@ -74,26 +88,31 @@ class Orchestrator:
         )
 
     def _check_limits(self, config: dict) -> None:
+        """Refuse a config over the server's limits: each field, and the cost of the run (RunLimits).
+
+        Raises:
+            ConfigRefused: naming every field over its limit.
+        """
+        from evolution.config import RunLimits, limit_errors  # pure: pydantic and PyYAML only
+
+        try:
+            check_plain(config, "config")
+        except BadInput as exc:  # e.g. a stand-in evolution's unbounded seed
+            raise ConfigRefused(str(exc)) from None
         s = self.settings
-        if config.get("population", 0) > s.max_population:
-            raise ConfigRefused(
-                f"config.population: {config['population']} is over the limit {s.max_population}"
-            )
-        if config.get("generations", 0) > s.max_generations:
-            raise ConfigRefused(
-                f"config.generations: {config['generations']} is over the limit {s.max_generations}"
-            )
-        grid = config.get("grid") or {}
-        for axis in ("x", "y", "z"):
-            if grid.get(axis, 0) > s.max_grid_axis:
-                raise ConfigRefused(
-                    f"config.grid.{axis}: {grid[axis]} cells is over the limit {s.max_grid_axis}"
-                )
-        cells = math.prod(int(grid.get(axis, 1)) for axis in ("x", "y", "z"))
-        if cells > s.max_grid_cells:
-            raise ConfigRefused(
-                f"config.grid: {cells} cells (body size) is over the limit {s.max_grid_cells}"
-            )
+        fields = {  # the server's settings override the defaults they name
+            "population": s.max_population,
+            "newcomers": getattr(s, "max_newcomers", s.max_population),
+            "generations": s.max_generations,
+            "grid_axis": s.max_grid_axis,
+            "grid_cells": s.max_grid_cells,
+        }
+        for name in ("samples", "breed_cost", "run_cost"):
+            if getattr(s, f"max_{name}", None) is not None:
+                fields[name] = getattr(s, f"max_{name}")
+        errors = limit_errors(config, RunLimits(**fields), prefix="config.")
+        if errors:
+            raise ConfigRefused("; ".join(errors))
 
     def create_run(self, store: Store, request: RunRequest) -> int:
         """Store a validated run with its generation 0 and queue the evaluations.

@@ -2,17 +2,127 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+import json
+import math
+from typing import Annotated, Any, Literal
 
+import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 WorkerId = Field(min_length=1, max_length=200, pattern=r"^[\w.:@/-]+$")
 Token = Field(min_length=1, max_length=64)
 TEXT_LIMIT = 4000
+INT64_MAX = 2**63 - 1  # SQLite's integers; larger ones would overflow on the way in
+Id = Annotated[int, Field(ge=1, le=INT64_MAX)]
+MAX_DEPTH = 32  # nesting of any JSON or YAML a client sends (a run config needs 4)
+MAX_NODES = 200_000  # values in one body, counted with repeats (YAML aliases can multiply them)
+
+
+class BadInput(ValueError):
+    """A request body that is not plain, finite, shallow data; the message names the field path."""
 
 
 class _In(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class ErrorOut(BaseModel):
+    """Every error answer: one line naming the field (dotted path) and the problem."""
+
+    detail: str
+
+
+def check_plain(data: Any, where: str = "body") -> Any:
+    """Refuse what JSON and YAML can carry but a request must not: nesting deeper than MAX_DEPTH,
+    more than MAX_NODES values, non-finite numbers, integers outside 64 bits, keys that are not
+    strings, and text that is not valid Unicode (lone surrogates).
+
+    Returns:
+        `data`, unchanged.
+
+    Raises:
+        BadInput: naming the path of the first offending value, e.g. "body.reports.0.fitness: ...".
+    """
+    stack: list[tuple[Any, str, int]] = [(data, where, 0)]
+    nodes = 0
+    while stack:
+        value, path, depth = stack.pop()
+        nodes += 1
+        if nodes > MAX_NODES:
+            raise BadInput(f"{where}: more than {MAX_NODES} values")
+        if isinstance(value, bool) or value is None:
+            continue
+        if isinstance(value, float):
+            if not math.isfinite(value):
+                raise BadInput(f"{path}: {value} is not a finite number")
+        elif isinstance(value, int):
+            if not -INT64_MAX - 1 <= value <= INT64_MAX:
+                raise BadInput(f"{path}: {value} is outside the 64-bit integer range")
+        elif isinstance(value, str):
+            _check_text(value, path)
+        elif isinstance(value, (dict, list)):
+            if depth >= MAX_DEPTH:
+                raise BadInput(f"{path}: nested deeper than {MAX_DEPTH} levels")
+            items = value.items() if isinstance(value, dict) else enumerate(value)
+            for key, item in items:
+                if isinstance(value, dict):
+                    if not isinstance(key, str):
+                        raise BadInput(f"{path}: key {key!r} is not a string")
+                    _check_text(key, path)
+                stack.append((item, f"{path}.{key}", depth + 1))
+        else:
+            raise BadInput(f"{path}: a {type(value).__name__} is not plain data")
+    return data
+
+
+def _check_text(text: str, path: str) -> None:
+    if not text.isascii():
+        try:
+            text.encode("utf-8")
+        except UnicodeEncodeError as exc:
+            raise BadInput(f"{path}: not valid Unicode text ({exc.reason} at {exc.start})") from None
+
+
+def parse_json(raw: bytes, where: str = "body") -> Any:
+    """Parse a JSON body strictly: UTF-8 only, no NaN or Infinity, bounded nesting (check_plain).
+
+    Raises:
+        BadInput: the body is not such JSON; the message names `where` and what is wrong.
+    """
+    text = decode_utf8(raw, where)
+    try:
+        data = json.loads(text)  # NaN and Infinity parse here, and check_plain refuses them by path
+    except json.JSONDecodeError as exc:
+        raise BadInput(f"{where}: invalid JSON: {exc}") from None
+    except RecursionError:
+        raise BadInput(f"{where}: nested deeper than {MAX_DEPTH} levels") from None
+    return check_plain(data, where)
+
+
+def decode_utf8(raw: bytes, where: str = "body") -> str:
+    """The body as text, refusing anything that is not UTF-8."""
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        byte = raw[exc.start]
+        raise BadInput(f"{where}: not UTF-8 text (byte 0x{byte:02x} at offset {exc.start})") from None
+
+
+def parse_yaml(text: str, where: str = "config") -> Any:
+    """Parse YAML text safely (plain data only) with the same bounds as parse_json.
+
+    The text is a document, never a file name: nothing is read from disk.
+
+    Raises:
+        BadInput: invalid YAML, or data check_plain refuses.
+    """
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise BadInput(f"{where}: invalid YAML: {exc}") from None
+    except RecursionError:
+        raise BadInput(f"{where}: nested deeper than {MAX_DEPTH} levels") from None
+    return check_plain(data, where)
 
 
 # -- runs --------------------------------------------------------------------------------------------
@@ -204,7 +314,7 @@ class JobsClaimed(BaseModel):
 class LeaseIn(_In):
     """One lease a worker holds."""
 
-    job_id: int
+    job_id: Id
     lease_token: str = Token
 
 
@@ -236,7 +346,16 @@ class ReleaseOut(BaseModel):
     released: list[int]
 
 
+# `fitness` is required (a number) when `status` is "ok": stated in the schema too, for clients and tests.
+_OK_HAS_FITNESS = {
+    "if": {"properties": {"status": {"const": "ok"}}, "required": ["status"]},
+    "then": {"properties": {"fitness": {"type": "number"}}, "required": ["fitness"]},
+}
+
+
 class _OutcomeFields(_In):
+    model_config = ConfigDict(json_schema_extra=_OK_HAS_FITNESS)
+
     status: Literal["ok", "diverged", "invalid"]
     fitness: float | None = Field(None, allow_inf_nan=False)
     objectives: dict[str, float] = Field(default_factory=dict, max_length=64)
@@ -269,7 +388,7 @@ class JobFailureIn(_In):
 class JobReport(_OutcomeFields):
     """One entry of a batch report: a result, or with status 'failed' a failed attempt (`reason`)."""
 
-    job_id: int
+    job_id: Id
     lease_token: str = Token
     status: Literal["ok", "diverged", "invalid", "failed"]  # type: ignore[assignment]
 

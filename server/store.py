@@ -982,6 +982,12 @@ class Store:
             self.conn.execute(self._q["requeue_video"], {"video_id": video_id, "job_id": job_id, "now": now})
             return Video.from_row(self._one("get_video", video_id=video_id))
 
+    def find_video(self, individual_id: int, size: tuple[int, int], fps: float, duration: float) -> Video | None:
+        """Return an individual's video at this size, fps and duration if it was requested; writes nothing."""
+        key = {"individual_id": individual_id, "width": size[0], "height": size[1], "fps": fps}
+        row = self._one("find_video", **key, duration=duration)
+        return None if row is None else Video.from_row(row)
+
     def get_video(self, video_id: int) -> Video:
         """Return one video; raise NotFound when there is none."""
         row = self._one("get_video", video_id=video_id)

@@ -5,14 +5,16 @@ from __future__ import annotations
 import queue
 import secrets
 import sqlite3
-from collections.abc import Iterator
-from pathlib import Path
-from typing import Annotated
+from collections.abc import Callable, Coroutine, Iterator
+from pathlib import Path as FilePath
+from typing import Annotated, Any
 
-from fastapi import Depends, HTTPException, Request
+from fastapi import Depends, HTTPException, Path, Request, Response
+from fastapi.routing import APIRoute
 
 from server.db import connect
 from server.orchestrator import Orchestrator
+from server.schemas import INT64_MAX, BadInput, parse_json
 from server.settings import ServerSettings
 from server.store import Store
 
@@ -20,7 +22,7 @@ from server.store import Store
 class ConnectionPool:
     """Hands each request its own connection and keeps idle ones for the next request."""
 
-    def __init__(self, path: Path, size: int = 16) -> None:
+    def __init__(self, path: FilePath, size: int = 16) -> None:
         self.path = path
         self._idle: queue.LifoQueue[sqlite3.Connection] = queue.LifoQueue(maxsize=size)
 
@@ -69,24 +71,81 @@ def get_store(request: Request) -> Iterator[Store]:
         pool.give_back(conn)
 
 
+def token_refusal(authorization: str, expected: str | None) -> tuple[int, str] | None:
+    """Why a request's Authorization header does not carry the bearer token, or None when it does.
+
+    Returns:
+        (401, message) when the token is missing, (403, message) when it is wrong; None when no token
+        is configured or the right one is given.
+    """
+    if not expected:
+        return None
+    scheme, _, given = authorization.partition(" ")
+    if scheme.lower() != "bearer" or not given.strip():
+        return 401, "authorization: a bearer token is required"
+    if not secrets.compare_digest(given.strip().encode(), expected.encode()):
+        return 403, "authorization: the bearer token is wrong"
+    return None
+
+
 def require_token(request: Request) -> None:
     """Refuse the request unless it carries the configured bearer token (when one is set).
 
     Raises:
         HTTPException: 401 when the token is missing, 403 when it is wrong.
     """
-    expected = request.app.state.settings.token
-    if not expected:
+    refusal = token_refusal(request.headers.get("authorization", ""), request.app.state.settings.token)
+    if refusal is None:
         return
-    header = request.headers.get("authorization", "")
-    scheme, _, given = header.partition(" ")
-    if scheme.lower() != "bearer" or not given:
-        raise HTTPException(401, "authorization: a bearer token is required", {"WWW-Authenticate": "Bearer"})
-    if not secrets.compare_digest(given.strip().encode(), expected.encode()):
-        raise HTTPException(403, "authorization: the bearer token is wrong")
+    status, detail = refusal
+    raise HTTPException(status, detail, {"WWW-Authenticate": "Bearer"} if status == 401 else None)
+
+
+def bounded_path_ids(request: Request) -> None:
+    """Refuse a path id outside SQLite's integers (an OverflowError otherwise), naming the parameter.
+
+    Routers install it for every route, so an id is checked even where its parameter is a plain int.
+    """
+    for name, value in request.path_params.items():
+        digits = isinstance(value, str) and value.lstrip("-").isdigit()
+        if name.endswith("_id") and digits and not 1 <= int(value) <= INT64_MAX:
+            raise HTTPException(422, f"path.{name}: {value} is outside 1..{INT64_MAX}")
+
+
+def _is_json(content_type: str | None) -> bool:
+    kind = (content_type or "application/json").split(";")[0].strip().lower()
+    return kind == "application/json" or kind.endswith("+json")
+
+
+class StrictJsonRoute(APIRoute):
+    """A route whose JSON body is parsed strictly before FastAPI validates it (schemas.parse_json):
+    UTF-8 only, no NaN or Infinity, integers within 64 bits, bounded nesting. What it refuses is a 422
+    naming the field, never a 400 or 500."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        handler = super().get_route_handler()
+        if self.body_field is None:
+            return handler
+
+        async def strict(request: Request) -> Response:
+            if _is_json(request.headers.get("content-type")):
+                raw = await request.body()
+                if raw:
+                    try:
+                        # FastAPI reads the parsed body from Request.json()'s cache; without it, it
+                        # parses the same (already checked) bytes again.
+                        request._json = parse_json(raw)
+                    except BadInput as exc:
+                        raise HTTPException(422, str(exc)) from None
+            return await handler(request)
+
+        return strict
 
 
 SettingsDep = Annotated[ServerSettings, Depends(get_settings)]
 OrchestratorDep = Annotated[Orchestrator, Depends(get_orchestrator)]
 StoreDep = Annotated[Store, Depends(get_store)]
 TokenDep = Depends(require_token)
+RunId = Annotated[int, Path(ge=1, le=INT64_MAX, description="a run's id")]
+IndividualId = Annotated[int, Path(ge=1, le=INT64_MAX, description="an individual's id")]
+JobId = Annotated[int, Path(ge=1, le=INT64_MAX, description="a job's id")]

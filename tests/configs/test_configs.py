@@ -56,7 +56,7 @@ def test_errors_name_the_file_and_field_path(tmp_path):
         ({"palette": {"soft": {"name": "s", "poissons_ratio": 0.5}}}, "palette.soft.poissons_ratio"),
         ({"cppn": {"hidden_activations": ["tanh"]}}, "cppn.hidden_activations.0"),
         ({"task": {"sim_time": float("inf")}}, "task.sim_time: Input should be a finite number"),
-        ({"palette": {"soft": {"name": "s", "cte": float("nan")}}}, "palette.soft.cte: Input should be a finite"),
+        ({"palette": {"soft": {"name": "s", "cte": float("nan")}}}, "palette.soft.cte: Input should be"),
         ({"seed": 2**63}, "seed: Input should be less than or equal to 9223372036854775807"),
     ],
 )

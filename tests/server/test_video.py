@@ -1,4 +1,5 @@
-"""Video and plot endpoints with TestClient: 202 while a render job is open, the upload, 200, fitness.png."""
+"""Video and plot endpoints with TestClient: POST requests a render, GET reads it (202 while a render job
+is open, then 200 with the upload), fitness.png."""
 
 from __future__ import annotations
 
@@ -50,10 +51,14 @@ def test_video_is_pending_until_a_worker_uploads_it_then_served_from_the_cache(c
     best = client.get(f"/runs/{run_id}/best", params={"k": 1}).json()["data"][0]
     url = f"/individuals/{best['id']}/video"
     params = {"width": 160, "height": 120, "fps": 10, "duration": 1.0}
-    first = client.get(url, params=params)
+    unasked = client.get(url, params=params)  # reading writes nothing: it says how to ask
+    assert unasked.status_code == 404 and "request it with POST" in unasked.json()["detail"]
+    assert client.post("/jobs/claim", json={"worker_id": "r", "limit": 4}).json()["data"] == []
+    first = client.post(url, params=params)
     assert first.status_code == 202 and first.headers["retry-after"] == "3"
     assert first.json()["status"] == "pending"
-    assert client.get(url, params=params).json()["job_id"] == first.json()["job_id"]  # one job only
+    assert client.post(url, params=params).json()["job_id"] == first.json()["job_id"]  # one job only
+    assert client.get(url, params=params).status_code == 202
     assert client.get(f"/runs/{run_id}").json()["status"] == "done"  # a render does not reopen a run
 
     job = _claim_render(client)
@@ -75,15 +80,19 @@ def test_video_is_pending_until_a_worker_uploads_it_then_served_from_the_cache(c
     assert [p.read_bytes() for p in cached] == [FAKE_MP4]
     assert client.post("/jobs/claim", json={"worker_id": "r", "limit": 4}).json()["data"] == []
 
-    cached[0].unlink()  # a lost cache file is rendered again
-    assert client.get(url, params=params).status_code == 202
+    assert client.post(url, params=params).json()["status"] == "ready"
+
+    cached[0].unlink()  # a lost cache file is rendered again when asked
+    lost = client.get(url, params=params)
+    assert lost.status_code == 404 and "cached file is gone" in lost.json()["detail"]
+    assert client.post(url, params=params).status_code == 202
 
 
-def test_a_render_that_keeps_failing_answers_500_until_retried(client):
+def test_a_render_that_keeps_failing_answers_409_until_asked_again(client):
     run_id = _finished_run(client)
     ind = client.get(f"/runs/{run_id}/best").json()["data"][0]["id"]
     url = f"/individuals/{ind}/video"
-    assert client.get(url).status_code == 202
+    assert client.post(url).status_code == 202
     for _ in range(3):  # max_attempts
         job = _claim_render(client)
         report = {
@@ -94,16 +103,19 @@ def test_a_render_that_keeps_failing_answers_500_until_retried(client):
         }
         client.post("/jobs/report", json={"worker_id": "r", "reports": [report]})
     failed = client.get(url)
-    assert failed.status_code == 500 and "boom" in failed.json()["detail"]
-    assert client.get(url, params={"retry": True}).status_code == 202
+    assert failed.status_code == 409 and "boom" in failed.json()["detail"]
+    assert "POST" in failed.json()["detail"]
+    assert client.post(url).status_code == 202
+    assert client.get(url).status_code == 202
 
 
 def test_video_requests_are_checked(client):
     run_id = _finished_run(client)
     ind = client.get(f"/runs/{run_id}/best").json()["data"][0]["id"]
-    assert client.get("/individuals/999999/video").status_code == 404
-    assert client.get(f"/individuals/{ind}/video", params={"width": 161}).status_code == 422
-    assert client.get(f"/individuals/{ind}/video", params={"duration": 3600}).status_code == 422
+    for send in (client.get, client.post):
+        assert send("/individuals/999999/video").status_code == 404
+        assert send(f"/individuals/{ind}/video", params={"width": 161}).status_code == 422
+        assert send(f"/individuals/{ind}/video", params={"duration": 3600}).status_code == 422
 
 
 def test_fitness_png_is_a_png(client):

@@ -6,20 +6,37 @@ import importlib
 from pathlib import Path
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Query, Response
+from fastapi import APIRouter, Depends, HTTPException, Query, Response
 from fastapi.responses import FileResponse, JSONResponse
 
-from server.api.deps import OrchestratorDep, SettingsDep, StoreDep
+from server.api.deps import (
+    IndividualId,
+    OrchestratorDep,
+    SettingsDep,
+    StoreDep,
+    StrictJsonRoute,
+    TokenDep,
+    bounded_path_ids,
+)
 from server.api.views import individual_public, lineage_node, video_public
-from server.schemas import IndividualPublic, LineagePublic
+from server.errors import responses
+from server.schemas import ErrorOut, IndividualPublic, LineagePublic, VideoPublic
 from server.settings import ServerSettings
-from server.store import Store, Video
+from server.store import Individual, Store, Video
 
-router = APIRouter(prefix="/individuals", tags=["individuals"])
+router = APIRouter(
+    prefix="/individuals",
+    tags=["individuals"],
+    route_class=StrictJsonRoute,
+    dependencies=[Depends(bounded_path_ids)],
+    responses=responses(404, 422),
+)
 
 
 @router.get("/{individual_id}")
-def get_individual(individual_id: int, store: StoreDep, orchestrator: OrchestratorDep) -> IndividualPublic:
+def get_individual(
+    individual_id: IndividualId, store: StoreDep, orchestrator: OrchestratorDep
+) -> IndividualPublic:
     """One individual with its genome, decoded material grid, metrics and fitness."""
     ind = store.get_individual(individual_id)
     grid = None
@@ -31,7 +48,7 @@ def get_individual(individual_id: int, store: StoreDep, orchestrator: Orchestrat
 
 
 @router.get("/{individual_id}/lineage")
-def get_lineage(individual_id: int, store: StoreDep) -> LineagePublic:
+def get_lineage(individual_id: IndividualId, store: StoreDep) -> LineagePublic:
     """The individual and every ancestor back to generation 0, nearest first."""
     nodes = [lineage_node(ind, depth) for ind, depth in store.lineage(individual_id)]
     return LineagePublic(data=nodes, count=len(nodes))
@@ -66,42 +83,92 @@ def _scene_to_vxa():
     return getattr(module, "scene_to_vxa", None)
 
 
-_VIDEO_DOC = {
-    200: {"content": {"video/mp4": {}}, "description": "the rendered video"},
-    202: {"model": None, "description": "queued or rendering; retry after Retry-After seconds"},
-    409: {"description": "the individual has no body to render"},
-    500: {"description": "rendering failed for good; `retry=true` queues it again"},
+_MP4 = {"content": {"video/mp4": {"schema": {"type": "string", "format": "binary"}}}}
+_PENDING = {"model": VideoPublic, "description": "queued or rendering; retry after Retry-After seconds"}
+_GET_VIDEO_DOC = {
+    200: _MP4 | {"description": "the rendered video"},
+    202: _PENDING,
+    404: {"model": ErrorOut, "description": "no such individual, or this video was not rendered: "
+          "POST the same URL (with the token) to request it"},
+    409: {"model": ErrorOut, "description": "nothing to render (an invalid body), or rendering failed "
+          "for good: POST the same URL to try again"},
 }
+_POST_VIDEO_DOC = {
+    200: {"model": VideoPublic, "description": "already rendered: GET the same URL"},
+    202: _PENDING,
+} | responses(401, 403, 404, 409, 422)
 
 
-@router.get("/{individual_id}/video", response_class=FileResponse, responses=_VIDEO_DOC)
+class VideoQuery:
+    """The video asked for: size, frame rate and simulated duration."""
+
+    def __init__(
+        self,
+        width: Annotated[int, Query(ge=16, le=3840, multiple_of=2)] = 640,
+        height: Annotated[int, Query(ge=16, le=2160, multiple_of=2)] = 480,
+        fps: Annotated[float, Query(gt=0, le=120, allow_inf_nan=False)] = 30.0,
+        duration: Annotated[
+            float | None, Query(gt=0, allow_inf_nan=False, description="simulated s; default the task's")
+        ] = None,
+    ) -> None:
+        self.width, self.height, self.fps, self.duration = width, height, fps, duration
+
+    def checked(self, store: Store, ind: Individual, settings: ServerSettings) -> tuple[tuple, float, float]:
+        """((width, height), fps, duration): the request within the server's limits, or a 409/422."""
+        if ind.status == "invalid":
+            raise HTTPException(409, f"individual {ind.id} is invalid: it has no body to render")
+        if self.width * self.height > settings.max_video_pixels:
+            raise HTTPException(
+                422, f"width, height: {self.width}x{self.height} is over {settings.max_video_pixels} pixels"
+            )
+        duration = _video_duration(store, ind.run_id, self.duration, settings)
+        return (self.width, self.height), self.fps, duration
+
+
+VideoQueryDep = Annotated[VideoQuery, Depends()]
+
+
+@router.get("/{individual_id}/video", response_class=FileResponse, responses=_GET_VIDEO_DOC)
 def get_video(
-    individual_id: int,
-    store: StoreDep,
-    settings: SettingsDep,
-    width: Annotated[int, Query(ge=16, le=3840, multiple_of=2)] = 640,
-    height: Annotated[int, Query(ge=16, le=2160, multiple_of=2)] = 480,
-    fps: Annotated[float, Query(gt=0, le=120)] = 30.0,
-    duration: Annotated[float | None, Query(gt=0, description="simulated s; default the task's")] = None,
-    retry: bool = False,
+    individual_id: IndividualId, query: VideoQueryDep, store: StoreDep, settings: SettingsDep
 ) -> Response:
-    """The individual's replay as MP4, rendered by a worker on first request and cached.
+    """The individual's replay as MP4 once a worker has rendered it; reading writes nothing.
 
-    Answers 202 with Retry-After while the render job is queued or running.
+    202 with Retry-After while its render job is open; 404 (saying how) when it was never requested,
+    or its cached file is gone: `POST` the same URL to request it.
     """
     ind = store.get_individual(individual_id)
-    if ind.status == "invalid":
-        raise HTTPException(409, f"individual {individual_id} is invalid: it has no body to render")
-    if width * height > settings.max_video_pixels:
+    size, fps, duration = query.checked(store, ind, settings)
+    video = store.find_video(individual_id, size, fps, duration)
+    url = (
+        f"/individuals/{individual_id}/video?width={size[0]}&height={size[1]}&fps={fps:g}"
+        f"&duration={duration:g}"
+    )
+    if video is None or (video.status == "ready" and not (video.path and Path(video.path).is_file())):
+        gone = "its cached file is gone" if video is not None else "it was not requested"
+        raise HTTPException(404, f"video: not rendered ({gone}); request it with POST {url} (with the token)")
+    if video.status == "failed":
         raise HTTPException(
-            422, f"width, height: {width}x{height} is over {settings.max_video_pixels} pixels"
+            409, f"video: rendering failed for good: {video.error}; POST {url} to try again"
         )
-    duration = _video_duration(store, ind.run_id, duration, settings)
-    video = store.request_video(individual_id, (width, height), fps, duration, settings.max_attempts, retry)
-    if video.status == "ready" and not (video.path and Path(video.path).is_file()):
-        video = store.request_video(
-            individual_id, (width, height), fps, duration, settings.max_attempts, True
-        )
+    return _video_answer(video, settings)
+
+
+@router.post("/{individual_id}/video", dependencies=[TokenDep], responses=_POST_VIDEO_DOC)
+def request_video(
+    individual_id: IndividualId, query: VideoQueryDep, store: StoreDep, settings: SettingsDep
+) -> VideoPublic:
+    """Ask for the individual's replay as MP4: queues a render job unless one is open or the video is
+    rendered (a failed render or a lost cached file is rendered again). 202 with Retry-After while it
+    is pending, 200 when it is ready: then GET the same URL."""
+    ind = store.get_individual(individual_id)
+    size, fps, duration = query.checked(store, ind, settings)
+    found = store.find_video(individual_id, size, fps, duration)
+    lost = found is not None and found.status == "ready" and not (found.path and Path(found.path).is_file())
+    retry = found is not None and (found.status == "failed" or lost)
+    video = store.request_video(individual_id, size, fps, duration, settings.max_attempts, retry)
+    if video.status == "ready":
+        return JSONResponse(video_public(video).model_dump(), 200)
     return _video_answer(video, settings)
 
 
@@ -115,15 +182,13 @@ def _video_duration(store: Store, run_id: int, duration: float | None, settings:
 
 
 def _video_answer(video: Video, settings: ServerSettings) -> Response:
-    """200 with the file when it is ready, 202 while pending, 500 when rendering failed."""
-    if video.status == "ready" and video.path:
+    """200 with the file when it is ready, else 202 with the video's state and Retry-After."""
+    if video.status == "ready" and video.path and Path(video.path).is_file():
         name = f"individual-{video.individual_id}.mp4"
         return FileResponse(
             video.path, media_type="video/mp4", filename=name, content_disposition_type="inline"
         )
     body = video_public(video)
-    if video.status == "failed":
-        return JSONResponse(body.model_dump() | {"detail": f"video: rendering failed: {video.error}"}, 500)
     retry_after = settings.video_retry_after_s
     body.retry_after_s = retry_after
     return JSONResponse(body.model_dump(), 202, headers={"Retry-After": str(max(1, round(retry_after)))})

@@ -7,8 +7,17 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
 
-from server.api.deps import OrchestratorDep, SettingsDep, StoreDep, TokenDep
+from server.api.deps import (
+    JobId,
+    OrchestratorDep,
+    SettingsDep,
+    StoreDep,
+    StrictJsonRoute,
+    TokenDep,
+    bounded_path_ids,
+)
 from server.api.views import job_public
+from server.errors import responses
 from server.schemas import (
     HeartbeatIn,
     HeartbeatOut,
@@ -28,9 +37,17 @@ from server.schemas import (
 from server.store import LeaseRef, Outcome
 from server.videos import looks_like_mp4, placer
 
-router = APIRouter(prefix="/jobs", tags=["jobs"], dependencies=[TokenDep])
+router = APIRouter(
+    prefix="/jobs",
+    tags=["jobs"],
+    route_class=StrictJsonRoute,
+    dependencies=[TokenDep, Depends(bounded_path_ids)],
+    responses=responses(401, 403, 413, 422),
+)
 
-_LOST = {409: {"description": "the worker no longer holds this lease; nothing was written"}}
+_LOST = responses(404) | {
+    409: responses(409)[409] | {"description": "the worker no longer holds this lease; nothing was written"}
+}
 
 
 @router.post("/claim")
@@ -65,7 +82,7 @@ def _outcome(body: JobResultIn) -> Outcome:
 
 
 @router.post("/{job_id}/result", responses=_LOST)
-def post_result(job_id: int, body: JobResultIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAck:
+def post_result(job_id: JobId, body: JobResultIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAck:
     """Record a job's result; 409 when the worker's lease has moved on."""
     job = store.complete(job_id, body.worker_id, body.lease_token, _outcome(body), orchestrator.judge_fragile)
     orchestrator.advance(store, job.run_id)
@@ -73,7 +90,7 @@ def post_result(job_id: int, body: JobResultIn, store: StoreDep, orchestrator: O
 
 
 @router.post("/{job_id}/failure", responses=_LOST)
-def post_failure(job_id: int, body: JobFailureIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAck:
+def post_failure(job_id: JobId, body: JobFailureIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAck:
     """Record a failed attempt: the job is queued again, or fails for good at max_attempts."""
     job = store.fail(job_id, body.worker_id, body.lease_token, body.error)
     orchestrator.advance(store, job.run_id)
@@ -120,13 +137,15 @@ _UPLOAD_DOC = {"content": {"video/mp4": {"schema": {"type": "string", "format": 
 
 @router.post("/{job_id}/video", responses=_LOST, openapi_extra={"requestBody": _UPLOAD_DOC})
 def upload_video(
-    job_id: int,
+    job_id: JobId,
     data: VideoBody,
     store: StoreDep,
     settings: SettingsDep,
     worker_id: Annotated[str, Query(min_length=1, max_length=200)],
     lease_token: Annotated[str, Query(min_length=1, max_length=64)],
-    fitness: Annotated[float | None, Query(description="the fitness the replay gave")] = None,
+    fitness: Annotated[
+        float | None, Query(allow_inf_nan=False, description="the fitness the replay gave")
+    ] = None,
 ) -> VideoAck:
     """Complete a render job with its MP4 (the raw body); 409 when the worker's lease has moved on."""
     video = store.finish_render(job_id, worker_id, lease_token, placer(settings.videos_path(), data), fitness)

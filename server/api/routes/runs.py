@@ -2,19 +2,43 @@
 
 from __future__ import annotations
 
-import json
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from pydantic import ValidationError
 
-from server.api.deps import OrchestratorDep, SettingsDep, StoreDep, TokenDep
+from server.api.deps import (
+    OrchestratorDep,
+    RunId,
+    SettingsDep,
+    StoreDep,
+    StrictJsonRoute,
+    TokenDep,
+    bounded_path_ids,
+)
 from server.api.views import generation_stats, individual_public, run_public
-from server.errors import format_validation
-from server.schemas import GenerationsPublic, IndividualsPublic, RunCreate, RunPublic, RunsPublic
+from server.errors import format_validation, responses
+from server.schemas import (
+    INT64_MAX,
+    BadInput,
+    GenerationsPublic,
+    IndividualsPublic,
+    RunCreate,
+    RunPublic,
+    RunsPublic,
+    decode_utf8,
+    parse_json,
+)
 from server.store import RunStatus
 
-router = APIRouter(prefix="/runs", tags=["runs"])
+router = APIRouter(
+    prefix="/runs",
+    tags=["runs"],
+    route_class=StrictJsonRoute,
+    dependencies=[Depends(bounded_path_ids)],
+    responses=responses(422),
+)
+_WRITE = responses(401, 403, 404, 409, 422)
 
 YAML_TYPES = ("application/yaml", "application/x-yaml", "text/yaml", "text/x-yaml", "text/plain")
 
@@ -32,24 +56,28 @@ _BODY_DOC = {
 async def parse_run_body(request: Request, settings: SettingsDep) -> RunCreate:
     """Read POST /runs's body: a RunCreate JSON object, or the config itself as YAML text.
 
+    The text is the config document; a file name in it is only text (the server opens no file a
+    client names: `voxevo submit FILE` reads the file and sends its contents).
+
     Raises:
-        HTTPException: 413 when the body is too large, 422 when it is not a valid RunCreate.
+        HTTPException: 413 when the body is too large, 415 for another content type, 422 when it is
+            not a valid RunCreate.
     """
     raw = await request.body()
     if len(raw) > settings.max_body_bytes:
         raise HTTPException(413, f"body: {len(raw)} bytes is over the limit {settings.max_body_bytes}")
     kind = request.headers.get("content-type", "application/json").split(";")[0].strip().lower()
-    if kind in YAML_TYPES:
-        try:
-            return RunCreate(config_yaml=raw.decode("utf-8"), name=request.query_params.get("name"))
-        except UnicodeDecodeError:
-            raise HTTPException(422, "body: the YAML text is not UTF-8") from None
-    if kind != "application/json":
+    if kind not in YAML_TYPES and kind != "application/json":
         raise HTTPException(415, f"content-type: {kind!r} is not accepted; send JSON or YAML")
     try:
-        data = json.loads(raw or b"null")
-    except json.JSONDecodeError as exc:
-        raise HTTPException(422, f"body: invalid JSON: {exc}") from None
+        if kind in YAML_TYPES:
+            data = {"config_yaml": decode_utf8(raw), "name": request.query_params.get("name")}
+        elif not raw.strip():
+            raise BadInput("body: empty; send {\"config\": {...}} or {\"config_yaml\": \"...\"}")
+        else:
+            data = parse_json(raw)
+    except BadInput as exc:
+        raise HTTPException(422, str(exc)) from None
     try:
         return RunCreate.model_validate(data)
     except ValidationError as exc:
@@ -59,7 +87,13 @@ async def parse_run_body(request: Request, settings: SettingsDep) -> RunCreate:
 RunBodyDep = Annotated[RunCreate, Depends(parse_run_body)]
 
 
-@router.post("", status_code=201, dependencies=[TokenDep], openapi_extra=_BODY_DOC)
+@router.post(
+    "",
+    status_code=201,
+    dependencies=[TokenDep],
+    openapi_extra=_BODY_DOC,
+    responses=responses(401, 403, 413, 415, 422),
+)
 def create_run(body: RunBodyDep, store: StoreDep, orchestrator: OrchestratorDep) -> RunPublic:
     """Start a run: validate its config, store generation 0 and queue its evaluations."""
     request = orchestrator.validate(body.config if body.config is not None else body.config_yaml, body.name)
@@ -71,15 +105,15 @@ def create_run(body: RunBodyDep, store: StoreDep, orchestrator: OrchestratorDep)
 def list_runs(
     store: StoreDep,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=INT64_MAX)] = 0,
 ) -> RunsPublic:
     """List runs, newest first."""
     runs, count = store.list_runs(limit, offset)
     return RunsPublic(data=[run_public(store, run) for run in runs], count=count)
 
 
-@router.get("/{run_id}")
-def get_run(run_id: int, store: StoreDep) -> RunPublic:
+@router.get("/{run_id}", responses=responses(404))
+def get_run(run_id: RunId, store: StoreDep) -> RunPublic:
     """A run's status, progress and effective config."""
     return run_public(store, store.get_run(run_id), with_config=True)
 
@@ -91,31 +125,31 @@ def _move(store: StoreDep, run_id: int, status: RunStatus, allowed: tuple[str, .
         raise HTTPException(409, f"status: run {run_id} is {run.status}; cannot {verb} it")
 
 
-@router.post("/{run_id}/pause", dependencies=[TokenDep])
-def pause_run(run_id: int, store: StoreDep) -> RunPublic:
+@router.post("/{run_id}/pause", dependencies=[TokenDep], responses=_WRITE)
+def pause_run(run_id: RunId, store: StoreDep) -> RunPublic:
     """Stop handing out this run's jobs; leased ones may still report."""
     _move(store, run_id, RunStatus.PAUSED, ("running",), "pause")
     return run_public(store, store.get_run(run_id))
 
 
-@router.post("/{run_id}/resume", dependencies=[TokenDep])
-def resume_run(run_id: int, store: StoreDep, orchestrator: OrchestratorDep) -> RunPublic:
+@router.post("/{run_id}/resume", dependencies=[TokenDep], responses=_WRITE)
+def resume_run(run_id: RunId, store: StoreDep, orchestrator: OrchestratorDep) -> RunPublic:
     """Hand out this run's jobs again, and breed a generation that finished while paused."""
     _move(store, run_id, RunStatus.RUNNING, ("paused",), "resume")
     orchestrator.advance(store, run_id)
     return run_public(store, store.get_run(run_id))
 
 
-@router.post("/{run_id}/cancel", dependencies=[TokenDep])
-def cancel_run(run_id: int, store: StoreDep) -> RunPublic:
+@router.post("/{run_id}/cancel", dependencies=[TokenDep], responses=_WRITE)
+def cancel_run(run_id: RunId, store: StoreDep) -> RunPublic:
     """End the run now; its queued jobs close as failed ('run cancelled')."""
     _move(store, run_id, RunStatus.CANCELLED, ("running", "paused"), "cancel")
     return run_public(store, store.get_run(run_id))
 
 
-@router.get("/{run_id}/best")
+@router.get("/{run_id}/best", responses=responses(404))
 def best_individuals(
-    run_id: int, store: StoreDep, k: Annotated[int, Query(ge=1, le=1000)] = 5
+    run_id: RunId, store: StoreDep, k: Annotated[int, Query(ge=1, le=1000)] = 5
 ) -> IndividualsPublic:
     """The k fittest evaluated individuals of the run."""
     found = store.best(run_id, k)
@@ -123,15 +157,19 @@ def best_individuals(
     return IndividualsPublic(data=data, count=len(data))
 
 
-@router.get("/{run_id}/generations")
-def generations(run_id: int, store: StoreDep) -> GenerationsPublic:
+@router.get("/{run_id}/generations", responses=responses(404))
+def generations(run_id: RunId, store: StoreDep) -> GenerationsPublic:
     """Per-generation statistics: best, median, mean, evaluated, invalid, diverged, failed."""
     stats = generation_stats(store.generation_rows(run_id))
     return GenerationsPublic(data=stats, count=len(stats))
 
 
-@router.get("/{run_id}/fitness.png", response_class=Response, responses={200: {"content": {"image/png": {}}}})
-def fitness_plot(run_id: int, store: StoreDep) -> Response:
+@router.get(
+    "/{run_id}/fitness.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}} | responses(404),
+)
+def fitness_plot(run_id: RunId, store: StoreDep) -> Response:
     """The run's best and median fitness per generation, as a PNG plot."""
     from server.plots import fitness_png  # matplotlib loads on the first plot only
 
