@@ -36,6 +36,9 @@ def _load(args):
 
     if not args.scene.exists():
         raise CliError(f"{args.scene}: no such file")
+    if args.scene.is_dir():
+        raise CliError(f"{args.scene}: is a directory, not a scene file")
+    _check_options(args)
     try:
         scene = read_vxa(args.scene, vxd=args.vxd) if args.vxd else load_scene(args.scene)
         if args.dt_frac is not None:
@@ -44,8 +47,23 @@ def _load(args):
             scene.dt_rule = args.dt_rule
         scene.validate()
     except SceneError as exc:
-        raise CliError(f"{args.scene}: {exc}") from None
+        msg = str(exc)  # the reader's messages already start with the file name
+        raise CliError(msg if msg.startswith(str(args.scene)) else f"{args.scene}: {msg}") from None
     return scene
+
+
+def _check_options(args) -> None:
+    """Refuses option values the simulation cannot run with (argparse only checks their type)."""
+    import math
+
+    from voxevo.cli import CliError
+
+    for flag, value, positive in (("--time", args.time, False), ("--record-every", args.record_every, True),
+                                  ("--dt-frac", args.dt_frac, True)):
+        if value is not None and not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
+            raise CliError(f"{flag} {value!r}: must be a finite number {'> 0' if positive else '>= 0'}")
+    if args.steps is not None and args.steps < 0:
+        raise CliError(f"--steps {args.steps}: must be >= 0")
 
 
 def cmd_simulate(args) -> int:

@@ -12,6 +12,25 @@ from engine.errors import SceneError
 MATERIAL_MODELS = ("linear", "linear_failure", "bilinear", "data")
 
 
+# What Material.validate accepts (lo, hi, unit). Physical with a wide margin: E from softer than any
+# gel to ten times diamond, density from below air's to 1e6 times water's (evosoro scales it to 1e6),
+# |CTE| up to 1/degC (actuators use about 0.01), friction and damping ratios up to 100. Inside these
+# ranges, and for voxel sizes in engine.scene.VOXEL_SIZE_RANGE, every derived float32 constant of the
+# material tables (mass, inertia, stiffness, damping, contact stiffness) stays a finite, normal number
+# and the time-step rules give a positive step (tests/engine/test_bad_vxa.py builds the corners).
+# Outside them the float32 tables underflow or overflow (density 1e-300 gives a zero mass, dt = 0).
+MATERIAL_RANGES = {
+    "youngs_modulus": (1e-2, 1e13, "Pa"),
+    "density": (1e-3, 1e10, "kg/m^3"),
+    "cte": (-1.0, 1.0, "1/degC"),
+    "mu_static": (0.0, 100.0, ""),
+    "mu_kinetic": (0.0, 100.0, ""),
+    "zeta_internal": (0.0, 100.0, ""),
+    "zeta_global": (0.0, 100.0, ""),
+    "zeta_collision": (0.0, 100.0, ""),
+}
+
+
 @dataclass(frozen=True)
 class Material:
     """One material of a palette. SI units.
@@ -40,28 +59,47 @@ class Material:
     stress_data: tuple[float, ...] = field(default=())
 
     def validate(self, where: str = "material") -> Material:
-        """Checks ranges; raises SceneError naming the field. Returns self for chaining."""
+        """Checks every field is a finite number inside MATERIAL_RANGES; raises SceneError naming the
+        field. Returns self for chaining."""
+        for name in ("youngs_modulus", "poissons_ratio", "density", "cte", "temp_phase", "mu_static",
+                     "mu_kinetic", "zeta_internal", "zeta_global", "zeta_collision"):
+            _check_finite(self, where, name, getattr(self, name))
+        for name in ("fail_stress", "yield_stress", "plastic_modulus"):
+            if getattr(self, name) is not None:
+                _check_finite(self, where, name, getattr(self, name))
+        for name in ("strain_data", "stress_data", "color"):
+            for i, value in enumerate(getattr(self, name)):
+                _check_finite(self, where, f"{name}[{i}]", value)
         checks = [
             ("youngs_modulus", self.youngs_modulus > 0, "must be > 0"),
             ("density", self.density > 0, "must be > 0"),
             ("poissons_ratio", 0.0 <= self.poissons_ratio < 0.5, "must be in [0, 0.5)"),
-            ("mu_static", self.mu_static >= 0, "must be >= 0"),
-            ("mu_kinetic", self.mu_kinetic >= 0, "must be >= 0"),
-            ("zeta_internal", self.zeta_internal >= 0, "must be >= 0"),
-            ("zeta_global", self.zeta_global >= 0, "must be >= 0"),
-            ("zeta_collision", self.zeta_collision >= 0, "must be >= 0"),
-            ("model", self.model in MATERIAL_MODELS, f"must be one of {MATERIAL_MODELS}"),
+            *((name, getattr(self, name) >= 0, "must be >= 0")
+              for name in ("mu_static", "mu_kinetic", "zeta_internal", "zeta_global", "zeta_collision")),
         ]
-        for name in ("youngs_modulus", "poissons_ratio", "density", "cte", "temp_phase", "mu_static",
-                     "mu_kinetic", "zeta_internal", "zeta_global", "zeta_collision"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise SceneError(f"{where} '{self.name}': {name} = {value!r} is not a finite number")
         for name, ok, why in checks:
             if not ok:
                 raise SceneError(f"{where} '{self.name}': {name} = {getattr(self, name)!r} {why}")
+        for name, (lo, hi, unit) in MATERIAL_RANGES.items():
+            value = getattr(self, name)
+            if not lo <= value <= hi:
+                raise SceneError(f"{where} '{self.name}': {name} = {value!r} is outside the range "
+                                 f"[{lo:g}, {hi:g}]{' ' + unit if unit else ''} the engine accepts")
+        for name in ("yield_stress", "plastic_modulus"):
+            if getattr(self, name) is not None and getattr(self, name) < 0:
+                raise SceneError(f"{where} '{self.name}': {name} = {getattr(self, name)!r} must be >= 0")
+        if len(self.strain_data) != len(self.stress_data):
+            raise SceneError(f"{where} '{self.name}': strain_data has {len(self.strain_data)} values, "
+                             f"stress_data {len(self.stress_data)}")
+        if self.model not in MATERIAL_MODELS:
+            raise SceneError(f"{where} '{self.name}': model = {self.model!r} must be one of {MATERIAL_MODELS}")
         return self
 
     def with_(self, **changes) -> Material:
         """Returns a copy with some fields changed."""
         return replace(self, **changes)
+
+
+def _check_finite(m: Material, where: str, name: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SceneError(f"{where} '{m.name}': {name} = {value!r} is not a finite number")

@@ -45,6 +45,9 @@ _BINARY = {
 
 _CONSTANTS = {"mtE": math.e, "mtPI": math.pi}
 OPERATORS = frozenset({"mtCONST", "mtVAR", *_CONSTANTS, *_UNARY, *_BINARY})
+# Operators nested deeper than this are refused when parsing: evaluation recurses once per level
+# (a sum of 50 terms written as a chain of mtADD is 50 deep).
+MAX_DEPTH = 100
 
 
 @dataclass(frozen=True)
@@ -120,12 +123,24 @@ def parse_math_tree(el: ET.Element, path: str, parse_number) -> MathTree:
         parse_number: callable(text, path) -> float used for mtCONST.
 
     Raises:
-        SceneError: no operator, an unknown operator or a wrong number of operands.
+        SceneError: no operator, an unknown operator, a wrong number of operands, or operators
+            nested deeper than MAX_DEPTH.
     """
     nodes = list(el)
     if len(nodes) != 1:
         raise SceneError(f"{path}: a formula needs exactly one operator element, found {len(nodes)}")
+    _check_depth(nodes[0], f"{path}/{nodes[0].tag}")
     return _parse_node(nodes[0], f"{path}/{nodes[0].tag}", parse_number)
+
+
+def _check_depth(el: ET.Element, path: str) -> None:
+    """Refuses trees deeper than MAX_DEPTH, walking them without recursion."""
+    stack = [(el, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            raise SceneError(f"{path}: operators nested more than {MAX_DEPTH} deep (<{node.tag}> at depth {depth})")
+        stack.extend((child, depth + 1) for child in node)
 
 
 def _parse_node(el: ET.Element, path: str, parse_number) -> MathTree:

@@ -16,6 +16,17 @@ from engine.materials import Material
 
 STANDARD_GRAVITY = 9.80665  # m/s^2, Voxelyze's 1 g
 
+# Limits Scene.validate enforces so that building and stepping stay finite and in memory:
+# - grid cells (the bounding box, empty cells included): the reader and the builder allocate a few
+#   int64/float64 arrays per cell (8 bytes each, 80 MB per array at the limit) and about 1 KB per voxel;
+MAX_GRID_CELLS = 10_000_000
+# - voxel size (m) and dt_frac: with the material ranges of engine.materials.MATERIAL_RANGES the
+#   float32 material tables stay normal numbers and the time step positive (see MATERIAL_RANGES);
+VOXEL_SIZE_RANGE = (1e-6, 10.0)
+DT_FRAC_RANGE = (1e-6, 100.0)
+# - gravity (m/s^2, about 1e5 g): a voxel's float32 weight stays finite.
+MAX_GRAVITY = 1e6
+
 # Degree-of-freedom bits, as VXA's DofFixed writes them.
 DOF_X, DOF_Y, DOF_Z, DOF_RX, DOF_RY, DOF_RZ = 1, 2, 4, 8, 16, 32
 DOF_ALL = 63
@@ -150,6 +161,9 @@ class Scene:
         g = np.asarray(self.grid)
         if g.ndim != 3:
             raise SceneError(f"scene '{self.name}': grid must be 3-D (X, Y, Z), got shape {g.shape}")
+        if g.size > MAX_GRID_CELLS:
+            raise SceneError(f"scene '{self.name}': grid {g.shape} has {g.size:,} cells, over the limit "
+                             f"{MAX_GRID_CELLS:,}")
         if not np.issubdtype(g.dtype, np.integer):
             raise SceneError(f"scene '{self.name}': grid must hold integer material indices, got {g.dtype}")
         if not (g > 0).any():
@@ -164,10 +178,7 @@ class Scene:
             )
         for k, m in enumerate(self.materials, start=1):
             m.validate(where=f"scene '{self.name}': material {k}")
-        if not (self.voxel_size > 0 and np.isfinite(self.voxel_size)):
-            raise SceneError(f"scene '{self.name}': voxel_size = {self.voxel_size!r} must be > 0")
-        if not (self.dt_frac > 0 and np.isfinite(self.dt_frac)):
-            raise SceneError(f"scene '{self.name}': dt_frac = {self.dt_frac!r} must be > 0")
+        self._check_numbers()
         if self.collision_voxels not in ("surface", "all"):
             raise SceneError(f"scene '{self.name}': collision_voxels must be 'surface' or 'all', "
                              f"not {self.collision_voxels!r}")
@@ -182,8 +193,66 @@ class Scene:
             )
         if self.actuation is not None and not self.actuation.period > 0:
             raise SceneError(f"scene '{self.name}': actuation period = {self.actuation.period!r} must be > 0")
+        self._check_actuation()
         return self
+
+    def _check_numbers(self) -> None:
+        """Every scalar setting is a finite number in the range the engine's arithmetic is safe in."""
+        where = f"scene '{self.name}'"
+        for name, value in (("voxel_size", self.voxel_size), ("dt_frac", self.dt_frac),
+                            ("gravity", self.gravity), ("collision_rebuild_drift", self.collision_rebuild_drift)):
+            _finite(where, name, value)
+        if not self.voxel_size > 0:
+            raise SceneError(f"{where}: voxel_size = {self.voxel_size!r} must be > 0")
+        if not self.dt_frac > 0:
+            raise SceneError(f"{where}: dt_frac = {self.dt_frac!r} must be > 0")
+        for name, (lo, hi) in (("voxel_size", VOXEL_SIZE_RANGE), ("dt_frac", DT_FRAC_RANGE)):
+            if not lo <= getattr(self, name) <= hi:
+                raise SceneError(f"{where}: {name} = {getattr(self, name)!r} is outside the range "
+                                 f"[{lo:g}, {hi:g}] the engine accepts")
+        if abs(self.gravity) > MAX_GRAVITY:
+            raise SceneError(f"{where}: gravity = {self.gravity!r} m/s^2 is over the limit {MAX_GRAVITY:g}")
+        if self.stop_time is not None and not (_finite(where, "stop_time", self.stop_time) >= 0):
+            raise SceneError(f"{where}: stop_time = {self.stop_time!r} must be >= 0")
+        if self.stop_steps is not None and not (isinstance(self.stop_steps, (int, np.integer))
+                                                and 0 <= self.stop_steps < 2**62):
+            raise SceneError(f"{where}: stop_steps = {self.stop_steps!r} must be a whole number >= 0")
+        if self.phase_offset is not None and not np.isfinite(np.asarray(self.phase_offset, float)).all():
+            raise SceneError(f"{where}: phase_offset holds a value that is not a finite number")
+        for i, bc in enumerate(self.boundary_conditions):
+            for name in ("displacement", "rotation", "force", "torque"):
+                for value in getattr(bc, name):
+                    _finite(f"{where}: boundary condition {i + 1}", name, value)
+
+    def _check_actuation(self) -> None:
+        """Finite actuation settings, and no material shrinking to a length factor 1 + cte T <= 0."""
+        act = self.actuation
+        if act is None:
+            return
+        where = f"scene '{self.name}': actuation"
+        for name in ("amplitude", "period", "base", "start_time"):
+            _finite(where, name, getattr(act, name))
+        lo, hi = act.base - abs(act.amplitude), act.base + abs(act.amplitude)
+        if act.contraction_only:
+            lo, hi = min(lo, 0.0), min(hi, 0.0)
+        for k, m in enumerate(self.materials, start=1):
+            temp = lo if m.cte > 0 else hi
+            if 1.0 + m.cte * temp <= 0:
+                raise SceneError(f"{where}: material {k} '{m.name}' (cte = {m.cte!r}) would shrink to a "
+                                 f"length factor 1 + cte T = {1.0 + m.cte * temp:.4g} at T = {temp:g} degC "
+                                 "(it must stay > 0)")
 
     @property
     def n_voxels(self) -> int:
         return int((np.asarray(self.grid) > 0).sum())
+
+
+def _finite(where: str, name: str, value) -> float:
+    """Returns value as a float; raises SceneError when it is not a finite real number."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = float("nan")
+    if isinstance(value, bool) or not np.isfinite(x):
+        raise SceneError(f"{where}: {name} = {value!r} is not a finite number")
+    return x

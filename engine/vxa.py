@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import binascii
 import copy
+import os
 import re
 import xml.etree.ElementTree as ET
 import zlib
@@ -18,12 +19,16 @@ from engine.errors import SceneError
 from engine.materials import Material
 from engine.mathtree import MathTree, first_stop_time, parse_math_tree
 from engine.scene import DOF_ALL, Actuation, BoundaryCondition, Box, FractionBox, Scene
+from engine.scene import MAX_GRID_CELLS, VOXEL_SIZE_RANGE
 
 VOXCRAFT_STEP_CAP = 1_000_000  # voxcraft-sim stops every simulation after this many steps
 DEFAULT_DAMPING = (0.1, 1.0, 1.0)  # BondDampingZ, ColDampingZ, SlowDampingZ when an entry is missing
 STOP_VARIABLES = frozenset({"t", "x", "y", "z"})
 _MODELS = {0: "linear", 1: "linear_failure", 2: "bilinear", 3: "data"}
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+_INF = float("inf")
+MAX_FILE_BYTES = 1 << 30  # a VXA of MAX_GRID_CELLS voxels with a PhaseOffset is about 200 MB
+MAX_XML_DEPTH = 256  # elements nested deeper than this are refused (real files nest under 20)
 
 
 @dataclass
@@ -54,8 +59,16 @@ def parse_number(text: str | None, path: str) -> float:
     """
     s = (text or "").strip()
     if not _NUMBER.fullmatch(s):
-        raise SceneError(f"{path}: {s!r} is not a number")
-    return float(s)
+        raise SceneError(f"{path}: {_clip(s)!r} is not a number")
+    value = float(s)
+    if value in (_INF, -_INF):
+        raise SceneError(f"{path}: {_clip(s)} is out of the range of a double")
+    return value
+
+
+def _clip(s: str, n: int = 40) -> str:
+    """A long text cut for a message."""
+    return s if len(s) <= n else f"{s[:n]}... ({len(s):,} characters)"
 
 
 class _Node:
@@ -165,17 +178,64 @@ def parse_vxa_info(text, vxd_texts=(), source: str = "<string>", vxd_sources=Non
 
 def _read_bytes(path: Path) -> bytes:
     try:
-        return path.read_bytes()
+        with path.open("rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if size > MAX_FILE_BYTES:
+                raise SceneError(f"{path}: {size:,} bytes is over the limit of {MAX_FILE_BYTES:,} for a scene file")
+            return f.read(MAX_FILE_BYTES + 1)
+    except IsADirectoryError:
+        raise SceneError(f"{path}: is a directory, not a scene file") from None
     except OSError as exc:
         raise SceneError(f"{path}: cannot read ({exc.strerror or exc})") from None
 
 
 def _parse_xml(text, source: str) -> ET.Element:
+    """Parses XML text (str or bytes), refusing elements nested deeper than MAX_XML_DEPTH before the
+    reader's recursive walks see them."""
+    parser = ET.XMLPullParser(events=("start", "end"))
+    stack: list[str] = []
+    roots: list[ET.Element] = []
+    chunk = 1 << 16
     try:
-        return ET.fromstring(text)
+        for i in range(0, len(text), chunk):
+            parser.feed(text[i:i + chunk])
+            _track_depth(parser, stack, roots, source)
+        parser.close()
+        _track_depth(parser, stack, roots, source)
     except ET.ParseError as exc:
-        line = exc.position[0] if getattr(exc, "position", None) else "?"
-        raise SceneError(f"{source}:{line}: malformed XML: {exc}") from None
+        line, col = getattr(exc, "position", ("?", "?"))
+        raise SceneError(f"{source}:{line}: malformed XML: {_not_utf8(text, line, col) or exc}") from None
+    except SceneError:
+        raise
+    except (LookupError, ValueError) as exc:  # an encoding declaration Python cannot decode
+        raise SceneError(f"{source}: cannot decode the XML ({exc})") from None
+    return roots[0]
+
+
+def _track_depth(parser: ET.XMLPullParser, stack: list[str], roots: list[ET.Element], source: str) -> None:
+    for event, el in parser.read_events():
+        if event == "end":
+            stack.pop()
+            continue
+        if not stack:
+            roots.append(el)
+        stack.append(el.tag)
+        if len(stack) > MAX_XML_DEPTH:
+            path = "/".join(stack[:4])
+            raise SceneError(f"{source}: <{el.tag}> is nested {len(stack)} elements deep under {path}/..., "
+                             f"deeper than the limit of {MAX_XML_DEPTH}")
+
+
+def _not_utf8(text, line, col) -> str | None:
+    """Names the byte when a parse error comes from a file that is not UTF-8 and declares no encoding."""
+    if not isinstance(text, bytes) or re.match(rb"\s*<\?xml[^>]*encoding=", text[:200]):
+        return None
+    try:
+        text.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        return (f"the file is not UTF-8 (byte 0x{text[exc.start]:02x} at offset {exc.start}) and declares "
+                "no other encoding in <?xml ... encoding=...?>")
+    return None
 
 
 def _apply_vxd(root: ET.Element, vxd: ET.Element) -> None:
@@ -250,6 +310,10 @@ def _read_lattice(vxc: _Node) -> float:
     size = vxc.sub("Lattice").num("Lattice_Dim", 0.001)
     if not size > 0:
         raise SceneError(f"{vxc.path}/Lattice/Lattice_Dim: {size!r} must be > 0")
+    lo, hi = VOXEL_SIZE_RANGE
+    if not lo <= size <= hi:
+        raise SceneError(f"{vxc.path}/Lattice/Lattice_Dim: {size!r} m is outside the range [{lo:g}, {hi:g}] m "
+                         "the engine accepts")
     return size
 
 
@@ -392,6 +456,7 @@ def _read_structure(ctx: _Ctx, vxc: _Node, n_materials: int) -> tuple[np.ndarray
     shape = tuple(st.int(tag, 1) for tag in ("X_Voxels", "Y_Voxels", "Z_Voxels"))
     if min(shape) <= 0:
         raise SceneError(f"{st.path}: the structure is empty (X, Y, Z voxels = {shape})")
+    _check_grid_size(st, shape)
     compression = (st.el.get("Compression") or "").strip()
     if compression not in ("ASCII_READABLE", "BASE64", "ZLIB", "QT_ZLIB", "RAW_DATA"):
         ctx.warn(f"{st.path}: Compression={compression!r} is not recognised; decoded as BASE64 like VoxCAD")
@@ -405,13 +470,25 @@ def _read_structure(ctx: _Ctx, vxc: _Node, n_materials: int) -> tuple[np.ndarray
         raise SceneError(f"{data.path}: {len(layers)} Layer elements, Z_Voxels says {z}")
     grid = np.zeros(shape, dtype=np.int64)
     for k, (path, text) in enumerate(layers):
-        values = _decode_layer(text, compression, path)
+        values = _decode_layer(text, compression, path, x * y)
         if values.size != x * y:
             raise SceneError(f"{path}: expected {x * y} entries (X_Voxels*Y_Voxels = {x}*{y}), "
                              f"got {values.size}")
         _check_indices(values, n_materials, x, path, k)
         grid[:, :, k] = values.reshape(y, x).T
     return grid, _read_voxel_fields(ctx, st, grid)
+
+
+def _check_grid_size(st: _Node, shape: tuple[int, int, int]) -> None:
+    """Refuses a grid over MAX_GRID_CELLS before anything of its size is allocated."""
+    cells = shape[0] * shape[1] * shape[2]  # Python ints: exact however large
+    if cells <= MAX_GRID_CELLS:
+        return
+    for tag, n in zip(("X_Voxels", "Y_Voxels", "Z_Voxels"), shape, strict=True):
+        if n > MAX_GRID_CELLS:
+            raise SceneError(f"{st.path}/{tag}: {n:.4g} voxels is over the limit of {MAX_GRID_CELLS:,} cells")
+    raise SceneError(f"{st.path}: {shape[0]} x {shape[1]} x {shape[2]} = {cells:,} cells is over the limit "
+                     f"of {MAX_GRID_CELLS:,} (the grid alone would take {cells * 8 / 2**30:.3g} GiB)")
 
 
 def _layer_texts(data: _Node) -> list[tuple[str, str]]:
@@ -423,8 +500,12 @@ def _layer_texts(data: _Node) -> list[tuple[str, str]]:
     return [(f"{data.path} line {i}", ln) for i, ln in enumerate(lines, 1)]
 
 
-def _decode_layer(text: str, compression: str, path: str) -> np.ndarray:
-    """Returns one layer's material indices; ASCII_READABLE stores index + ord('0') per char."""
+def _decode_layer(text: str, compression: str, path: str, expected: int) -> np.ndarray:
+    """Returns one layer's material indices; ASCII_READABLE stores index + ord('0') per char.
+
+    A ZLIB layer is inflated to at most `expected` + 1 bytes (X_Voxels * Y_Voxels), so a small
+    layer that inflates to gigabytes is refused after that many bytes.
+    """
     s = text.strip()
     try:
         if compression == "ASCII_READABLE":
@@ -437,12 +518,25 @@ def _decode_layer(text: str, compression: str, path: str) -> np.ndarray:
             return np.frombuffer(s.encode("latin-1"), dtype=np.uint8).astype(np.int64)
         blob = base64.b64decode(s)
         if compression == "ZLIB":
-            blob = zlib.decompress(blob)
+            blob = _inflate(blob, expected, path)
         elif compression == "QT_ZLIB":
-            blob = zlib.decompress(blob[4:])  # Qt's qCompress puts the length in 4 bytes first
+            blob = _inflate(blob[4:], expected, path)  # Qt's qCompress puts the length in 4 bytes first
         return np.frombuffer(blob, dtype=np.uint8).astype(np.int64)
     except (binascii.Error, zlib.error, UnicodeEncodeError) as exc:
         raise SceneError(f"{path}: cannot decode {compression or 'BASE64'} layer ({exc})") from None
+
+
+def _inflate(blob: bytes, expected: int, path: str) -> bytes:
+    inflater = zlib.decompressobj()
+    out = inflater.decompress(blob, expected + 1)
+    if len(out) > expected:
+        raise SceneError(f"{path}: the ZLIB layer inflates to more than the {expected:,} bytes "
+                         "X_Voxels*Y_Voxels allow (stopped there)")
+    if not inflater.eof:
+        out += inflater.flush()
+        if not inflater.eof:
+            raise SceneError(f"{path}: cannot decode ZLIB layer (the compressed data is truncated)")
+    return out
 
 
 def _check_indices(values: np.ndarray, n_materials: int, x_voxels: int, path: str, z: int) -> None:
