@@ -46,23 +46,45 @@ def _evolve(args: argparse.Namespace) -> int:
 
     if not args.local:
         raise CliError("only --local runs are started by `evolve`; use `voxevo submit` for the server")
+    data = _read_config(Path(args.config))
     try:
-        cfg = load_run_config(Path(args.config))
+        cfg = load_run_config(data)
         pairs = (("generations", args.generations), ("seed", args.seed))
         overrides = {k: v for k, v in pairs if v is not None}
         if overrides:
             cfg = load_run_config({**cfg.model_dump(mode="json"), **overrides})
-        if not args.no_limits:
-            check_limits(cfg)
     except ConfigError as exc:
-        hint = "" if args.no_limits or exc.source else " (--no-limits lifts the resource limits)"
-        raise CliError(f"{args.config}: {exc}{hint}" if not exc.source else str(exc)) from None
+        raise CliError(f"{args.config}: {exc}") from None
+    if not args.no_limits:
+        try:
+            check_limits(cfg)
+        except ConfigError as exc:
+            raise CliError(f"{args.config}: {exc} (--no-limits lifts the resource limits)") from None
     run = run_local(cfg, progress=_progress_printer(cfg.generations))
     best = run.best
     print(f"done: {run.evaluations} evaluations, {run.simulations} simulated, best "
           f"{_fmt(None if best is None else best.fitness)} (id {None if best is None else best.id}), "
           f"{run.n_fragile}/{len(run.robustness)} new bests fragile at half dt")
     if args.out:
-        write_run(run, args.out)
+        try:
+            write_run(run, args.out)
+        except OSError as exc:
+            raise CliError(f"{args.out}: cannot write the run ({exc.strerror or exc})") from None
         print(f"wrote {args.out}")
     return 0
+
+
+def _read_config(path: Path) -> dict:
+    """The config file's mapping, read as UTF-8 with bounded size and nesting (evolution.yamlsafe)."""
+    from evolution.yamlsafe import YamlInputError, load_yaml_file
+    from voxevo.cli import CliError
+
+    try:
+        data = load_yaml_file(path)
+    except YamlInputError as exc:
+        raise CliError(str(exc)) from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise CliError(f"{path}: a run config must be a mapping, got {type(data).__name__}")
+    return data

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sqlite3
 import sys
 from pathlib import Path
 
@@ -48,6 +49,7 @@ def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from server.app import create_app
+    from server.db import check_database_file
     from server.settings import ServerSettings
     from voxevo.cli import CliError
 
@@ -64,17 +66,45 @@ def _serve(args: argparse.Namespace) -> int:
     }
     if args.insecure_public:
         overrides["insecure_public"] = True
-    settings = ServerSettings(**overrides)
+    settings = _settings(ServerSettings, overrides)
     try:
         settings.check_bind()
+        check_database_file(settings.db)  # DatabaseFileError is a ValueError
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    try:
+        app = create_app(settings)
+    except (sqlite3.Error, OSError) as exc:
+        raise CliError(f"{settings.db}: cannot open the database ({exc})") from None
     print(
         f"voxevo serve: http://{settings.host}:{settings.port}  (db {settings.db}, docs at /docs)",
         file=sys.stderr,
     )
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="warning")
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
     return 0
+
+
+# Where each setting comes from, for messages: the serve option, else its environment variable.
+_SERVE_OPTIONS = {"db": "--db", "host": "--host", "port": "--port", "token": "--token", "lease_s": "--lease-s"}
+
+
+def _settings(settings_cls, overrides: dict):
+    """ServerSettings from the options and VOXEVO_* variables; a bad value is one CliError line
+    naming the option (or variable), the value and what is wrong."""
+    from pydantic import ValidationError
+
+    from voxevo.cli import CliError
+
+    try:
+        return settings_cls(**overrides)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors():
+            field = str(err["loc"][0]) if err["loc"] else ""
+            name = _SERVE_OPTIONS[field] if field in overrides and field in _SERVE_OPTIONS else \
+                f"VOXEVO_{field.upper()}"
+            lines.append(f"{name} {err.get('input')!r}: {err['msg']}")
+        raise CliError("; ".join(lines)) from None
 
 
 def _add_submit(sub: argparse._SubParsersAction) -> None:
@@ -92,13 +122,17 @@ def _client(args: argparse.Namespace):
 
 
 def _submit(args: argparse.Namespace) -> int:
+    from evolution.yamlsafe import YamlInputError, parse_yaml, read_yaml_text
     from voxevo.cli import CliError
     from worker.client import ServiceError
 
-    try:
-        text = args.config.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise CliError(f"{args.config}: {exc.strerror}") from None
+    try:  # read and parsed here, so a file the server could not take fails with its name and line
+        text = read_yaml_text(args.config)
+        data = parse_yaml(text, str(args.config))
+    except YamlInputError as exc:
+        raise CliError(str(exc)) from None
+    if data is not None and not isinstance(data, dict):
+        raise CliError(f"{args.config}: a run config must be a mapping, got {type(data).__name__}")
     try:
         run = _client(args).submit(text, args.name)
     except ServiceError as exc:

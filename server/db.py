@@ -33,6 +33,46 @@ def connect(path: str | Path) -> sqlite3.Connection:
     return conn
 
 
+class DatabaseFileError(ValueError):
+    """A database path that is not a usable SQLite file; the message names the path and the problem."""
+
+
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def check_database_file(path: str | Path) -> None:
+    """Refuse a path that is not an SQLite database, before any connection writes to it.
+
+    A missing or empty file is fine (it becomes a new database). Otherwise the 100-byte header must
+    be SQLite's, and the file must hold the pages its header counts (a truncated copy does not).
+
+    Raises:
+        DatabaseFileError: the path is a directory, is not an SQLite file, or is truncated.
+    """
+    path = Path(path)
+    if str(path) == ":memory:" or not path.exists():
+        return
+    if path.is_dir():
+        raise DatabaseFileError(f"{path}: is a directory, not an SQLite database file")
+    try:
+        with path.open("rb") as f:
+            header = f.read(100)
+        size = path.stat().st_size
+    except OSError as exc:
+        raise DatabaseFileError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if size == 0:
+        return
+    if len(header) < 100 or not header.startswith(SQLITE_MAGIC):
+        raise DatabaseFileError(f"{path}: not an SQLite database (no SQLite header)")
+    page_size = int.from_bytes(header[16:18], "big")
+    page_size = 65536 if page_size == 1 else page_size
+    pages = int.from_bytes(header[28:32], "big")
+    # the header's page count is valid when its version-valid-for number equals the change counter
+    if pages and header[92:96] == header[24:28] and size < pages * page_size:
+        raise DatabaseFileError(f"{path}: truncated SQLite database ({size:,} bytes; its header counts "
+                                f"{pages:,} pages of {page_size:,} bytes = {pages * page_size:,})")
+
+
 @contextmanager
 def transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
     """Run the block in `BEGIN IMMEDIATE` ... `COMMIT`, or `ROLLBACK` when it raises.

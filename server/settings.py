@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import ipaddress
 from pathlib import Path
+from typing import Annotated
 
-from pydantic import Field, PositiveFloat, PositiveInt
+from pydantic import Field, PositiveInt
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 LOOPBACK_NAMES = ("localhost",)
+# Durations: finite, > 0, and at most a day (a lease that long already parks a dead worker's jobs).
+Seconds = Annotated[float, Field(gt=0, le=86_400, allow_inf_nan=False)]
 
 
 class ServerSettings(BaseSettings):
@@ -21,9 +24,9 @@ class ServerSettings(BaseSettings):
     port: int = Field(8765, ge=0, le=65535)
     token: str | None = None
     insecure_public: bool = False  # allow a non-loopback bind without a token
-    lease_s: PositiveFloat = 60.0  # how long a claimed job stays leased without a heartbeat
+    lease_s: Seconds = 60.0  # how long a claimed job stays leased without a heartbeat
     max_attempts: PositiveInt = 3  # attempts before a job (and its individual) fails for good
-    sweep_s: PositiveFloat = 1.0  # how often expired leases are requeued
+    sweep_s: Seconds = 1.0  # how often expired leases are requeued
     max_claim: PositiveInt = 256  # jobs per claim at most
     # Request limits: a refused request writes nothing.
     max_body_bytes: PositiveInt = 256 * 1024
@@ -36,8 +39,8 @@ class ServerSettings(BaseSettings):
     video_dir: Path | None = None
     max_video_bytes: PositiveInt = 64 * 1024 * 1024  # largest upload of a rendered video
     max_video_pixels: PositiveInt = 1920 * 1080
-    max_video_s: PositiveFloat = 60.0  # simulated seconds of one video
-    video_retry_after_s: PositiveFloat = 2.0  # what a 202 tells the client to wait
+    max_video_s: Seconds = 60.0  # simulated seconds of one video
+    video_retry_after_s: Seconds = 2.0  # what a 202 tells the client to wait
 
     def videos_path(self) -> Path:
         """The folder of cached videos: `video_dir`, or `<db stem>-videos` beside the database."""
