@@ -13,7 +13,7 @@ from fastapi import FastAPI
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from server.api import api_router
-from server.api.deps import ConnectionPool, token_refusal
+from server.api.deps import ConnectionPool, document_limits, token_refusal
 from server.errors import add_handlers
 from server.evo import EvolutionApi
 from server.orchestrator import Orchestrator
@@ -187,6 +187,8 @@ def create_app(settings: ServerSettings | None = None, evolution: EvolutionApi |
     app.state.pool = pool
     app.state.orchestrator = orchestrator
     app.include_router(api_router)
+    plain_openapi = app.openapi
+    app.openapi = lambda: document_limits(plain_openapi(), settings)  # type: ignore[method-assign]
     add_handlers(app)
     app.add_middleware(
         BodyLimit,

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from server.evo import EvolutionUnavailable
 from server.orchestrator import ConfigRefused
@@ -43,8 +47,8 @@ def format_validation(errors: Sequence[Any], prefix: str | None = None) -> str:
     return "; ".join(lines)
 
 
-def _answer(status: int, detail: str) -> JSONResponse:
-    return JSONResponse({"detail": detail}, status_code=status)
+def _answer(status: int, detail: str, headers: dict[str, str] | None = None) -> JSONResponse:
+    return JSONResponse({"detail": detail}, status_code=status, headers=headers)
 
 
 async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
@@ -67,8 +71,33 @@ async def _unavailable(_: Request, exc: EvolutionUnavailable) -> JSONResponse:
     return _answer(503, f"evolution: {exc}")
 
 
+async def _http(request: Request, exc: StarletteHTTPException) -> Response:
+    """Starlette's answers, with a 405's Allow header listing every method of the path (Starlette
+    names only those of the first route that matched it)."""
+    if exc.status_code != 405:
+        return await http_exception_handler(request, exc)
+    allowed = sorted(
+        method.upper()
+        for pattern, methods in _path_methods(request.app)
+        if pattern.fullmatch(request.url.path)
+        for method in methods
+    )
+    return _answer(405, f"method: {request.method} is not allowed here", {"Allow": ", ".join(allowed)})
+
+
+def _path_methods(app: FastAPI) -> list[tuple[re.Pattern, list[str]]]:
+    """(path pattern, methods) of every documented path, built once per app."""
+    if not hasattr(app.state, "path_methods"):
+        app.state.path_methods = [
+            (re.compile(re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(path))), list(ops))
+            for path, ops in app.openapi()["paths"].items()
+        ]
+    return app.state.path_methods
+
+
 def add_handlers(app: FastAPI) -> None:
     """Install the handlers on an app."""
+    app.add_exception_handler(StarletteHTTPException, _http)
     app.add_exception_handler(RequestValidationError, _validation)
     app.add_exception_handler(NotFound, _not_found)
     app.add_exception_handler(LeaseLost, _lease_lost)

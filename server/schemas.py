@@ -13,7 +13,8 @@ WorkerId = Field(min_length=1, max_length=200, pattern=r"^[\w.:@/-]+$")
 Token = Field(min_length=1, max_length=64)
 TEXT_LIMIT = 4000
 INT64_MAX = 2**63 - 1  # SQLite's integers; larger ones would overflow on the way in
-Id = Annotated[int, Field(ge=1, le=INT64_MAX)]
+ID_MAX = 2**53 - 1  # ids and offsets: JSON-safe integers (exact in every client's doubles)
+Id = Annotated[int, Field(ge=1, le=ID_MAX)]
 MAX_DEPTH = 32  # nesting of any JSON or YAML a client sends (a run config needs 4)
 MAX_NODES = 200_000  # values in one body, counted with repeats (YAML aliases can multiply them)
 
@@ -32,10 +33,11 @@ class ErrorOut(BaseModel):
     detail: str
 
 
-def check_plain(data: Any, where: str = "body") -> Any:
+def check_plain(data: Any, where: str = "body", ints: bool = True) -> Any:
     """Refuse what JSON and YAML can carry but a request must not: nesting deeper than MAX_DEPTH,
     more than MAX_NODES values, non-finite numbers, integers outside 64 bits, keys that are not
-    strings, and text that is not valid Unicode (lone surrogates).
+    strings, and text that is not valid Unicode (lone surrogates). With `ints` False, integers of any
+    size pass (a request model bounds the ones it stores in columns; free-form values stay JSON text).
 
     Returns:
         `data`, unchanged.
@@ -56,7 +58,7 @@ def check_plain(data: Any, where: str = "body") -> Any:
             if not math.isfinite(value):
                 raise BadInput(f"{path}: {value} is not a finite number")
         elif isinstance(value, int):
-            if not -INT64_MAX - 1 <= value <= INT64_MAX:
+            if ints and not -INT64_MAX - 1 <= value <= INT64_MAX:
                 raise BadInput(f"{path}: {value} is outside the 64-bit integer range")
         elif isinstance(value, str):
             _check_text(value, path)
@@ -83,7 +85,7 @@ def _check_text(text: str, path: str) -> None:
             raise BadInput(f"{path}: not valid Unicode text ({exc.reason} at {exc.start})") from None
 
 
-def parse_json(raw: bytes, where: str = "body") -> Any:
+def parse_json(raw: bytes, where: str = "body", ints: bool = True) -> Any:
     """Parse a JSON body strictly: UTF-8 only, no NaN or Infinity, bounded nesting (check_plain).
 
     Raises:
@@ -96,7 +98,7 @@ def parse_json(raw: bytes, where: str = "body") -> Any:
         raise BadInput(f"{where}: invalid JSON: {exc}") from None
     except RecursionError:
         raise BadInput(f"{where}: nested deeper than {MAX_DEPTH} levels") from None
-    return check_plain(data, where)
+    return check_plain(data, where, ints)
 
 
 def decode_utf8(raw: bytes, where: str = "body") -> str:
@@ -357,11 +359,11 @@ class _OutcomeFields(_In):
     model_config = ConfigDict(json_schema_extra=_OK_HAS_FITNESS)
 
     status: Literal["ok", "diverged", "invalid"]
-    fitness: float | None = Field(None, allow_inf_nan=False)
-    objectives: dict[str, float] = Field(default_factory=dict, max_length=64)
+    fitness: float | None = Field(None, allow_inf_nan=False, strict=True)  # strict: false is no 0.0
+    objectives: dict[str, Annotated[float, Field(strict=True)]] = Field(default_factory=dict, max_length=64)
     metrics: dict[str, Any] = Field(default_factory=dict, max_length=256)
     reason: str | None = Field(None, max_length=TEXT_LIMIT)
-    wall_s: float | None = Field(None, ge=0.0, allow_inf_nan=False)
+    wall_s: float | None = Field(None, ge=0.0, allow_inf_nan=False, strict=True)
 
     @model_validator(mode="after")
     def _ok_has_fitness(self) -> _OutcomeFields:

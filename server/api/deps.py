@@ -14,7 +14,7 @@ from fastapi.routing import APIRoute
 
 from server.db import connect
 from server.orchestrator import Orchestrator
-from server.schemas import INT64_MAX, BadInput, parse_json
+from server.schemas import ID_MAX, BadInput, parse_json
 from server.settings import ServerSettings
 from server.store import Store
 
@@ -108,8 +108,26 @@ def bounded_path_ids(request: Request) -> None:
     """
     for name, value in request.path_params.items():
         digits = isinstance(value, str) and value.lstrip("-").isdigit()
-        if name.endswith("_id") and digits and not 1 <= int(value) <= INT64_MAX:
-            raise HTTPException(422, f"path.{name}: {value} is outside 1..{INT64_MAX}")
+        if name.endswith("_id") and digits and not 1 <= int(value) <= ID_MAX:
+            raise HTTPException(422, f"path.{name}: {value} is outside 1..{ID_MAX}")
+
+
+def document_limits(openapi: dict[str, Any], settings: ServerSettings) -> dict[str, Any]:
+    """State in an OpenAPI document the bounds that are not in the routes' signatures: bounded_path_ids's
+    on every integer `*_id` path parameter, and the server's longest video (`max_video_s`)."""
+    for path, ops in openapi.get("paths", {}).items():
+        for op in ops.values():
+            for param in op.get("parameters", []):
+                schema = param.get("schema", {})
+                if path.endswith("/video") and param["name"] == "duration":
+                    for option in schema.get("anyOf", [schema]):
+                        if option.get("type") == "number":
+                            option["maximum"] = settings.max_video_s
+                is_id = param.get("in") == "path" and param["name"].endswith("_id")
+                if is_id and schema.get("type") == "integer":
+                    schema.setdefault("minimum", 1)
+                    schema.setdefault("maximum", ID_MAX)
+    return openapi
 
 
 def _is_json(content_type: str | None) -> bool:
@@ -134,7 +152,7 @@ class StrictJsonRoute(APIRoute):
                     try:
                         # FastAPI reads the parsed body from Request.json()'s cache; without it, it
                         # parses the same (already checked) bytes again.
-                        request._json = parse_json(raw)
+                        request._json = parse_json(raw, ints=False)  # models bound their ints
                     except BadInput as exc:
                         raise HTTPException(422, str(exc)) from None
             return await handler(request)
@@ -146,6 +164,6 @@ SettingsDep = Annotated[ServerSettings, Depends(get_settings)]
 OrchestratorDep = Annotated[Orchestrator, Depends(get_orchestrator)]
 StoreDep = Annotated[Store, Depends(get_store)]
 TokenDep = Depends(require_token)
-RunId = Annotated[int, Path(ge=1, le=INT64_MAX, description="a run's id")]
-IndividualId = Annotated[int, Path(ge=1, le=INT64_MAX, description="an individual's id")]
-JobId = Annotated[int, Path(ge=1, le=INT64_MAX, description="a job's id")]
+RunId = Annotated[int, Path(ge=1, le=ID_MAX, description="a run's id")]
+IndividualId = Annotated[int, Path(ge=1, le=ID_MAX, description="an individual's id")]
+JobId = Annotated[int, Path(ge=1, le=ID_MAX, description="a job's id")]

@@ -19,7 +19,7 @@ from server.api.deps import (
 from server.api.views import generation_stats, individual_public, run_public
 from server.errors import format_validation, responses
 from server.schemas import (
-    INT64_MAX,
+    ID_MAX,
     BadInput,
     GenerationsPublic,
     IndividualsPublic,
@@ -105,7 +105,7 @@ def create_run(body: RunBodyDep, store: StoreDep, orchestrator: OrchestratorDep)
 def list_runs(
     store: StoreDep,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0, le=INT64_MAX)] = 0,
+    offset: Annotated[int, Query(ge=0, le=ID_MAX)] = 0,
 ) -> RunsPublic:
     """List runs, newest first."""
     runs, count = store.list_runs(limit, offset)
