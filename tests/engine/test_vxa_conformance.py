@@ -1,0 +1,286 @@
+"""VXA conformance: field files run as the tools that wrote them run them (issue 12).
+
+Every file - the fixtures in tests/fixtures/vxa (one per dialect, always present) and, when the folder
+is beside this checkout, the real files in ../shared/vxa - is read with every boundary region applied
+to voxels (VoxCAD's touching rule) and run to its stop condition. Each result is checked against a
+number nobody here chose: Euler-Bernoulli, Hooke's law, the overdamped fall of a body under global
+damping, symmetry. Travel of actuated walkers has no closed form; it is pinned with the bound that
+makes it physically sensible (a stride per actuation cycle no longer than the body's stroke).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from engine import Simulation, read_vxa
+from engine.simulation import scene_steps, time_steps
+
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "vxa"
+SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "vxa"
+needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason="../shared/vxa is not beside this checkout")
+
+# (id, file, VXD overlays); the shared ones only when the folder exists
+FIXTURE_FILES = [
+    ("voxcad_cantilever", FIXTURES / "voxcad_cantilever.vxa", []),
+    ("voxcad_tension", FIXTURES / "voxcad_tension.vxa", []),
+    ("evosoro_walker", FIXTURES / "evosoro_walker.vxa", []),
+    ("voxcraft_cube", FIXTURES / "voxcraft" / "base.vxa", [FIXTURES / "voxcraft" / "robot.vxd"]),
+]
+SHARED_FILES = [
+    ("evosoro/Example_1", SHARED / "evosoro" / "Example_1.vxa", []),
+    ("evosoro/Example_2", SHARED / "evosoro" / "Example_2.vxa", []),
+    ("evosoro/Example_no_actuation", SHARED / "evosoro" / "Example_no_actuation.vxa", []),
+    ("evosoro/Example_withPhaseOffset", SHARED / "evosoro" / "Example_withPhaseOffset.vxa", []),
+    ("evosoro/SampleSimulation", SHARED / "evosoro" / "SampleSimulation.vxa", []),
+    ("voxcraft-sim/base", SHARED / "voxcraft-sim" / "base.vxa", [SHARED / "voxcraft-sim" / "robot.vxd"]),
+]
+ALL_FILES = ([pytest.param(p, v, id=i) for i, p, v in FIXTURE_FILES]
+             + [pytest.param(p, v, id=i, marks=needs_shared) for i, p, v in SHARED_FILES])
+
+
+def _load(path, vxd=()):
+    return read_vxa(path, list(vxd) or None)
+
+
+def _run(scene, max_time: float | None = None):
+    """Runs to the scene's stop condition (at most max_time); returns the simulation, the COM at the
+    start, at the end of settling (evosoro's InitCmTime; the start when there is none) and the end."""
+    sim = Simulation(scene)
+    c0 = sim.com()
+    settle = scene.actuation.start_time if scene.actuation is not None else 0.0
+    if scene.stop_formula is not None and scene.stop_time is None:
+        res = sim.run()  # the formula decides (checked between chunks of steps)
+        assert res.ok, res.reason
+        return sim, c0, c0, sim.com()
+    total = scene_steps(scene, sim.dt) if (scene.stop_time or scene.stop_steps) else time_steps(max_time, sim.dt)
+    if max_time is not None:
+        total = min(total, time_steps(max_time, sim.dt))
+    n_settle = min(time_steps(settle, sim.dt), total)
+    sim.step(n_settle)
+    c_settled = sim.com()
+    sim.step(total - n_settle)
+    assert sim.status == "ok", sim.reason
+    return sim, c0, c_settled, sim.com()
+
+
+# ---------------------------------------------------------------------------------------------------
+# The harness: every region applies to voxels, every file reaches its stop condition
+
+
+@pytest.mark.parametrize(("path", "vxd"), ALL_FILES)
+def test_every_region_of_every_file_selects_voxels(path, vxd):
+    scene = _load(path, vxd)
+    assert not [w for w in scene.warnings if "region" in w], scene.warnings
+    for k, bc in enumerate(scene.boundary_conditions):
+        assert (bc.mask(scene.grid.shape) & (scene.grid > 0)).any(), f"region {k} of {path.name} selects nothing"
+
+
+def test_the_voxcad_face_regions_select_the_end_layers():
+    """A slab a hundredth (or 2%) of the workspace thick at an end touches exactly that end's layer."""
+    cantilever = _load(FIXTURES / "voxcad_cantilever.vxa")
+    clamp, load = (bc.mask(cantilever.grid.shape) for bc in cantilever.boundary_conditions)
+    assert np.argwhere(clamp).tolist() == [[0, 0, 0]] and np.argwhere(load).tolist() == [[19, 0, 0]]
+    tension = _load(FIXTURES / "voxcad_tension.vxa")
+    fixed, forced = (bc.mask(tension.grid.shape) for bc in tension.boundary_conditions)
+    assert fixed[0].all() and fixed.sum() == 9 and forced[5].all() and forced.sum() == 9
+
+
+# ---------------------------------------------------------------------------------------------------
+# VoxCAD dialect
+
+
+def test_voxcad_cantilever_tip_deflection_is_euler_bernoulli():
+    """20 x 1 x 1, 1 mm, E = 1 MPa, clamped face at x = 0, 0.03 mN on the far face: the tip deflects
+    P L^3 / 3 E I with L = 19 mm (centre of the clamped voxel to the loaded one), I = s^4 / 12."""
+    scene = _load(FIXTURES / "voxcad_cantilever.vxa")
+    sim, _, _, _ = _run(scene)
+    assert sim.time == pytest.approx(0.5, abs=sim.dt)
+    assert sim.kinetic_energy() < 1e-20  # settled: statics
+    s, e, p = 1e-3, 1e6, 3e-5
+    eb = p * (19 * s) ** 3 / (3 * e * s**4 / 12)
+    tip = sim.model.voxel_index[:, 0] == 19
+    deflection = sim.model.voxel_rest_pos[tip, 2] - sim.positions[tip, 2]
+    assert abs(deflection[0] - eb) / eb < 0.01
+    root = sim.model.voxel_index[:, 0] == 0
+    assert np.array_equal(sim.positions[root], sim.model.voxel_rest_pos[root])  # the clamp holds
+
+
+def test_voxcad_tension_block_obeys_hookes_law_with_the_force_split():
+    """6 x 3 x 3 block, nu not used (volume effects off): 9 mN shared by the 9 far-face voxels pulls
+    each of the 9 parallel chains with 1 mN through 5 links of stiffness E s = 1000 N/m, so the far face
+    moves F L / (E A) = 5 um, and column i by i um (uniform strain). Had each voxel got the whole 9 mN
+    (no split) it would move 45 um."""
+    scene = _load(FIXTURES / "voxcad_tension.vxa")
+    assert scene.materials[0].poissons_ratio == 0.0
+    sim, _, _, _ = _run(scene)
+    assert sim.steps == 20000
+    dx = sim.positions[:, 0] - sim.model.voxel_rest_pos[:, 0]
+    column = sim.model.voxel_index[:, 0]
+    per_link = (9e-3 / 9) / (1e6 * 1e-3)
+    for i in range(6):
+        assert dx[column == i] == pytest.approx(i * per_link, rel=1e-5, abs=1e-15)
+    lateral = sim.positions[:, 1:] - sim.model.voxel_rest_pos[:, 1:]
+    assert np.abs(lateral).max() < 1e-12  # no Poisson contraction, no shear
+
+
+# ---------------------------------------------------------------------------------------------------
+# evosoro dialect
+
+
+def test_evosoro_walker_reads_evosoro_fields():
+    scene = _load(FIXTURES / "evosoro_walker.vxa")
+    act = scene.actuation
+    assert (act.amplitude, act.period, act.start_time) == (14.0, 0.2, 0.2)  # TempAmp 39 - TempBase 25
+    assert scene.stop_time == 1.2 and scene.gravity == 9.81 and scene.floor
+    assert scene.phase_offset[:, 1, 0] == pytest.approx([-x / 6 for x in range(6)], abs=1e-6)
+    assert scene.phase_offset[0, 0, 0] == 0 and np.ptp(scene.phase_offset[3], axis=0).max() == 0  # per cell
+    assert [m.cte for m in scene.materials] == [0.0, 0.01]
+    assert any("GA/FitnessFileName" in w for w in scene.warnings)
+
+
+def test_evosoro_walker_settles_in_place_then_walks_straight():
+    """Mirror-symmetric in x (shape and materials) and in y (shape, materials and phases).
+
+    - While InitCmTime holds the actuation off, the body only settles onto the floor: by the x mirror
+      symmetry its COM does not move horizontally (bound: 1% of a voxel).
+    - Actuated, the phase lag along x breaks the x symmetry only: it travels along x, and by the
+      y mirror symmetry its sideways drift stays a small fraction of the travel.
+    - Stride: 5 cycles from InitCmTime to the stop; a cycle's stride cannot exceed the stroke of the body,
+      6 voxels x CTE 0.01 x 14 degC = 0.84 voxel.
+    """
+    scene = _load(FIXTURES / "evosoro_walker.vxa")
+    sim, c0, settled, end = _run(scene)
+    s = scene.voxel_size
+    assert sim.time == pytest.approx(1.2, abs=sim.dt)
+    assert np.abs(settled[:2] - c0[:2]).max() < 0.01 * s
+    travel = (end - settled) / s
+    cycles = (1.2 - 0.2) / 0.2
+    assert abs(travel[0]) / cycles < 6 * 0.01 * 14
+    assert abs(travel[1]) < 0.05 * abs(travel[0])
+    # pinned: moves against +x (the direction its phase wave travels), 0.43 voxel in 5 cycles
+    assert travel[0] == pytest.approx(-0.43, rel=0.05)
+
+
+# ---------------------------------------------------------------------------------------------------
+# voxcraft-sim dialect
+
+
+def _damped_fall(scene, t: float, z0: float, dt: float) -> tuple[float, float]:
+    """COM height after t of falling from rest under gravity and global damping alone (no contact).
+
+    m dv/dt = m g - c v with c = zeta_g 2 sqrt(m E s) (physics.md 2.1) for every voxel alike, so the
+    internal forces cancel and the COM falls like one damped mass: v_t = m g / c, tau = m / c,
+    z = z0 - v_t (t - tau (1 - exp(-t / tau))). The Euler integrator (damping from the start-of-step
+    velocity, position from the new one) solves it step by step as v_n = v_t (1 - r^n), r = 1 - dt / tau,
+    which lags by tau - dt instead of tau: z_n = z0 - v_t (t - (tau - dt)(1 - r^n)). Returns (z_n, v_t).
+    """
+    mat = scene.materials[0]
+    s = scene.voxel_size
+    m = mat.density * s**3
+    c = mat.zeta_global * 2 * math.sqrt(m * mat.youngs_modulus * s)
+    v_t, tau = m * scene.gravity / c, m / c
+    n = round(t / dt)
+    return z0 - v_t * (t - (tau - dt) * (1 - (1 - dt / tau) ** n)), v_t
+
+
+def test_voxcraft_cube_reads_the_vxd_and_voxcraft_tags():
+    scene = _load(FIXTURES / "voxcraft" / "base.vxa", [FIXTURES / "voxcraft" / "robot.vxd"])
+    assert scene.grid.shape == (2, 2, 4) and scene.n_voxels == 8 and not scene.grid[:, :, :2].any()
+    assert scene.gravity == 9.81 and scene.floor and not scene.collisions  # no Gravity element; EnableCollision 0
+    act = scene.actuation
+    assert (act.amplitude, act.period, act.contraction_only) == (10.0, 0.25, True)  # no EnableExpansion
+    # one PhaseOffset value per non-empty voxel, in data order (x fastest, then y)
+    assert scene.phase_offset[:, :, 2].T.ravel().tolist() == [0, 0.25, 0.25, 0.5]
+    assert scene.phase_offset[:, :, 3].T.ravel().tolist() == [0.25, 0.5, 0.5, 0.75]
+    assert scene.stop_time is None and scene.stop_steps == 1_000_000
+    assert scene.stop_formula(0.0, 0, 0, 0.019) > 0 and not scene.stop_formula(0.0, 0, 0, 0.021) > 0
+
+
+def test_voxcraft_cube_falls_at_its_damped_terminal_velocity_and_only_contracts():
+    """Pulsing (contraction only), the cube falls two voxels' clearance without touching the floor, so
+    its COM follows the damped fall exactly (the Euler integrator's discrete solution), and the
+    formula stops the run at the first check after the COM crosses 2 cm. Its size never exceeds the
+    rest size by more than elastic rebound (1%) while it contracts by several percent."""
+    scene = _load(FIXTURES / "voxcraft" / "base.vxa", [FIXTURES / "voxcraft" / "robot.vxd"])
+    sim = Simulation(scene)
+    z0 = sim.com()[2]
+    s = scene.voxel_size
+    extents = []
+    chunk = 1000  # the engine checks the stop formula every 1000 steps at most
+    while scene.stop_formula(sim.time, *sim.com()) <= 0:
+        for _ in range(10):
+            sim.step(chunk // 10)
+            extents.append(np.ptp(sim.positions[:, 0]))
+        assert sim.status == "ok" and sim.time < 5.0
+    z, v_t = _damped_fall(scene, sim.time, z0, sim.dt)
+    assert sim.com()[2] == pytest.approx(z, abs=0.01 * v_t * sim.dt)  # 1% of one step's travel
+    crossing = (z0 - 0.02) / v_t
+    assert crossing < sim.time < crossing + chunk * sim.dt + 1e-3
+    assert np.allclose(sim.com()[:2], s / 2)  # the 2 x 2 footprint's centre; nothing pushes it sideways
+    assert max(extents) < 1.01 * s and min(extents) < 0.95 * s
+
+
+# ---------------------------------------------------------------------------------------------------
+# The real files (../shared/vxa)
+
+
+@needs_shared
+def test_voxcad_sample_tensile_bar_is_stretched_by_both_face_regions():
+    """VoxCAD's SampleSimulation: a 10 x 5 x 5 bar, the face x = 0 fixed, the face x = 9 fixed and
+    displaced by 20 um (both regions are slabs a hundredth of the workspace thick, which select nothing
+    by voxel centre). No gravity, no stop condition: run 1 s. The displaced face moves exactly 20 um;
+    the bar is stretched monotonically between the faces; each cross-section moves as one (the
+    5 x 5 section and the load are symmetric) and nothing moves sideways."""
+    scene = _load(SHARED / "evosoro" / "SampleSimulation.vxa")
+    sim, _, _, _ = _run(scene, max_time=1.0)
+    dx = sim.positions[:, 0] - sim.model.voxel_rest_pos[:, 0]
+    column = sim.model.voxel_index[:, 0]
+    means = np.array([dx[column == i].mean() for i in range(10)])
+    assert means[0] == 0.0 and means[9] == pytest.approx(2e-5, rel=1e-9)
+    assert np.all(np.diff(means) > 0)
+    assert max(np.ptp(dx[column == i]) for i in range(10)) < 1e-12
+    assert np.abs(sim.positions[:, 1:] - sim.model.voxel_rest_pos[:, 1:]).max() < 1e-12
+
+
+@needs_shared
+def test_voxcraft_demo_voxel_falls_at_its_damped_terminal_velocity():
+    """voxcraft-sim's demo: one 1 cm voxel a voxel above the floor, no Damping element (so
+    SlowDampingZ = 1: heavily overdamped), gravity on. In 1 s it falls at v_t = m g / c = 4.9 mm/s,
+    short of the floor, so the COM follows the damped fall exactly."""
+    scene = _load(SHARED / "voxcraft-sim" / "base.vxa", [SHARED / "voxcraft-sim" / "robot.vxd"])
+    sim = Simulation(scene)
+    z0 = sim.com()[2]
+    res = sim.run()
+    assert res.ok and sim.time == pytest.approx(1.0, abs=1000 * sim.dt)
+    z, v_t = _damped_fall(scene, sim.time, z0, sim.dt)
+    assert v_t == pytest.approx(9.81e-3 / 2)
+    assert sim.com()[2] == pytest.approx(z, abs=0.01 * v_t * sim.dt)  # 1% of one step's travel
+    assert sim.com()[:2].tolist() == [0.0, 0.0]
+
+
+@needs_shared
+@pytest.mark.slow
+def test_evosoro_passive_body_stays_put():
+    """Example_no_actuation: the walker of Example_1 with the temperature off, on the floor under
+    gravity for its 1 s. With no actuation nothing drives it sideways: the COM moves horizontally by
+    far less than a voxel (bound 1e-4 voxel) and comes to rest."""
+    scene = _load(SHARED / "evosoro" / "Example_no_actuation.vxa")
+    sim, c0, _, end = _run(scene)
+    assert np.abs(end[:2] - c0[:2]).max() < 1e-4 * scene.voxel_size
+    assert sim.kinetic_energy() < 1e-12
+
+
+@needs_shared
+@pytest.mark.slow
+def test_evosoro_example_1_walks_a_sensible_distance():
+    """Example_1: 1 s at TempPeriod 0.025 s (40 cycles) of a 10-voxel-long body with CTE 0.01 and
+    14 degC: a cycle's stride cannot exceed the body's stroke, 10 x 0.14 = 1.4 voxels."""
+    scene = _load(SHARED / "evosoro" / "Example_1.vxa")
+    sim, c0, _, end = _run(scene)
+    travel = np.hypot(*(end[:2] - c0[:2])) / scene.voxel_size
+    assert travel / 40 < 1.4
+    assert travel == pytest.approx(0.676, rel=0.05)  # pinned (voxels)
