@@ -250,5 +250,6 @@ def _summary(client: Any, run: dict[str, Any], db: Path, k: int) -> None:
     champion = run["progress"]["best_individual_id"]
     if champion is not None:
         print(
-            f"the champion's video (rendered by a worker on first request): {url}/individuals/{champion}/video"
+            f"the champion's video: POST {url}/individuals/{champion}/video asks a worker to render it "
+            "(with the token, if the server has one); then GET the same URL"
         )

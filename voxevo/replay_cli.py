@@ -304,7 +304,7 @@ def report_markdown(run: dict, gens: list[dict], lineage: list[dict], server: st
     if champion is not None:
         lines += [
             "",
-            f"- video: {server}/individuals/{champion}/video",
+            f"- video: {server}/individuals/{champion}/video (POST to have a worker render it, then GET)",
             f"- scene: {server}/individuals/{champion}/scene.vxa",
         ]
     lines += [

@@ -99,7 +99,8 @@ def test_video_endpoint_renders_on_a_worker_then_serves_the_mp4(service, tmp_pat
     champion = server.run(run_id)["progress"]["best_individual_id"]
     url = f"{server.url}/individuals/{champion}/video"
     params = {"width": 160, "height": 120, "fps": 10, "duration": 1.0}
-    first = httpx.get(url, params=params)
+    assert httpx.get(url, params=params).status_code == 404  # reading asks for no render
+    first = httpx.post(url, params=params)
     assert first.status_code == 202 and int(first.headers["retry-after"]) >= 1
     start = time.monotonic()
     answer = wait_until(
