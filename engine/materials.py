@@ -92,7 +92,8 @@ class Material:
             raise SceneError(f"{where} '{self.name}': strain_data has {len(self.strain_data)} values, "
                              f"stress_data {len(self.stress_data)}")
         if self.model not in MATERIAL_MODELS:
-            raise SceneError(f"{where} '{self.name}': model = {self.model!r} must be one of {MATERIAL_MODELS}")
+            raise SceneError(f"{where} '{self.name}': model = {self.model!r} must be one of "
+                             f"{MATERIAL_MODELS}")
         return self
 
     def with_(self, **changes) -> Material:

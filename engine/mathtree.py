@@ -139,7 +139,8 @@ def _check_depth(el: ET.Element, path: str) -> None:
     while stack:
         node, depth = stack.pop()
         if depth > MAX_DEPTH:
-            raise SceneError(f"{path}: operators nested more than {MAX_DEPTH} deep (<{node.tag}> at depth {depth})")
+            raise SceneError(f"{path}: operators nested more than {MAX_DEPTH} deep "
+                             f"(<{node.tag}> at depth {depth})")
         stack.extend((child, depth + 1) for child in node)
 
 

@@ -199,8 +199,8 @@ class Scene:
     def _check_numbers(self) -> None:
         """Every scalar setting is a finite number in the range the engine's arithmetic is safe in."""
         where = f"scene '{self.name}'"
-        for name, value in (("voxel_size", self.voxel_size), ("dt_frac", self.dt_frac),
-                            ("gravity", self.gravity), ("collision_rebuild_drift", self.collision_rebuild_drift)):
+        for name, value in (("voxel_size", self.voxel_size), ("dt_frac", self.dt_frac), ("gravity", self.gravity),
+                            ("collision_rebuild_drift", self.collision_rebuild_drift)):
             _finite(where, name, value)
         if not self.voxel_size > 0:
             raise SceneError(f"{where}: voxel_size = {self.voxel_size!r} must be > 0")

@@ -18,8 +18,16 @@ import numpy as np
 from engine.errors import SceneError
 from engine.materials import Material
 from engine.mathtree import MathTree, first_stop_time, parse_math_tree
-from engine.scene import DOF_ALL, Actuation, BoundaryCondition, Box, FractionBox, Scene
-from engine.scene import MAX_GRID_CELLS, VOXEL_SIZE_RANGE
+from engine.scene import (
+    DOF_ALL,
+    MAX_GRID_CELLS,
+    VOXEL_SIZE_RANGE,
+    Actuation,
+    BoundaryCondition,
+    Box,
+    FractionBox,
+    Scene,
+)
 
 VOXCRAFT_STEP_CAP = 1_000_000  # voxcraft-sim stops every simulation after this many steps
 DEFAULT_DAMPING = (0.1, 1.0, 1.0)  # BondDampingZ, ColDampingZ, SlowDampingZ when an entry is missing
@@ -181,7 +189,8 @@ def _read_bytes(path: Path) -> bytes:
         with path.open("rb") as f:
             size = os.fstat(f.fileno()).st_size
             if size > MAX_FILE_BYTES:
-                raise SceneError(f"{path}: {size:,} bytes is over the limit of {MAX_FILE_BYTES:,} for a scene file")
+                raise SceneError(f"{path}: {size:,} bytes is over the limit of {MAX_FILE_BYTES:,} "
+                                 "for a scene file")
             return f.read(MAX_FILE_BYTES + 1)
     except IsADirectoryError:
         raise SceneError(f"{path}: is a directory, not a scene file") from None
@@ -312,8 +321,8 @@ def _read_lattice(vxc: _Node) -> float:
         raise SceneError(f"{vxc.path}/Lattice/Lattice_Dim: {size!r} must be > 0")
     lo, hi = VOXEL_SIZE_RANGE
     if not lo <= size <= hi:
-        raise SceneError(f"{vxc.path}/Lattice/Lattice_Dim: {size!r} m is outside the range [{lo:g}, {hi:g}] m "
-                         "the engine accepts")
+        raise SceneError(f"{vxc.path}/Lattice/Lattice_Dim: {size!r} m is outside the range "
+                         f"[{lo:g}, {hi:g}] m the engine accepts")
     return size
 
 

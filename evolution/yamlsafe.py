@@ -63,7 +63,7 @@ def parse_yaml(text: str, name: str | None = None) -> Any:
     where = f"{name}" if name else "YAML"
     try:
         _check_events(text, where)
-        data = yaml.load(text, Loader=yaml.SafeLoader)  # noqa: S506 (SafeLoader)
+        data = yaml.load(text, Loader=yaml.SafeLoader)
     except YamlInputError:
         raise
     except yaml.YAMLError as exc:

@@ -85,7 +85,8 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 # Where each setting comes from, for messages: the serve option, else its environment variable.
-_SERVE_OPTIONS = {"db": "--db", "host": "--host", "port": "--port", "token": "--token", "lease_s": "--lease-s"}
+_SERVE_OPTIONS = {"db": "--db", "host": "--host", "port": "--port", "token": "--token",
+                  "lease_s": "--lease-s"}
 
 
 def _settings(settings_cls, overrides: dict):
