@@ -49,6 +49,11 @@ def _load(args):
     except SceneError as exc:
         msg = str(exc)  # the reader's messages already start with the file name
         raise CliError(msg if msg.startswith(str(args.scene)) else f"{args.scene}: {msg}") from None
+    except UnicodeDecodeError as exc:  # a .yaml/.json scene read as text
+        raise CliError(f"{args.scene}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset "
+                       f"{exc.start})") from None
+    except RecursionError:  # the YAML/JSON parsers recurse once per nesting level
+        raise CliError(f"{args.scene}: nested too deeply to read") from None
     return scene
 
 

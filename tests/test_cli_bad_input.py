@@ -111,6 +111,18 @@ def test_simulate_bad_options(tmp_path, capsys, args, needle):
     assert needle in _one_error_line(capsys, "simulate", "")
 
 
+@pytest.mark.parametrize(("name", "data", "needle"), [
+    ("deep.yaml", ("a: " + "[" * 1000 + "]" * 1000).encode(), "nested too deeply to read"),
+    ("deep.json", b"[" * 100_000 + b"]" * 100_000, "nested too deeply to read"),
+    ("latin1.yaml", "name: r\xe9\n".encode("latin-1"), "not UTF-8 text (byte 0xe9 at offset 7)"),
+])
+def test_simulate_bad_scene_files(tmp_path, capsys, name, data, needle):
+    path = tmp_path / name
+    path.write_bytes(data)
+    assert main(["simulate", str(path)]) == 2
+    assert needle in _one_error_line(capsys, "simulate", path)
+
+
 def test_simulate_a_directory(tmp_path, capsys):
     assert main(["simulate", str(tmp_path)]) == 2
     assert "is a directory, not a scene file" in _one_error_line(capsys, "simulate", tmp_path)
