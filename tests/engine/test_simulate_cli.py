@@ -28,6 +28,23 @@ def test_simulate_writes_the_documented_json(tmp_path):
     assert doc["steps"] * doc["dt"] == pytest.approx(doc["time"])
 
 
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "vxa"
+
+
+@pytest.mark.parametrize(("name", "vxd", "expected"), [
+    ("voxcad_cantilever.vxa", None, 0.5), ("voxcad_tension.vxa", None, None), ("evosoro_walker.vxa", None, 1.2),
+    ("voxcraft/base.vxa", "voxcraft/robot.vxd", None)])
+def test_every_fixture_runs_to_its_stop_condition(tmp_path, name, vxd, expected):
+    rc, doc = _run(tmp_path, FIXTURES / name, *(["--vxd", FIXTURES / vxd] if vxd else []))
+    assert rc == 0 and doc["status"] == "ok"
+    if expected is not None:
+        assert doc["time"] == pytest.approx(expected, abs=doc["dt"])
+    elif name == "voxcad_tension.vxa":
+        assert doc["steps"] == 20000  # StopConditionType 1
+    else:
+        assert doc["trace"]["com"][-1][2] < 0.02  # the formula: absolute COM z below 2 cm
+
+
 @pytest.mark.skipif(not SHARED.is_dir(), reason="../shared/vxa is not beside this checkout")
 @pytest.mark.parametrize("name", ["evosoro/Example_1.vxa", "evosoro/Example_2.vxa", "evosoro/Example_no_actuation.vxa",
                                   "evosoro/Example_withPhaseOffset.vxa", "evosoro/SampleSimulation.vxa",

@@ -263,7 +263,6 @@ def test_voxcraft_demo_voxel_falls_at_its_damped_terminal_velocity():
 
 
 @needs_shared
-@pytest.mark.slow
 def test_evosoro_passive_body_stays_put():
     """Example_no_actuation: the walker of Example_1 with the temperature off, on the floor under
     gravity for its 1 s. With no actuation nothing drives it sideways: the COM moves horizontally by
@@ -275,12 +274,23 @@ def test_evosoro_passive_body_stays_put():
 
 
 @needs_shared
-@pytest.mark.slow
 def test_evosoro_example_1_walks_a_sensible_distance():
     """Example_1: 1 s at TempPeriod 0.025 s (40 cycles) of a 10-voxel-long body with CTE 0.01 and
     14 degC: a cycle's stride cannot exceed the body's stroke, 10 x 0.14 = 1.4 voxels."""
     scene = _load(SHARED / "evosoro" / "Example_1.vxa")
-    sim, c0, _, end = _run(scene)
+    _, c0, _, end = _run(scene)
     travel = np.hypot(*(end[:2] - c0[:2])) / scene.voxel_size
     assert travel / 40 < 1.4
     assert travel == pytest.approx(0.676, rel=0.05)  # pinned (voxels)
+
+
+@needs_shared
+@pytest.mark.parametrize(("name", "stop"), [("Example_2", 0.25), ("Example_withPhaseOffset", 3.24009463502)])
+def test_evosoro_actuated_examples_run_to_their_stop_condition(name, stop):
+    """Run to StopConditionValue without diverging. Their travel is not pinned: measured with this
+    engine it exceeds the stroke bound used above (Example_2 ~76 voxels in 10 cycles of a 10-voxel
+    body, Example_withPhaseOffset ~60 voxels in ~20 cycles of a 5-voxel body), which needs explaining
+    (hopping, or an engine or reader difference) before a number can be called expected."""
+    scene = _load(SHARED / "evosoro" / f"{name}.vxa")
+    sim, _, _, _ = _run(scene)
+    assert sim.time == pytest.approx(stop, abs=sim.dt)
