@@ -1,0 +1,154 @@
+"""Fault injection: workers killed -9 and servers killed and restarted, aimed and at (seeded) random.
+
+Whatever the faults, the database must end with every individual evaluated exactly once (none lost to
+"failed", none evaluated twice) and the same lineage as a clean run of the same config.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import time
+
+import pytest
+from service_helpers import (
+    Server,
+    assert_each_evaluated_once,
+    lineage_table,
+    rows,
+    start_worker,
+    stop_process,
+    wait_until,
+)
+
+CONFIG = {"population": 6, "generations": 3, "grid": {"x": 4, "y": 4, "z": 4}, "seed": 5}
+LEASE_S = 1.0
+
+
+@pytest.fixture
+def cleanup():
+    procs: list = []
+    yield procs
+    for p in procs:
+        if isinstance(p, Server):
+            p.stop()
+        else:
+            stop_process(p)
+
+
+def _clean_lineage(tmp_path, cleanup, config: dict) -> list[tuple]:
+    server = Server(tmp_path / "clean.sqlite", lease_s=30).start()
+    cleanup.append(server)
+    worker = start_worker(server.url, tmp_path / "clean.log", batch=2, fake_eval_s=0.01)
+    cleanup.append(worker)
+    run_id = server.submit(config)
+    assert server.wait_done(run_id, 120)["status"] == "done"
+    stop_process(worker)
+    server.stop()
+    return lineage_table(server.db, run_id)
+
+
+def _assert_nothing_lost(db, run_id: int, clean: list[tuple]) -> None:
+    assert rows(db, "SELECT status FROM run WHERE id = ?", run_id) == [("done",)]
+    failed = rows(db, "SELECT count(*) FROM individual WHERE run_id = ? AND status = 'failed'", run_id)
+    assert failed == [(0,)]
+    assert rows(db, "SELECT count(*) FROM job WHERE run_id = ? AND status != 'done'", run_id) == [(0,)]
+    assert_each_evaluated_once(db, run_id)
+    assert lineage_table(db, run_id) == clean
+
+
+def _holder(db, job_id: int) -> str | None:
+    found = rows(db, "SELECT worker_id FROM job WHERE id = ? AND status = 'leased'", job_id)
+    return found[0][0] if found else None
+
+
+def test_the_same_job_killed_with_three_workers_is_still_evaluated(tmp_path, cleanup):
+    clean = _clean_lineage(tmp_path, cleanup, CONFIG)
+    server = Server(tmp_path / "kill.sqlite", lease_s=LEASE_S).start()
+    cleanup.append(server)
+    run_id = server.submit(CONFIG)
+    for n in range(3):  # each worker takes job 1 (first in line) and is killed while evaluating it
+        doomed = start_worker(server.url, tmp_path / f"doomed{n}.log", batch=1, fake_eval_s=60)
+        cleanup.append(doomed)
+        wait_until(lambda d=doomed: (_holder(server.db, 1) or "").endswith(f"-{d.pid}"), 30, "the claim")
+        os.kill(doomed.pid, signal.SIGKILL)
+        doomed.wait(10)
+        wait_until(lambda: _holder(server.db, 1) is None, 10, "the lease to run out")
+    rescuer = start_worker(server.url, tmp_path / "rescuer.log", batch=2, fake_eval_s=0.01)
+    cleanup.append(rescuer)
+    assert server.wait_done(run_id, 120)["status"] == "done"
+    assert rows(server.db, "SELECT status, attempts, expiries, failures FROM job WHERE id = 1") == [
+        ("done", 4, 3, 0)
+    ]
+    _assert_nothing_lost(server.db, run_id, clean)
+
+
+def test_three_server_outages_longer_than_the_lease_cost_no_evaluation(tmp_path, cleanup):
+    clean = _clean_lineage(tmp_path, cleanup, CONFIG)
+    db = tmp_path / "outage.sqlite"
+    server = Server(db, lease_s=LEASE_S).start()
+    cleanup.append(server)
+    run_id = server.submit(CONFIG)
+    slow = start_worker(server.url, tmp_path / "slow.log", batch=6, fake_eval_s=3.0)  # <= 18 s batch
+    cleanup.append(slow)
+    count = "SELECT count(*) FROM job WHERE status = ?"
+    wait_until(
+        lambda: rows(db, count, "queued") == [(0,)] and rows(db, count, "leased") != [(0,)],
+        30,
+        "the claim of generation 0",
+    )
+    held = rows(db, "SELECT id FROM job WHERE status = 'leased'")
+    for _ in range(3):
+        server.kill()
+        time.sleep(2 * LEASE_S)  # down longer than the lease: every lease runs out meanwhile
+        server = Server(db, port=server.port, lease_s=LEASE_S).start()
+        cleanup.append(server)
+        time.sleep(0.5)
+    assert stop_process(slow, timeout_s=60) == 0  # it finishes its batch and reports it
+    generation0 = [rows(db, "SELECT attempts, expiries, status FROM job WHERE id = ?", i)[0] for (i,) in held]
+    assert generation0 == [(1, 0, "done")] * len(held)  # computed once each, in spite of the outages
+    fast = start_worker(server.url, tmp_path / "fast.log", batch=2, fake_eval_s=0.01)
+    cleanup.append(fast)
+    assert server.wait_done(run_id, 120)["status"] == "done"
+    _assert_nothing_lost(db, run_id, clean)
+
+
+@pytest.mark.slow
+def test_random_worker_kills_and_server_outages_lose_nothing(tmp_path, cleanup):
+    config = CONFIG | {"generations": 8, "seed": 11}
+    clean = _clean_lineage(tmp_path, cleanup, config)
+    rng = random.Random(2024)
+    db = tmp_path / "random.sqlite"
+    server = Server(db, lease_s=LEASE_S).start()
+    cleanup.append(server)
+    run_id = server.submit(config)
+    workers = []
+
+    def hire() -> None:
+        log = tmp_path / f"w{len(workers)}.log"
+        w = start_worker(server.url, log, batch=rng.choice((1, 2, 3)), fake_eval_s=0.3)
+        workers.append(w)
+        cleanup.append(w)
+
+    hire()
+    hire()
+    faults = {"worker": 0, "server": 0}
+    deadline = time.monotonic() + 240
+    while server.run(run_id)["status"] == "running" and time.monotonic() < deadline:
+        time.sleep(rng.uniform(0.5, 3.0))
+        if rng.random() < 0.6:
+            victim = rng.choice([w for w in workers if w.poll() is None])
+            os.kill(victim.pid, signal.SIGKILL)
+            victim.wait(10)
+            faults["worker"] += 1
+            hire()
+        else:
+            server.kill()
+            time.sleep(rng.uniform(0.2, 2.5) * LEASE_S)
+            server = Server(db, port=server.port, lease_s=LEASE_S).start()
+            cleanup.append(server)
+            faults["server"] += 1
+    assert server.wait_done(run_id, 120)["status"] == "done"
+    assert faults["worker"] >= 3 and faults["server"] >= 2, faults
+    _assert_nothing_lost(db, run_id, clean)
