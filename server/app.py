@@ -24,7 +24,7 @@ from voxevo import __version__
 log = logging.getLogger("voxevo.server")
 
 
-UPLOAD_PATH = re.compile(r"^/jobs/\d+/video$")  # video uploads have a limit of their own
+UPLOAD_PATH = re.compile(r"^/jobs/\d+/(video|trajectory)$")  # uploads have a limit of their own
 
 
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})  # they write nothing, so need no token

@@ -152,9 +152,11 @@ DELETE FROM lease_expiry WHERE worker_id = :worker_id;
 -- claimed_payloads --
 -- What a worker needs to evaluate its leased jobs.
 SELECT j.*, i.genome_json, i.local_id, r.config_json, i.fitness AS stored_fitness, v.id AS video_id,
-       v.width AS video_width, v.height AS video_height, v.fps AS video_fps, v.duration AS video_duration
+       v.width AS video_width, v.height AS video_height, v.fps AS video_fps, v.duration AS video_duration,
+       t.id AS trajectory_id, t.fps AS trajectory_fps, t.duration AS trajectory_duration
   FROM job j JOIN individual i ON i.id = j.individual_id JOIN run r ON r.id = j.run_id
   LEFT JOIN video v ON v.job_id = j.id
+  LEFT JOIN trajectory t ON t.job_id = j.id
  WHERE j.lease_token = :lease_token
  ORDER BY j.id;
 
@@ -331,3 +333,36 @@ UPDATE video SET status = 'ready', path = :path, bytes = :bytes, fitness = :fitn
 -- video_failed --
 -- The render job failed for good.
 UPDATE video SET status = 'failed', error = :error, updated_at = :now WHERE job_id = :job_id;
+
+-- find_trajectory --
+-- The replay trajectory of an individual at one frame rate and duration, if it was ever requested.
+SELECT * FROM trajectory WHERE individual_id = :individual_id AND fps = :fps AND duration = :duration;
+
+-- insert_trajectory --
+-- Record a requested trajectory, pending until a worker uploads it.
+INSERT INTO trajectory (individual_id, fps, duration, created_at, updated_at)
+VALUES (:individual_id, :fps, :duration, :now, :now)
+RETURNING id;
+
+-- requeue_trajectory --
+-- Point a trajectory at a new render job and mark it pending again.
+UPDATE trajectory SET job_id = :job_id, status = 'pending', error = NULL, updated_at = :now
+ WHERE id = :trajectory_id;
+
+-- get_trajectory --
+-- One trajectory by id.
+SELECT * FROM trajectory WHERE id = :trajectory_id;
+
+-- trajectory_of_job --
+-- The trajectory a render job computes.
+SELECT * FROM trajectory WHERE job_id = :job_id;
+
+-- trajectory_ready --
+-- A worker uploaded the trajectory: where it is cached, its size, frames and the replayed fitness.
+UPDATE trajectory SET status = 'ready', path = :path, bytes = :bytes, frames = :frames, fitness = :fitness,
+       error = NULL, updated_at = :now
+ WHERE id = :trajectory_id;
+
+-- trajectory_failed --
+-- The render job of a trajectory failed for good.
+UPDATE trajectory SET status = 'failed', error = :error, updated_at = :now WHERE job_id = :job_id;

@@ -282,6 +282,16 @@ class RenderSpec(BaseModel):
     stored_fitness: float | None = Field(description="the individual's stored fitness, to compare")
 
 
+class TrajectorySpec(BaseModel):
+    """The replay trajectory a render job records instead of a video (for the dashboard's 3D viewer)."""
+
+    format: Literal["trajectory"] = "trajectory"
+    trajectory_id: int
+    fps: float
+    duration: float = Field(description="simulated seconds")
+    stored_fitness: float | None = Field(description="the individual's stored fitness, to compare")
+
+
 class JobPayload(BaseModel):
     """Everything needed to evaluate (and later replay) one job."""
 
@@ -289,7 +299,9 @@ class JobPayload(BaseModel):
     genome: dict[str, Any]
     dt_scale: float
     kind: Literal["evaluate", "robustness", "render"]
-    render: RenderSpec | None = Field(None, description="render jobs: the video to make")
+    render: RenderSpec | TrajectorySpec | None = Field(
+        None, description="render jobs: the video to make, or the trajectory to record"
+    )
 
 
 class JobPublic(BaseModel):
@@ -445,6 +457,32 @@ class VideoAck(BaseModel):
     video_id: int
     job_id: int
     bytes: int
+    status: Literal["pending", "ready", "failed"]
+
+
+class TrajectoryPublic(BaseModel):
+    """A requested replay trajectory's state (its data is GET .../trajectory once ready)."""
+
+    id: int
+    individual_id: int
+    status: Literal["pending", "ready", "failed"]
+    fps: float
+    duration: float
+    frames: int | None
+    bytes: int | None
+    fitness: float | None = Field(description="the fitness the replay gave")
+    job_id: int | None
+    error: str | None
+    retry_after_s: float | None = None
+
+
+class TrajectoryAck(BaseModel):
+    """An uploaded trajectory, recorded."""
+
+    trajectory_id: int
+    job_id: int
+    bytes: int
+    frames: int
     status: Literal["pending", "ready", "failed"]
 
 

@@ -237,6 +237,30 @@ class Video:
 
 
 @dataclass(frozen=True)
+class Trajectory:
+    """A trajectory row: one recorded replay of an individual for the 3D viewer, pending until uploaded."""
+
+    id: int
+    individual_id: int
+    fps: float
+    duration: float
+    job_id: int | None
+    status: str
+    path: str | None
+    bytes: int | None
+    frames: int | None
+    fitness: float | None
+    error: str | None
+    created_at: float
+    updated_at: float
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> Trajectory:
+        """Map a `trajectory` row."""
+        return cls(**{k: row[k] for k in cls.__dataclass_fields__})
+
+
+@dataclass(frozen=True)
 class ClaimedJob:
     """A leased job with what a worker needs to evaluate it (or, for a render job, to render it)."""
 
@@ -257,6 +281,14 @@ class ClaimedJob:
                 "height": row["video_height"],
                 "fps": row["video_fps"],
                 "duration": row["video_duration"],
+                "stored_fitness": row["stored_fitness"],
+            }
+        elif row["kind"] == "render" and row["trajectory_id"] is not None:
+            render = {
+                "format": "trajectory",
+                "trajectory_id": row["trajectory_id"],
+                "fps": row["trajectory_fps"],
+                "duration": row["trajectory_duration"],
                 "stored_fitness": row["stored_fitness"],
             }
         return cls(
@@ -896,6 +928,7 @@ class Store:
             )
         elif job.kind == "render":
             self.conn.execute(self._q["video_failed"], {"job_id": job.id, "error": reason, "now": now})
+            self.conn.execute(self._q["trajectory_failed"], {"job_id": job.id, "error": reason, "now": now})
 
     def requeue_expired(self) -> list[int]:
         """Return expired leases to the queue.
@@ -1038,3 +1071,105 @@ class Store:
                 self._q["finish_job"], {"job_id": job_id, "status": "done", "error": None, "now": now}
             )
         return self.get_video(row["id"])
+
+    # -- trajectories (the dashboard's 3D replay) -----------------------------------------------------
+
+    def request_trajectory(
+        self, individual_id: int, fps: float, duration: float, max_attempts: int, retry: bool = False
+    ) -> Trajectory:
+        """Return an individual's replay trajectory at this fps and duration, queueing its job if new.
+
+        The job is a render job (priority, claimable in finished runs, never holding a run open) whose
+        payload says to record a trajectory instead of a video.
+
+        Args:
+            individual_id: the individual.
+            fps: frames per second.
+            duration: simulated seconds.
+            max_attempts: attempts of the job before it fails for good.
+            retry: queue a new job unless one is pending (after a failure, or a lost file).
+
+        Raises:
+            NotFound: no such individual.
+        """
+        self.get_individual(individual_id)
+        now = time.time()
+        key = {"individual_id": individual_id, "fps": fps, "duration": duration}
+        with transaction(self.conn):
+            row = self._one("find_trajectory", **key)
+            if row is None:
+                trajectory_id = self._scalar("insert_trajectory", **key, now=now)
+            elif retry and row["status"] != "pending":
+                trajectory_id = row["id"]
+            else:
+                return Trajectory.from_row(row)
+            job_id = self._scalar(
+                "insert_render_job",
+                individual_id=individual_id,
+                priority=RENDER_PRIORITY,
+                max_attempts=max_attempts,
+                now=now,
+            )
+            self.conn.execute(
+                self._q["requeue_trajectory"], {"trajectory_id": trajectory_id, "job_id": job_id, "now": now}
+            )
+            return Trajectory.from_row(self._one("get_trajectory", trajectory_id=trajectory_id))
+
+    def find_trajectory(self, individual_id: int, fps: float, duration: float) -> Trajectory | None:
+        """Return an individual's trajectory at this fps and duration if it was requested; writes nothing."""
+        row = self._one("find_trajectory", individual_id=individual_id, fps=fps, duration=duration)
+        return None if row is None else Trajectory.from_row(row)
+
+    def get_trajectory(self, trajectory_id: int) -> Trajectory:
+        """Return one trajectory; raise NotFound when there is none."""
+        row = self._one("get_trajectory", trajectory_id=trajectory_id)
+        if row is None:
+            raise NotFound(f"trajectory {trajectory_id} not found")
+        return Trajectory.from_row(row)
+
+    def finish_trajectory(
+        self,
+        job_id: int,
+        worker_id: str,
+        token: str,
+        place: Callable[[Trajectory], Path],
+        frames: int,
+        fitness: float | None,
+    ) -> Trajectory:
+        """Record an uploaded trajectory, if the worker still holds the job's lease.
+
+        Args:
+            job_id: the render job that records it.
+            worker_id: the uploading worker.
+            token: its lease token.
+            place: writes the uploaded file into the cache for this trajectory and returns its path;
+                called inside the transaction, after the lease check.
+            frames: how many frames the upload holds.
+            fitness: the fitness the worker's replay gave, or None.
+
+        Raises:
+            LeaseLost: the lease moved on (or the job records no trajectory); nothing was written.
+            NotFound: no such job.
+        """
+        now = time.time()
+        with transaction(self.conn):
+            job = self._held(job_id, worker_id, token)
+            row = self._one("trajectory_of_job", job_id=job_id)
+            if job.kind != "render" or row is None:
+                raise LeaseLost(f"job {job_id} is a {job.kind} job that records no trajectory")
+            path = place(Trajectory.from_row(row))
+            self.conn.execute(
+                self._q["trajectory_ready"],
+                {
+                    "trajectory_id": row["id"],
+                    "path": str(path),
+                    "bytes": path.stat().st_size,
+                    "frames": frames,
+                    "fitness": fitness,
+                    "now": now,
+                },
+            )
+            self.conn.execute(
+                self._q["finish_job"], {"job_id": job_id, "status": "done", "error": None, "now": now}
+            )
+        return self.get_trajectory(row["id"])

@@ -118,6 +118,18 @@ class ServiceClient:
             "POST", f"/jobs/{job_id}/video", 30.0, params=params, content=data, headers=headers
         ).json()
 
+    def upload_trajectory(
+        self, job_id: int, worker_id: str, lease_token: str, data: bytes, fitness: float | None
+    ) -> dict[str, Any]:
+        """Complete a render job with its recorded trajectory; returns the server's TrajectoryAck."""
+        params: dict[str, Any] = {"worker_id": worker_id, "lease_token": lease_token}
+        if fitness is not None:
+            params["fitness"] = repr(fitness)
+        headers = {"Content-Type": "application/vnd.voxevo.trajectory"}
+        return self.request(
+            "POST", f"/jobs/{job_id}/trajectory", 30.0, params=params, content=data, headers=headers
+        ).json()
+
     # -- user calls -----------------------------------------------------------------------------------
 
     def submit(self, config_yaml: str, name: str | None = None) -> dict[str, Any]:

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from worker.client import ServiceClient, ServiceError
-from worker.render import render_job
+from worker.render import render_job, trajectory_job
 from worker.runner import REASON_LIMIT, Evaluator, Report, Task, choose_evaluator, run_batch
 
 log = logging.getLogger("voxevo.worker")
@@ -273,6 +273,8 @@ class WorkerLoop:
 
     def _render_one(self, task: Task) -> Report | None:
         """Renders and uploads one video; returns the failure report when it could not."""
+        if (task.render or {}).get("format") == "trajectory":
+            return self._record_one(task)
         try:
             with tempfile.TemporaryDirectory(prefix="voxevo-render-") as tmp:
                 out = Path(tmp) / "video.mp4"
@@ -289,6 +291,25 @@ class WorkerLoop:
         except ServiceError as exc:
             log.error("job %s: upload refused: %s", task.job_id, exc)
         except Exception:  # noqa: BLE001 - whatever broke the render, the server must hear of it
+            return Report(
+                task.job_id, task.lease_token, "failed", reason=traceback.format_exc()[-REASON_LIMIT:]
+            )
+        return None
+
+    def _record_one(self, task: Task) -> Report | None:
+        """Records and uploads one replay trajectory; returns the failure report when it could not."""
+        try:
+            info = trajectory_job(task.config, task.genome, task.render or {})
+            if not info["matches"]:
+                log.warning(
+                    "job %s: replayed fitness %r differs from the stored one", task.job_id, info["fitness"]
+                )
+            self.client.upload_trajectory(
+                task.job_id, self.worker_id, task.lease_token, info["data"], info["fitness"]
+            )
+        except ServiceError as exc:
+            log.error("job %s: upload refused: %s", task.job_id, exc)
+        except Exception:  # noqa: BLE001 - whatever broke the recording, the server must hear of it
             return Report(
                 task.job_id, task.lease_token, "failed", reason=traceback.format_exc()[-REASON_LIMIT:]
             )

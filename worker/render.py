@@ -213,3 +213,108 @@ def render_job(
     video = render_individual(cfg, genome, out_path, spec, fitness_label(score.fitness))
     matches = fitness_matches(render.get("stored_fitness"), score.fitness)
     return {"fitness": score.fitness, "matches": matches, "identical": score.identical, "video": video}
+
+
+TRAJECTORY_MAGIC = b"VXTR"  # the wire format of server/trajectories.py (docs/dashboard.md)
+TRAJECTORY_VERSION = 1
+
+
+def record_trajectory(scene: Any, fps: float, duration: float) -> dict[str, Any]:
+    """Simulates a scene and samples every voxel's position and orientation `fps` times a second.
+
+    Args:
+        scene: an engine Scene.
+        fps: frames per second.
+        duration: simulated seconds.
+
+    Returns:
+        {"times" (T,), "positions" (T, n, 3) m, "orientations" (T, n, 4) (w, x, y, z), "voxel_index" (n, 3),
+        "voxel_material" (n,) 1-based, "status" (the simulation's)}.
+    """
+    from engine.replay import frame_samples
+    from engine.simulation import Simulation
+
+    sim = Simulation(scene)
+    result = sim.run(time=float(duration), record_every=1.0 / fps, record_state=True)
+    trace = result.trace
+    pick = frame_samples(trace.t, fps)
+    return {
+        "times": trace.t[pick],
+        "positions": trace.positions[pick],
+        "orientations": trace.orientations[pick],
+        "voxel_index": sim.voxel_index,
+        "voxel_material": sim.voxel_material,
+        "status": result.status,
+    }
+
+
+def pack_trajectory(scene: Any, recorded: dict[str, Any], fps: float, duration: float, **extra: Any) -> bytes:
+    """Encodes a recorded trajectory in the wire format the server checks and the viewer reads.
+
+    Args:
+        scene: the scene it was recorded in (voxel size, floor, gravity, the materials' names and colours).
+        recorded: record_trajectory's answer.
+        fps: frames per second.
+        duration: simulated seconds asked for.
+        **extra: more header fields (fitness, stored_fitness, matches).
+
+    Returns:
+        b"VXTR", the header length (uint32), the JSON header padded to a multiple of 4 bytes, then float32
+        times (T), positions (T, n, 3) and orientations (T, n, 4), little-endian.
+    """
+    import json
+    import struct
+
+    import numpy as np
+
+    times = np.asarray(recorded["times"], dtype="<f4")
+    positions = np.asarray(recorded["positions"], dtype="<f4")
+    orientations = np.asarray(recorded["orientations"], dtype="<f4")
+    frames, voxels = positions.shape[:2]
+    header = {
+        "version": TRAJECTORY_VERSION,
+        "frames": int(frames),
+        "voxels": int(voxels),
+        "voxel_size": float(scene.voxel_size),
+        "fps": float(fps),
+        "duration": float(duration),
+        "floor": bool(scene.floor),
+        "gravity": float(scene.gravity),
+        "materials": [{"name": m.name, "color": [float(c) for c in m.color]} for m in scene.materials],
+        "voxel_material": [int(m) for m in recorded["voxel_material"]],
+        "voxel_index": np.asarray(recorded["voxel_index"], dtype=int).tolist(),
+        "status": str(recorded["status"]),
+        **extra,
+    }
+    text = json.dumps(header, separators=(",", ":")).encode()
+    text += b" " * (-(8 + len(text)) % 4)
+    return b"".join(
+        [TRAJECTORY_MAGIC, struct.pack("<I", len(text)), text, times.tobytes(), positions.tobytes(),
+         orientations.tobytes()]
+    )
+
+
+def trajectory_job(config: dict[str, Any], genome: dict[str, Any], spec: dict[str, Any]) -> dict[str, Any]:
+    """Runs one trajectory job: re-scores the individual, then records its replay for the 3D viewer.
+
+    Args:
+        config: the run's effective config (JSON form).
+        genome: the stored genome.
+        spec: the job's TrajectorySpec (fps, duration, stored_fitness).
+
+    Returns:
+        {"fitness" (replayed), "matches" (to the stored fitness), "frames", "data" (the encoded bytes)}.
+    """
+    from evolution.config import load_run_config
+
+    cfg = load_run_config(config)
+    score = rescore(cfg, genome)
+    fps, duration = float(spec["fps"]), float(spec["duration"])
+    scene = individual_scene(cfg, genome)
+    recorded = record_trajectory(scene, fps, duration)
+    matches = fitness_matches(spec.get("stored_fitness"), score.fitness)
+    data = pack_trajectory(
+        scene, recorded, fps, duration, fitness=score.fitness, stored_fitness=spec.get("stored_fitness"),
+        matches=matches,
+    )
+    return {"fitness": score.fitness, "matches": matches, "frames": len(recorded["times"]), "data": data}

@@ -12,6 +12,8 @@ CREATE INDEX job_run ON job (run_id, status);
 
 CREATE INDEX lease_expiry_worker ON lease_expiry (worker_id);
 
+CREATE INDEX trajectory_job ON trajectory (job_id);
+
 CREATE TABLE candidate (
     run_id        INTEGER NOT NULL REFERENCES run (id) ON DELETE CASCADE,
     generation    INTEGER NOT NULL,
@@ -97,6 +99,23 @@ CREATE TABLE run (
     created_at         REAL    NOT NULL,
     updated_at         REAL    NOT NULL,
     finished_at        REAL
+);
+
+CREATE TABLE trajectory (
+    id            INTEGER PRIMARY KEY,
+    individual_id INTEGER NOT NULL REFERENCES individual (id) ON DELETE CASCADE,
+    fps           REAL    NOT NULL,
+    duration      REAL    NOT NULL,
+    job_id        INTEGER REFERENCES job (id),
+    status        TEXT    NOT NULL DEFAULT 'pending' CHECK (status IN ('pending', 'ready', 'failed')),
+    path          TEXT,
+    bytes         INTEGER,
+    frames        INTEGER,
+    fitness       REAL,
+    error         TEXT,
+    created_at    REAL    NOT NULL,
+    updated_at    REAL    NOT NULL,
+    UNIQUE (individual_id, fps, duration)
 );
 
 CREATE TABLE video (
