@@ -6,7 +6,6 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -17,6 +16,8 @@ from pydantic import (
     ValidationError,
     model_validator,
 )
+
+from evolution import yamlsafe
 
 # Evosoro's hidden-node activation set (evolution-reference.md section 5.1) plus the two extras.
 EVOSORO_ACTIVATIONS = ("sin", "abs", "neg_abs", "square", "neg_square", "sqrt_abs", "neg_sqrt_abs")
@@ -325,25 +326,17 @@ def _format_errors(exc: ValidationError) -> list[str]:
 
 
 def _read_source(source: Path | str | dict[str, Any]) -> tuple[Any, str | None]:
-    """Returns (parsed data, file name or None) for a path, YAML text or dict."""
+    """Returns (parsed data, file name or None) for a path, YAML text or dict (evolution.yamlsafe's bounds)."""
     if isinstance(source, dict):
         return source, None
-    if isinstance(source, Path) or ("\n" not in source and source.endswith((".yaml", ".yml"))):
-        path = Path(source)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ConfigError(f"{path}: cannot read config: {exc.strerror}", source=str(path)) from exc
-        return _parse_yaml(text, str(path)), str(path)
-    return _parse_yaml(source, None), None
-
-
-def _parse_yaml(text: str, name: str | None) -> Any:
+    name = None
     try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        where = f"{name}: " if name else ""
-        raise ConfigError(f"{where}invalid YAML: {exc}", source=name) from exc
+        if isinstance(source, Path) or ("\n" not in source and source.endswith((".yaml", ".yml"))):
+            name = str(source)
+            return yamlsafe.load_yaml_file(source), name
+        return yamlsafe.parse_yaml(source), None
+    except yamlsafe.YamlInputError as exc:
+        raise ConfigError(str(exc), source=name) from None
 
 
 def load_run_config(source: Path | str | dict[str, Any]) -> RunConfig:

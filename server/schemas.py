@@ -6,8 +6,9 @@ import json
 import math
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from evolution import yamlsafe
 
 WorkerId = Field(min_length=1, max_length=200, pattern=r"^[\w.:@/-]+$")
 Token = Field(min_length=1, max_length=64)
@@ -113,17 +114,16 @@ def decode_utf8(raw: bytes, where: str = "body") -> str:
 def parse_yaml(text: str, where: str = "config") -> Any:
     """Parse YAML text safely (plain data only) with the same bounds as parse_json.
 
-    The text is a document, never a file name: nothing is read from disk.
+    The text is a document, never a file name: nothing is read from disk. Nesting, size and finite
+    numbers are checked by evolution.yamlsafe (on the event stream, before anything is built).
 
     Raises:
-        BadInput: invalid YAML, or data check_plain refuses.
+        BadInput: invalid YAML, or data yamlsafe or check_plain refuses.
     """
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise BadInput(f"{where}: invalid YAML: {exc}") from None
-    except RecursionError:
-        raise BadInput(f"{where}: nested deeper than {MAX_DEPTH} levels") from None
+        data = yamlsafe.parse_yaml(text, where)
+    except yamlsafe.YamlInputError as exc:
+        raise BadInput(str(exc)) from None
     return check_plain(data, where)
 
 
@@ -196,6 +196,9 @@ class GenerationStats(BaseModel):
     invalid: int
     diverged: int
     failed: int
+    worst: float | None = Field(None, description="the lowest fitness of the evaluated candidates")
+    q1: float | None = Field(None, description="the lower quartile of their fitness (inclusive method)")
+    q3: float | None = Field(None, description="the upper quartile of their fitness (inclusive method)")
 
 
 class GenerationsPublic(BaseModel):

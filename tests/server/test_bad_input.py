@@ -106,7 +106,7 @@ NOOP_CASES = [
     (
         "deep YAML config",
         422,
-        "config: nested",
+        "config:1: nested",
         "POST",
         "/runs",
         {"content": "a: " + "[" * DEEP + "]" * DEEP, "headers": YAML | AUTH},
@@ -215,7 +215,7 @@ NOOP_CASES = [
     (
         "inf in YAML config",
         422,
-        "config.fragility_threshold",
+        "config: fragility_threshold: inf is not a finite number",
         "POST",
         "/runs",
         {"content": "fragility_threshold: .inf\n", "headers": YAML | AUTH},
