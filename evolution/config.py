@@ -60,7 +60,7 @@ class MaterialConfig(_Frozen):
     """One palette material, in SI units (fields as engine.Material)."""
 
     name: str = Field(max_length=200)
-    youngs_modulus: PositiveFloat = Field(5e6, le=1e13)  # Pa
+    youngs_modulus: PositiveFloat = Field(5e6, ge=1e-2, le=1e13)  # Pa, the engine's range (engine.materials.MATERIAL_RANGES)
     poissons_ratio: float = Field(0.35, ge=0.0, lt=0.5)
     density: PositiveFloat = Field(1e6, ge=1e-3, le=1e9)  # kg/m^3, evosoro's value (1 kg per 1 cm voxel)
     cte: float = Field(0.0, ge=-1.0, le=1.0)  # 1/degC
