@@ -47,6 +47,34 @@ def is_fragile(f_full: float | None, f_half: float | None, threshold: float = 0.
     return relative_change(f_full, f_half) > threshold
 
 
+def robustness_checks(generation: int, candidates: Sequence[Any], prior_best: float | None) -> list[int]:
+    """The one rule for which individuals get a re-evaluation at half the time step.
+
+    At the boundary of `generation`, every candidate born in that generation with status "ok" that
+    raised the best-so-far fitness is checked, scanning the candidates in id order (so the choice does
+    not depend on the order in which evaluations finished). The server's orchestrator and the local
+    loop both call this, so a config and seed give the same checks either way.
+
+    Args:
+        generation: the generation just evaluated.
+        candidates: Evaluated-shaped objects (`.individual.id`, `.individual.born`, `.status`,
+            `.fitness`) of that generation, in any order.
+        prior_best: the best fitness of any individual born before `generation` (None: none yet).
+
+    Returns:
+        The ids to re-evaluate, ascending.
+    """
+    best = prior_best
+    found = []
+    for e in sorted(candidates, key=lambda c: c.individual.id):
+        if e.individual.born != generation or e.status != "ok" or e.fitness is None:
+            continue
+        if best is None or e.fitness > best:
+            best = e.fitness
+            found.append(e.individual.id)
+    return found
+
+
 def _safe_decode(cfg: RunConfig, genome: dict[str, Any]) -> Phenotype:
     """Decodes; a malformed genome becomes an invalid phenotype whose reason says so."""
     import numpy as np

@@ -120,6 +120,7 @@ class LocalRun:
     robustness: dict[int, dict[str, Any]] = field(default_factory=dict)  # new bests: full/half fitness
     evaluations: int = 0
     simulations: int = 0
+    distinct: int = 0  # evaluations not copied from an identical phenotype: what max_evaluations counts
 
     @property
     def best(self) -> Evaluated | None:
@@ -139,6 +140,7 @@ class _Evaluator:
         self.cfg, self.evaluate = cfg, evaluate
         self.cache: dict[str, Any] = {}
         self.evaluations = self.simulations = 0
+        self.fresh = 0  # evaluations not copied from an identical phenotype (the service's budget count)
 
     def __call__(self, individuals: Sequence[Individual]) -> list[Evaluated]:
         from evolution.decode import phenotype_key
@@ -148,7 +150,8 @@ class _Evaluator:
         for k, ind in zip(keys, individuals, strict=True):
             if k not in self.cache and k not in todo:
                 todo[k] = ind.genome
-        results = self.evaluate(self.cfg, list(todo.values()))
+        results = self.evaluate(self.cfg, list(todo.values())) if todo else []
+        self.fresh += len(todo)
         for k, r in zip(todo, results, strict=True):
             self.cache[k] = r
             self.simulations += r.status != "invalid"
@@ -163,15 +166,25 @@ def _as_evaluated(ind: Individual, r: Any) -> Evaluated:
     return Evaluated(ind, r.status, r.fitness, dict(r.objectives), metrics)
 
 
-def _check_robustness(run: LocalRun, best: Evaluated, evaluate: EvaluateFn) -> None:
-    """Re-evaluates a new best at half the time step and records both fitnesses."""
-    from evolution.evaluate import is_fragile
+def _check_robustness(run: LocalRun, generation: int, candidates: Sequence[Evaluated],
+                      evaluate: EvaluateFn) -> None:
+    """Re-evaluates at half the time step the individuals evolution.evaluate.robustness_checks picks
+    (as the server does: each one born in `generation` that raised the best-so-far, in id order) and
+    records both fitnesses; a half-step run that is not ok has no fitness and is fragile."""
+    from evolution.evaluate import is_fragile, robustness_checks
 
-    half = best.metrics.get("fitness_half")
-    if "fitness_half" not in best.metrics:
-        half = evaluate(run.config, [best.individual.genome], dt_scale=0.5)[0].fitness
-    fragile = is_fragile(best.fitness, half, run.config.fragility_threshold)
-    run.robustness[best.id] = {"fitness": best.fitness, "fitness_half": half, "fragile": fragile}
+    earlier = [e.fitness for e in run.individuals.values()
+               if e.individual.born < generation and e.status == "ok" and e.fitness is not None]
+    ids = robustness_checks(generation, candidates, max(earlier) if earlier else None)
+    if not ids:
+        return
+    by_id = {e.id: e for e in candidates}
+    halves = evaluate(run.config, [by_id[i].individual.genome for i in ids], dt_scale=0.5)
+    for i, r in zip(ids, halves, strict=True):
+        full = by_id[i].fitness
+        half = r.fitness if r.status == "ok" else None
+        fragile = is_fragile(full, half, run.config.fragility_threshold)
+        run.robustness[i] = {"fitness": full, "fitness_half": half, "fragile": fragile}
 
 
 def _stats(run: LocalRun, generation: int, population: Sequence[Evaluated], evaluator: _Evaluator,
@@ -190,19 +203,14 @@ def _stats(run: LocalRun, generation: int, population: Sequence[Evaluated], eval
     )
 
 
-def _is_new_best(run: LocalRun, best: Evaluated | None) -> bool:
-    if best is None or best.id in run.robustness:
-        return False
-    previous = [r["fitness"] for r in run.robustness.values()]
-    return not previous or best.fitness > max(previous)  # type: ignore[operator]
-
-
 def run_local(cfg: RunConfig, progress: Callable[[GenerationStats], None] | None = None,
               evaluate: EvaluateFn | None = None) -> LocalRun:
     """Runs a whole evolution in-process with the same breeding and evaluation code as the service.
 
-    Generations 0..cfg.generations are selected (fewer if cfg.max_evaluations is reached). Every new best
-    is re-evaluated at half the time step when cfg.reevaluate_best is set.
+    Generations 0..cfg.generations are selected (fewer once cfg.max_evaluations evaluations, not
+    counting those copied from an identical phenotype, are spent). When cfg.reevaluate_best is set,
+    the individuals evolution.evaluate.robustness_checks picks are re-evaluated at half the time step,
+    exactly as the service does.
 
     Args:
         cfg: the run config.
@@ -224,13 +232,12 @@ def run_local(cfg: RunConfig, progress: Callable[[GenerationStats], None] | None
         run.individuals.update((e.id, e) for e in candidates if e.id not in run.individuals)
         breeding = next_generation(cfg, generation, candidates, next_id)
         run.population = breeding.population
-        best = best_of(breeding.population)
-        if cfg.reevaluate_best and _is_new_best(run, best):
-            _check_robustness(run, best, evaluate)  # type: ignore[arg-type]
+        if cfg.reevaluate_best:
+            _check_robustness(run, generation, candidates, evaluate)  # type: ignore[arg-type]
         run.generations.append(_stats(run, generation, breeding.population, evaluator, t0))
         if progress is not None:
             progress(run.generations[-1])
-        budget_left = cfg.max_evaluations is None or evaluator.evaluations < cfg.max_evaluations
+        budget_left = cfg.max_evaluations is None or evaluator.fresh < cfg.max_evaluations
         if generation == cfg.generations or not budget_left:
             break
         by_id = {e.id: e for e in breeding.population}
@@ -238,6 +245,7 @@ def run_local(cfg: RunConfig, progress: Callable[[GenerationStats], None] | None
         candidates = carried + evaluator(breeding.children)
         next_id += len(breeding.children)
     run.evaluations, run.simulations = evaluator.evaluations, evaluator.simulations
+    run.distinct = evaluator.fresh
     return run
 
 

@@ -216,23 +216,17 @@ class Orchestrator:
             metrics=dict(ind.metrics or {}),
         )
 
-    @staticmethod
-    def _new_bests(inp: BreedInput) -> list[int]:
+    def _new_bests(self, inp: BreedInput) -> list[int]:
         """The individuals of this generation that raised the best-so-far, scanned in id order.
 
         Deciding at the generation boundary (not as results arrive) keeps the choice independent of
-        the order in which workers finish.
+        the order in which workers finish. The rule is evolution's `robustness_checks`, which the
+        local loop (`evolution.loop.run_local`) calls too.
         """
-        best = inp.prior_best
-        found = []
-        for cand in inp.candidates:
-            ind = cand.individual
-            if ind.born != inp.run.generation or ind.status != "ok" or ind.fitness is None:
-                continue
-            if best is None or ind.fitness > best:
-                best = ind.fitness
-                found.append(ind.local_id)
-        return found
+        from evolution.evaluate import robustness_checks  # pure: no engine at import
+
+        candidates = [self._evaluated(c) for c in inp.candidates]
+        return robustness_checks(inp.run.generation, candidates, inp.prior_best)
 
     # -- robustness -----------------------------------------------------------------------------------
 

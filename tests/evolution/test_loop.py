@@ -107,8 +107,10 @@ def test_new_bests_are_re_evaluated_at_half_step_and_fragile_ones_counted():
 def test_evaluation_budget_stops_the_run_early():
     cfg = small_config(generations=50, max_evaluations=20)
     run = run_local(cfg, evaluate=fake_evaluate)
-    assert run.evaluations >= 20 and len(run.generations) < 51
-    assert run.evaluations - (cfg.population + 1) < 20
+    # the budget counts evaluations not copied from an identical phenotype, as the server does
+    assert run.distinct >= 20 and len(run.generations) < 51
+    assert run.distinct - (cfg.population + 1) < 20
+    assert run.evaluations >= run.distinct
 
 
 def test_write_run_stores_lineage_and_summary(tmp_path):
