@@ -46,9 +46,9 @@ class _Frozen(BaseModel):
 class GridConfig(_Frozen):
     """The design space: the bounding lattice the CPPN is evaluated on."""
 
-    x: PositiveInt = Field(6, le=1024)
-    y: PositiveInt = Field(6, le=1024)
-    z: PositiveInt = Field(6, le=1024)
+    x: PositiveInt = Field(6, le=1024, description="cells of the design lattice along x [cells]")
+    y: PositiveInt = Field(6, le=1024, description="cells of the design lattice along y [cells]")
+    z: PositiveInt = Field(6, le=1024, description="cells of the design lattice along z (up) [cells]")
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -59,18 +59,40 @@ class GridConfig(_Frozen):
 class MaterialConfig(_Frozen):
     """One palette material, in SI units (fields as engine.Material)."""
 
-    name: str = Field(max_length=200)
-    youngs_modulus: PositiveFloat = Field(5e6, ge=1e-2, le=1e13)  # Pa, the engine's range (engine.materials.MATERIAL_RANGES)
-    poissons_ratio: float = Field(0.35, ge=0.0, lt=0.5)
-    density: PositiveFloat = Field(1e6, ge=1e-3, le=1e9)  # kg/m^3, evosoro's value (1 kg per 1 cm voxel)
-    cte: float = Field(0.0, ge=-1.0, le=1.0)  # 1/degC
-    temp_phase: float = Field(0.0, ge=-1e3, le=1e3)  # fraction of a period
-    mu_static: float = Field(1.0, ge=0.0, le=100.0)
-    mu_kinetic: float = Field(0.5, ge=0.0, le=100.0)
-    zeta_internal: float = Field(1.0, ge=0.0, le=100.0)
-    zeta_global: float = Field(0.01, ge=0.0, le=100.0)
-    zeta_collision: float = Field(0.8, ge=0.0, le=100.0)
-    color: tuple[float, float, float, float] = (0.5, 0.5, 0.5, 1.0)
+    name: str = Field(max_length=200, description="the material's name (kept in exported VXA files)")
+    # the engine's range (engine.materials.MATERIAL_RANGES)
+    youngs_modulus: PositiveFloat = Field(5e6, ge=1e-2, le=1e13, description="Young's modulus [Pa]")
+    poissons_ratio: float = Field(
+        0.35, ge=0.0, lt=0.5,
+        description="Poisson's ratio (exported; the engine does not model volume effects yet)")
+    density: PositiveFloat = Field(
+        1e6, ge=1e-3, le=1e9,
+        description="density [kg/m^3]; the default, evosoro's, makes a 1 cm voxel weigh 1 kg")
+    cte: float = Field(
+        0.0, ge=-1.0, le=1.0,
+        description="coefficient of thermal expansion, the relative size change per degree of actuation "
+                    "[1/degC]; 0 for a passive material")
+    temp_phase: float = Field(
+        0.0, ge=-1e3, le=1e3,
+        description="phase of this material's actuation [fraction of a period]")
+    mu_static: float = Field(
+        1.0, ge=0.0, le=100.0,
+        description="static (stick) friction coefficient against the floor")
+    mu_kinetic: float = Field(
+        0.5, ge=0.0, le=100.0,
+        description="kinetic (slip) friction coefficient against the floor")
+    zeta_internal: float = Field(
+        1.0, ge=0.0, le=100.0,
+        description="damping ratio of the bonds between voxels (1: critically damped)")
+    zeta_global: float = Field(
+        0.01, ge=0.0, le=100.0,
+        description="damping ratio of each voxel's motion relative to the world (drag)")
+    zeta_collision: float = Field(
+        0.8, ge=0.0, le=100.0,
+        description="damping ratio of contacts with the floor and between voxels")
+    color: tuple[float, float, float, float] = Field(
+        (0.5, 0.5, 0.5, 1.0),
+        description="red, green, blue, alpha in [0, 1], for videos and exports")
 
 
 def _material(name: str, e: float, cte: float, color: tuple[float, float, float, float]) -> MaterialConfig:
@@ -80,10 +102,18 @@ def _material(name: str, e: float, cte: float, color: tuple[float, float, float,
 class PaletteConfig(_Frozen):
     """The four materials of evosoro's palette; grid values 1..4 in this order."""
 
-    soft: MaterialConfig = _material("Passive_Soft", 5e6, 0.0, (0.0, 1.0, 1.0, 1.0))
-    stiff: MaterialConfig = _material("Passive_Hard", 5e8, 0.0, (0.0, 0.0, 1.0, 1.0))
-    muscle_pos: MaterialConfig = _material("Active_+", 5e6, 0.01, (1.0, 0.0, 0.0, 1.0))
-    muscle_neg: MaterialConfig = _material("Active_-", 5e6, -0.01, (0.0, 1.0, 0.0, 1.0))
+    soft: MaterialConfig = Field(
+        _material("Passive_Soft", 5e6, 0.0, (0.0, 1.0, 1.0, 1.0)),
+        description="grid value 1: the passive soft material")
+    stiff: MaterialConfig = Field(
+        _material("Passive_Hard", 5e8, 0.0, (0.0, 0.0, 1.0, 1.0)),
+        description="grid value 2: the passive stiff material")
+    muscle_pos: MaterialConfig = Field(
+        _material("Active_+", 5e6, 0.01, (1.0, 0.0, 0.0, 1.0)),
+        description="grid value 3: the muscle that expands while the temperature rises")
+    muscle_neg: MaterialConfig = Field(
+        _material("Active_-", 5e6, -0.01, (0.0, 1.0, 0.0, 1.0)),
+        description="grid value 4: the counter-phase muscle (it contracts while the other expands)")
 
     def materials(self) -> list[MaterialConfig]:
         """Returns the materials in grid-index order (1 soft, 2 stiff, 3 muscle+, 4 muscle-)."""
@@ -93,33 +123,67 @@ class PaletteConfig(_Frozen):
 class CppnConfig(_Frozen):
     """CPPN activation functions."""
 
-    hidden_activations: tuple[ActivationName, ...] = Field(EVOSORO_ACTIVATIONS, min_length=1, max_length=64)
-    output_activation: ActivationName = "sigmoid"
+    hidden_activations: tuple[ActivationName, ...] = Field(
+        EVOSORO_ACTIVATIONS, min_length=1, max_length=64,
+        description="the functions a hidden CPPN node may compute (a mutation picks among them)")
+    output_activation: ActivationName = Field("sigmoid", description="the function of every CPPN output node")
 
 
 class DecoderConfig(_Frozen):
     """How CPPN outputs become a material grid, and which bodies are valid."""
 
-    kind: Literal["evosoro", "argmax"] = "evosoro"
-    phase_offset: bool = False  # one more output: per-voxel actuation phase (fraction of a period)
-    keep_largest_component: bool = True
-    min_fill: float = Field(0.3, ge=0.0, le=1.0)  # fraction of the bounding grid that must be filled
-    min_muscle: float = Field(0.1, ge=0.0, le=1.0)  # fraction of the bounding grid that must be muscle
+    kind: Literal["evosoro", "argmax"] = Field(
+        "evosoro",
+        description="evosoro: a presence output, then a decision tree over material outputs; argmax: the "
+                    "largest material output wins")
+    phase_offset: bool = Field(
+        False,
+        description="one more CPPN output: a per-voxel actuation phase (fraction of a period)")
+    keep_largest_component: bool = Field(
+        True,
+        description="keep only the largest face-connected piece of the body")
+    min_fill: float = Field(
+        0.3, ge=0.0, le=1.0,
+        description="a valid body fills at least this much of the design lattice [fraction of the cells]")
+    min_muscle: float = Field(
+        0.1, ge=0.0, le=1.0,
+        description="a valid body has at least this much muscle [fraction of the cells]")
 
 
 class MutationConfig(_Frozen):
     """Mutation operators (evolution-reference.md section 5.3) and the random initial genome."""
 
-    max_attempts: PositiveInt = Field(1500, le=100_000)  # neutral-mutation rejection bound
-    weight_sigma: PositiveFloat = Field(0.5, le=1e3)
-    add_link_weight: PositiveFloat = Field(0.1, le=1e3)
-    init_add_node: NonNegativeInt = Field(5, le=10_000)
-    init_remove_node: NonNegativeInt = Field(0, le=10_000)
-    init_add_link: NonNegativeInt = Field(10, le=10_000)
-    init_remove_link: NonNegativeInt = Field(5, le=10_000)
-    init_mutate_function: NonNegativeInt = Field(100, le=10_000)
-    init_mutate_weight: NonNegativeInt = Field(100, le=10_000)
-    max_init_attempts: PositiveInt = Field(1000, le=10_000)  # redraws of a random genome until it is valid
+    max_attempts: PositiveInt = Field(
+        1500, le=100_000,
+        description="mutations tried per child until one changes the body and keeps it valid (then the "
+                    "parent's copy is kept)")
+    weight_sigma: PositiveFloat = Field(
+        0.5, le=1e3,
+        description="standard deviation of a weight mutation (weights are clipped to [-1, 1])")
+    add_link_weight: PositiveFloat = Field(
+        0.1, le=1e3,
+        description="magnitude of a new link's weight (its sign is random)")
+    init_add_node: NonNegativeInt = Field(
+        5, le=10_000,
+        description="add-node mutations applied to each random genome of generation 0")
+    init_remove_node: NonNegativeInt = Field(
+        0, le=10_000,
+        description="remove-node mutations applied to each random genome of generation 0")
+    init_add_link: NonNegativeInt = Field(
+        10, le=10_000,
+        description="add-link mutations applied to each random genome of generation 0")
+    init_remove_link: NonNegativeInt = Field(
+        5, le=10_000,
+        description="remove-link mutations applied to each random genome of generation 0")
+    init_mutate_function: NonNegativeInt = Field(
+        100, le=10_000,
+        description="activation-function mutations applied to each random genome of generation 0")
+    init_mutate_weight: NonNegativeInt = Field(
+        100, le=10_000,
+        description="weight mutations applied to each random genome of generation 0")
+    max_init_attempts: PositiveInt = Field(
+        1000, le=10_000,
+        description="redraws of a random genome of generation 0 until its body is valid")
 
     @property
     def initial_mutations(self) -> int:
@@ -131,17 +195,34 @@ class MutationConfig(_Frozen):
 class TaskConfig(_Frozen):
     """The task that scores a robot: its environment, timing, actuation and fitness."""
 
-    kind: Literal["locomotion", "jumping", "directed"] = "locomotion"
-    sim_time: PositiveFloat = Field(5.0, le=3600.0)  # s, including settling
-    settle_time: float = Field(1.0, ge=0.0)  # s, actuation off and COM reference not yet taken
-    frequency: PositiveFloat = Field(4.0, le=1e4)  # Hz
-    amplitude: float = Field(14.0, ge=0.0, le=1e3)  # degC; with CTE 0.01 that is +-14 % size change
-    voxel_size: PositiveFloat = Field(0.01, ge=1e-6, le=10.0)  # m, lattice pitch
-    gravity: float = Field(9.81, ge=0.0, le=1e3)  # m/s^2 along -z
-    floor: bool = True
-    collisions: bool = False
-    direction_deg: float = Field(0.0, ge=-3600.0, le=3600.0)  # directed travel: heading, degrees from +x
-    record_every: PositiveFloat = Field(0.02, ge=1e-6)  # s of simulated time between trace samples
+    kind: Literal["locomotion", "jumping", "directed"] = Field(
+        "locomotion",
+        description="what the fitness measures: locomotion, the horizontal distance travelled; jumping, the "
+                    "peak height gained; directed, the distance along direction_deg (all in voxel lengths)")
+    sim_time: PositiveFloat = Field(
+        5.0, le=3600.0,
+        description="simulated time of one evaluation, settling included [s]")
+    settle_time: float = Field(
+        1.0, ge=0.0,
+        description="time at the start with the actuation off; the fitness counts from its end [s]")
+    frequency: PositiveFloat = Field(
+        4.0, le=1e4,
+        description="frequency of the actuation's temperature sine [Hz]")
+    amplitude: float = Field(
+        14.0, ge=0.0, le=1e3,
+        description="amplitude of the temperature sine [degC]; with CTE 0.01 that is a size change of +-14 %")
+    voxel_size: PositiveFloat = Field(
+        0.01, ge=1e-6, le=10.0,
+        description="edge of a voxel, the lattice pitch [m]; fitness is counted in these lengths")
+    gravity: float = Field(9.81, ge=0.0, le=1e3, description="gravitational acceleration along -z [m/s^2]")
+    floor: bool = Field(True, description="a floor with friction at the bottom of the lattice")
+    collisions: bool = Field(False, description="contacts between the robot's own surface voxels")
+    direction_deg: float = Field(
+        0.0, ge=-3600.0, le=3600.0,
+        description="directed task: the heading, counter-clockwise from +x [degrees]")
+    record_every: PositiveFloat = Field(
+        0.02, ge=1e-6,
+        description="simulated time between trace samples the fitness reads [s]")
 
     @model_validator(mode="after")
     def _settle_before_end(self) -> TaskConfig:
@@ -153,32 +234,58 @@ class TaskConfig(_Frozen):
 class SimConfig(_Frozen):
     """Engine settings that every scene of the run gets."""
 
-    dt_frac: PositiveFloat = Field(0.9, ge=1e-3, le=1.0)
-    dt_rule: Literal["safe", "reference"] = "safe"
+    dt_frac: PositiveFloat = Field(
+        0.9, ge=1e-3, le=1.0,
+        description="time step as a fraction of the dt_rule's step")
+    dt_rule: Literal["safe", "reference"] = Field(
+        "safe",
+        description="safe: voxevo's stable step (damping and contact included); reference: Voxelyze's "
+                    "recommended step")
 
 
 class RunConfig(_Frozen):
     """Everything that defines an evolution run; with the seed, a run is reproducible."""
 
-    name: str = Field("run", max_length=200)
-    seed: NonNegativeInt = Field(1, le=INT64_MAX)
-    grid: GridConfig = GridConfig()
-    palette: PaletteConfig = PaletteConfig()
-    cppn: CppnConfig = CppnConfig()
-    decoder: DecoderConfig = DecoderConfig()
-    algorithm: Literal["afpo", "nsga2", "mu_plus_lambda"] = "afpo"
-    population: PositiveInt = Field(15, le=1_000_000)
-    newcomers: NonNegativeInt = Field(1, le=1_000_000)  # random individuals added per generation (AFPO only)
-    generations: NonNegativeInt = Field(1000, le=100_000_000)  # breeding steps after generation 0
-    max_evaluations: PositiveInt | None = Field(None, le=INT64_MAX)  # stop breeding after this many evaluated
-    objectives: tuple[ObjectiveName, ...] = ("fitness", "age")
-    mutation: MutationConfig = MutationConfig()
-    task: TaskConfig = TaskConfig()
-    sim: SimConfig = SimConfig()
-    fragility_threshold: PositiveFloat = Field(0.2, le=1e6)  # relative fitness change at half dt: fragile
-    reevaluate_best: bool = True  # re-evaluate each new best at half the time step
-    fragility_selection: Literal["none", "objective", "min_fitness"] = "none"
-    workers: PositiveInt = Field(2, le=4096)  # hint for local runs and `voxevo up`
+    name: str = Field("run", max_length=200, description="the run's name, shown in listings")
+    seed: NonNegativeInt = Field(1, le=INT64_MAX, description="random seed: with it the run is reproducible")
+    grid: GridConfig = Field(GridConfig(), description="the design lattice")
+    palette: PaletteConfig = Field(PaletteConfig(), description="the four materials")
+    cppn: CppnConfig = Field(CppnConfig(), description="CPPN activation functions")
+    decoder: DecoderConfig = Field(DecoderConfig(), description="how CPPN outputs become a body")
+    algorithm: Literal["afpo", "nsga2", "mu_plus_lambda"] = Field(
+        "afpo",
+        description="the breeding scheme: age-fitness Pareto optimisation, NSGA-II or (mu + lambda)")
+    population: PositiveInt = Field(
+        15, le=1_000_000,
+        description="individuals kept per generation [individuals]")
+    newcomers: NonNegativeInt = Field(
+        1, le=1_000_000,
+        description="random individuals added per generation, AFPO only [individuals]")
+    generations: NonNegativeInt = Field(
+        1000, le=100_000_000,
+        description="breeding steps after generation 0 [generations]")
+    max_evaluations: PositiveInt | None = Field(
+        None, le=INT64_MAX,
+        description="stop breeding once this many individuals are evaluated; none: no such limit "
+                    "[evaluations]")
+    objectives: tuple[ObjectiveName, ...] = Field(
+        ("fitness", "age"),
+        description="what selection weighs; fitness first (AFPO needs age)")
+    mutation: MutationConfig = Field(
+        MutationConfig(),
+        description="mutation operators and the random initial genomes")
+    task: TaskConfig = Field(TaskConfig(), description="the task that scores a robot")
+    sim: SimConfig = Field(SimConfig(), description="engine settings")
+    fragility_threshold: PositiveFloat = Field(
+        0.2, le=1e6,
+        description="a re-evaluated design whose fitness changes by more than this at half the time step is "
+                    "fragile [relative change]")
+    reevaluate_best: bool = Field(True, description="re-evaluate each new best at half the time step")
+    fragility_selection: Literal["none", "objective", "min_fitness"] = Field(
+        "none",
+        description="how fragility counts: not at all, as an objective, or by taking the lower of the two "
+                    "fitnesses")
+    workers: PositiveInt = Field(2, le=4096, description="a hint for local runs and voxevo up [processes]")
 
     @model_validator(mode="after")
     def _check_objectives(self) -> RunConfig:
@@ -209,18 +316,28 @@ class RunLimits(_Frozen):
     or a mutation applied by the breeder (about 35 us each in evolution.loop.initial_population).
     """
 
-    population: PositiveInt = 10_000
-    newcomers: NonNegativeInt = 10_000
-    generations: NonNegativeInt = 100_000
-    grid_axis: PositiveInt = 64  # lattice cells along any axis
-    grid_cells: PositiveInt = 32 * 32 * 32  # cells of the bounding lattice (the largest body)
-    samples: PositiveInt = 100_000  # trace samples per evaluation: task.sim_time / task.record_every
+    population: PositiveInt = Field(10_000, description="most individuals per generation [individuals]")
+    newcomers: NonNegativeInt = Field(
+        10_000,
+        description="most random newcomers per generation [individuals]")
+    generations: NonNegativeInt = Field(100_000, description="most generations of a run [generations]")
+    grid_axis: PositiveInt = Field(64, description="most lattice cells along any axis [cells]")
+    grid_cells: PositiveInt = Field(
+        32 * 32 * 32,
+        description="most cells of the design lattice, the largest body [cells]")
+    samples: PositiveInt = Field(
+        100_000,
+        description="most trace samples per evaluation, task.sim_time / task.record_every [samples]")
     # Breeder work per generation, in the request that creates the run or reports its last result:
     # (population + newcomers) x (grid cells + initial mutations per genome).
-    breed_cost: PositiveInt = 500_000  # ~20 s of one core
+    breed_cost: PositiveInt = Field(
+        500_000,
+        description="most breeder work per generation, about 20 s of one core [cells and mutations]")
     # Simulation work of the whole run in voxel-steps: evaluations x grid cells x time steps per evaluation
     # (1e13 is about 23 core-days at 5 M voxel-steps/s).
-    run_cost: PositiveFloat = 1e13
+    run_cost: PositiveFloat = Field(
+        1e13,
+        description="most simulation work of a run, about 23 core-days [voxel-steps]")
 
 
 def estimated_steps(data: dict[str, Any]) -> int:
