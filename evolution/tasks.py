@@ -97,6 +97,13 @@ def directed_fitness(cfg: RunConfig, trace: Any) -> float:
 
 
 FITNESS = {"locomotion": locomotion_fitness, "jumping": jumping_fitness, "directed": directed_fitness}
+# What each task's fitness measures it in (every command prints fitness with its task's unit).
+FITNESS_UNIT = {"locomotion": "voxel lengths", "jumping": "voxel lengths", "directed": "voxel lengths"}
+
+
+def fitness_unit(kind: str) -> str:
+    """The unit of a task's fitness, e.g. "voxel lengths" for locomotion."""
+    return FITNESS_UNIT[kind]
 
 
 def task_fitness(cfg: RunConfig, trace: Any) -> float:
