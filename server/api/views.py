@@ -25,7 +25,8 @@ def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
     counts = store.progress(run.id)
     made = sum(counts.individuals.values())
     pending = counts.individuals.get("pending", 0)
-    left = 0 if run.bred_final else max(run.generations - run.generation, 0) * counts.last_born
+    per_generation = _children_per_generation(run.config) or counts.last_born
+    left = 0 if run.bred_final else max(run.generations - run.generation, 0) * per_generation
     progress = RunProgress(
         generation=run.generation,
         generations=run.generations,
@@ -52,6 +53,17 @@ def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
         warning=_failed_warning(progress.failed),
         config=run.config if with_config else None,
     )
+
+
+def _children_per_generation(config: dict) -> int:
+    """How many individuals each breeding step adds (0 when the config does not say): the population,
+    plus the newcomers with AFPO (evolution.loop.next_generation). Generation 0 has no newcomers, so
+    estimating the rest from its size (as this did) made the total grow: 170 -> 186 for quickstart."""
+    population = config.get("population")
+    if not isinstance(population, int):
+        return 0
+    newcomers = config.get("newcomers", 0) if config.get("algorithm") == "afpo" else 0
+    return population + (newcomers if isinstance(newcomers, int) else 0)
 
 
 def _failed_warning(failed: int) -> str | None:
