@@ -92,7 +92,7 @@ class MaterialConfig(_Frozen):
         description="damping ratio of contacts with the floor and between voxels")
     color: tuple[float, float, float, float] = Field(
         (0.5, 0.5, 0.5, 1.0),
-        description="red, green, blue, alpha in [0, 1], for videos and exports")
+        description="red, green, blue and alpha, each from 0 to 1, for videos and exports")
 
 
 def _material(name: str, e: float, cte: float, color: tuple[float, float, float, float]) -> MaterialConfig:
@@ -159,7 +159,7 @@ class MutationConfig(_Frozen):
                     "parent's copy is kept)")
     weight_sigma: PositiveFloat = Field(
         0.5, le=1e3,
-        description="standard deviation of a weight mutation (weights are clipped to [-1, 1])")
+        description="standard deviation of a weight mutation (weights stay between -1 and 1)")
     add_link_weight: PositiveFloat = Field(
         0.1, le=1e3,
         description="magnitude of a new link's weight (its sign is random)")

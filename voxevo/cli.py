@@ -8,18 +8,63 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
-# Packages whose `cli` module registers subcommands, in help order.
-_COMMAND_MODULES = ("engine.cli", "evolution.cli", "server.cli", "worker.cli", "voxevo.replay_cli")
+# Packages whose `cli` module registers subcommands.
+_COMMAND_MODULES = ("engine.cli", "evolution.cli", "server.cli", "worker.cli", "voxevo.service_cli",
+                    "voxevo.replay_cli", "voxevo.docs_cli")
+# The order of `voxevo --help`: the main job first, then the service, results, engine and tools.
+HELP_ORDER = ("up", "evolve", "serve", "worker", "submit", "runs", "status", "best", "pause", "resume",
+              "cancel", "replay", "report", "export", "simulate", "docs", "bench", "bench-queue")
 
 
 class CliError(Exception):
     """A user error: printed as one line on stderr, exit code 2."""
 
 
+def package_version() -> str:
+    """The installed package's version (its metadata), or the source tree's when not installed."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("voxevo")
+    except PackageNotFoundError:
+        from voxevo import __version__
+
+        return f"{__version__} (not installed)"
+
+
+class _CommandListFormatter(argparse.HelpFormatter):
+    """Keeps each command's one-line description beside its name, the longest name included.
+
+    argparse sizes the name column without the extra indent of the command list, so the longest
+    name (bench-queue) would push its description onto a line of its own.
+    """
+
+    def add_argument(self, action: argparse.Action) -> None:
+        super().add_argument(action)
+        if action.help is not argparse.SUPPRESS and action.nargs == argparse.PARSER:
+            longest = max((len(sub.dest) for sub in action._get_subactions()), default=0)
+            self._action_max_length = max(self._action_max_length, longest + self._current_indent + 4)
+
+
+def _formatter(prog: str) -> argparse.HelpFormatter:
+    """Help with room for each command's one-line description beside its name."""
+    return _CommandListFormatter(prog, max_help_position=20, width=max(100, _columns()))
+
+
+def _columns() -> int:
+    try:
+        return int(os.environ.get("COLUMNS", "")) or os.get_terminal_size().columns
+    except (ValueError, OSError):
+        return 100
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="voxevo", description="Evolve voxel soft robots.")
+    parser = argparse.ArgumentParser(prog="voxevo", description="Evolve voxel soft robots.",
+                                     formatter_class=_formatter)
+    parser.add_argument("--version", action="version", version=f"voxevo {package_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _COMMAND_MODULES:
         try:
@@ -29,7 +74,26 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         module.add_commands(sub)
+    rank = {name: k for k, name in enumerate(HELP_ORDER)}
+    sub._choices_actions.sort(key=lambda action: rank.get(action.dest, len(rank)))  # stable: others last
     return parser
+
+
+def _no_repeated_path(message: str) -> str:
+    """Drops a leading "PATH: " that the rest of the message repeats ("a.vxa: a.vxa:2: ..." -> "a.vxa:2: ...")."""
+    head, sep, rest = message.partition(": ")
+    if sep and head and rest.startswith(head) and rest[len(head):len(head) + 1] in (":", " ", ""):
+        return rest
+    return message
+
+
+def _quiet_stdout() -> None:
+    """After a closed pipe (`voxevo runs | head -1`): send the rest of the output nowhere, quietly."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,10 +103,15 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()
+        return code
     except CliError as exc:
-        print(f"voxevo {args.command}: error: {exc}", file=sys.stderr)
+        print(f"voxevo {args.command}: error: {_no_repeated_path(str(exc))}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 141  # what a shell reports for a process ended by SIGPIPE
     except KeyboardInterrupt:
         return 130
 
