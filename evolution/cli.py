@@ -1,4 +1,8 @@
-"""Provides the `voxevo evolve` command: run an evolution locally, without the server."""
+"""Provides the `voxevo evolve` command: run an evolution in this process, without a server.
+
+The run is stored in the service's SQLite store (voxevo/local_run.py holds that glue, which needs the
+server's Store and the worker's runner), so `voxevo serve --db`, the dashboard, `replay`, `export`
+and `report` work on it."""
 
 from __future__ import annotations
 
@@ -10,10 +14,14 @@ from typing import Any
 def add_commands(subparsers: Any) -> None:
     """Registers `evolve` on the `voxevo` dispatcher (nothing heavy is imported here)."""
     p = subparsers.add_parser("evolve", help="evolve robots from a YAML run config",
-                              description="Evolve robots from a YAML run config, in this process.")
+                              description="Evolve robots from a YAML run config, in this process, and "
+                                          "store the run in an SQLite file that `voxevo serve --db` serves.")
     p.add_argument("config", help="path to a run config (YAML)")
-    p.add_argument("--local", action="store_true", help="run in-process, without a server")
-    p.add_argument("--out", metavar="DIR", help="write individuals, lineage and the best genome here")
+    p.add_argument("--local", action="store_true", help=argparse.SUPPRESS)  # the only mode; kept for scripts
+    p.add_argument("--out", metavar="FILE.sqlite", type=Path,
+                   help="SQLite file to store the run in, beside any runs it holds "
+                        "(default runs/voxevo.sqlite, as `voxevo up` and `voxevo serve`)")
+    p.add_argument("-k", type=int, default=5, help="best designs to print (default %(default)s)")
     p.add_argument("--generations", type=int, metavar="N", help="override the config's generations")
     p.add_argument("--seed", type=int, metavar="S", help="override the config's seed")
     p.add_argument("--no-limits", action="store_true",
@@ -21,31 +29,11 @@ def add_commands(subparsers: Any) -> None:
     p.set_defaults(func=_evolve)
 
 
-def _bar(done: int, total: int, width: int = 20) -> str:
-    filled = width if total <= 0 else min(width, round(width * done / total))
-    return "[" + "#" * filled + "." * (width - filled) + "]"
-
-
-def _fmt(value: float | None) -> str:
-    return "-" if value is None else f"{value:.3f}"
-
-
-def _progress_printer(total: int):
-    def show(g) -> None:
-        print(f"{_bar(g.generation, total)} gen {g.generation}/{total}  evals {g.evaluations}  "
-              f"best {_fmt(g.best_fitness)}  best-so-far {_fmt(g.best_so_far)}  invalid {g.n_invalid}  "
-              f"fragile {g.n_fragile}  {g.wall_s:.1f}s", flush=True)
-
-    return show
-
-
 def _evolve(args: argparse.Namespace) -> int:
     from evolution.config import ConfigError, check_limits, load_run_config
-    from evolution.loop import run_local, write_run
     from voxevo.cli import CliError
+    from voxevo.local_run import run_evolve  # glue: the server's Store and the worker's runner
 
-    if not args.local:
-        raise CliError("only --local runs are started by `evolve`; use `voxevo submit` for the server")
     data = _read_config(Path(args.config))
     try:
         cfg = load_run_config(data)
@@ -60,18 +48,9 @@ def _evolve(args: argparse.Namespace) -> int:
             check_limits(cfg)
         except ConfigError as exc:
             raise CliError(f"{args.config}: {exc} (--no-limits lifts the resource limits)") from None
-    run = run_local(cfg, progress=_progress_printer(cfg.generations))
-    best = run.best
-    print(f"done: {run.evaluations} evaluations, {run.simulations} simulated, best "
-          f"{_fmt(None if best is None else best.fitness)} (id {None if best is None else best.id}), "
-          f"{run.n_fragile}/{len(run.robustness)} new bests fragile at half dt")
-    if args.out:
-        try:
-            write_run(run, args.out)
-        except OSError as exc:
-            raise CliError(f"{args.out}: cannot write the run ({exc.strerror or exc})") from None
-        print(f"wrote {args.out}")
-    return 0
+    if args.k < 1:
+        raise CliError(f"-k {args.k}: give at least 1")
+    return run_evolve(cfg.model_dump(mode="json"), args.out, args.k)
 
 
 def _read_config(path: Path) -> dict:

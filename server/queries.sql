@@ -128,11 +128,13 @@ SELECT :run_id, id, :kind, :dt_scale, :priority, :max_attempts, :now, :now
 -- next_claimable --
 -- The oldest, highest-priority queued job of a running run (or a render job of any run): it decides
 -- the batch's run and kind, and whether it is a suspect (its lease ran out on a worker not heard from
--- since), which is claimed alone so that it cannot take innocent jobs down with it.
+-- since), which is claimed alone so that it cannot take innocent jobs down with it. :only_run (or
+-- NULL for any run) keeps an in-process evolve (voxevo evolve) to its own run.
 SELECT j.run_id, j.kind, j.dt_scale,
        EXISTS (SELECT 1 FROM lease_expiry e WHERE e.job_id = j.id) AS suspect
   FROM job j JOIN run r ON r.id = j.run_id
  WHERE j.status = 'queued' AND (r.status = 'running' OR j.kind = 'render')
+   AND (:only_run IS NULL OR j.run_id = :only_run)
  ORDER BY j.priority DESC, j.id LIMIT 1;
 
 -- claim_jobs --

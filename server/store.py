@@ -686,8 +686,11 @@ class Store:
 
     # -- jobs -----------------------------------------------------------------------------------------
 
-    def claim(self, worker_id: str, limit: int, lease_s: float) -> tuple[str, list[ClaimedJob]]:
-        """Lease up to `limit` queued jobs of one run, kind and dt scale (the oldest first).
+    def claim(
+        self, worker_id: str, limit: int, lease_s: float, only_run: int | None = None
+    ) -> tuple[str, list[ClaimedJob]]:
+        """Lease up to `limit` queued jobs of one run, kind and dt scale (the oldest first); of run
+        `only_run` alone when given (an in-process `voxevo evolve` serves its own run only).
 
         Returns:
             The lease token and the claimed jobs with their payload data (empty when the queue is).
@@ -696,7 +699,7 @@ class Store:
         token = secrets.token_hex(8)
         with transaction(self.conn):
             self.conn.execute(self._q["worker_alive"], {"worker_id": worker_id})
-            head = self._one("next_claimable")
+            head = self._one("next_claimable", only_run=only_run)
             if head is None:
                 return token, []
             self._all(
