@@ -57,7 +57,9 @@ def ancestry_png(lineage: Sequence[dict[str, Any]], title: str = "") -> bytes:
     """Plots the fitness along an individual's lineage against each ancestor's generation of birth.
 
     Args:
-        lineage: nodes of GET /individuals/{id}/lineage (`born`, `fitness`, `depth`, `local_id`).
+        lineage: nodes of GET /individuals/{id}/lineage (`id`, `born`, `fitness`, `depth`). Each point
+            is labelled with its `id`, the one numbering the API, the dashboard and the title use
+            (`local_id`, the run-local number, only when a node has no `id`).
         title: the plot's title.
 
     Returns:
@@ -72,7 +74,7 @@ def ancestry_png(lineage: Sequence[dict[str, Any]], title: str = "") -> bytes:
         ax.plot([n["born"] for n in nodes], [n["fitness"] for n in nodes], "o-", markersize=4)
         for n in nodes:
             ax.annotate(
-                str(n["local_id"]),
+                str(n.get("id", n.get("local_id"))),
                 (n["born"], n["fitness"]),
                 fontsize=7,
                 xytext=(3, 3),
