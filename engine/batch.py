@@ -17,7 +17,9 @@ from engine.drivers import OK, _run_batch, literal_entry
 from engine.errors import SceneError
 from engine.layout import F_MULTI
 from engine.scene import Scene
-from engine.simulation import CHECK_EVERY, REASONS, STRAIN_LIMIT_DEFAULT, SimResult, Trace, scene_steps, time_steps
+from engine.simulation import (
+    CHECK_EVERY, REASONS, STRAIN_LIMIT_DEFAULT, SimResult, Trace, _note_step, scene_steps, time_steps,
+)
 
 
 def _concat(models: list[Model]):
@@ -78,6 +80,8 @@ def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | 
         return []
     start = _time.perf_counter()
     models = [build_model(s) for s in scenes]
+    for s, m in zip(scenes, models, strict=True):
+        _note_step(s, m)  # a scene's own step past the safe limit is reported in its warnings
     if dt_scale != 1.0:
         models = [build_model(s, dt=m.dt * dt_scale) for s, m in zip(scenes, models, strict=True)]
     n_steps = np.array([_steps_for(s, m, time, steps) for s, m in zip(scenes, models, strict=True)], np.int64)

@@ -462,7 +462,15 @@ def _bound(loop, features: int, args: tuple):
 
 def _phase_calls(sim, kern: dict) -> dict:
     """Per-phase callables taking a repetition count, bound to the simulation's arrays."""
-    from engine.layout import F_THERMAL, RP_AMPLITUDE, RP_BASE, RP_CONTRACT_ONLY, RP_PERIOD, RP_START
+    from engine.layout import (
+        F_THERMAL,
+        RP_AMPLITUDE,
+        RP_BASE,
+        RP_CLOCK0,
+        RP_CONTRACT_ONLY,
+        RP_PERIOD,
+        RP_START,
+    )
 
     m, st, sc, dt = sim.model, sim.state, sim.scene, sim.dt
     s = float(sc.voxel_size)
@@ -472,8 +480,8 @@ def _phase_calls(sim, kern: dict) -> dict:
     def temps(k):
         for _ in range(k):
             kern["temperatures"](0, m.n_voxels, sim.time, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE],
-                                 p[RP_START], p[RP_CONTRACT_ONLY] != 0.0, m.voxel_phase, m.voxel_mat, m.mat_voxel,
-                                 st.voxel_temp, st.voxel_len)
+                                 p[RP_START], p[RP_CLOCK0], p[RP_CONTRACT_ONLY] != 0.0, m.voxel_phase, m.voxel_mat,
+                                 m.mat_voxel, st.voxel_temp, st.voxel_len)
 
     def rebuild(k):
         for _ in range(k):

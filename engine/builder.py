@@ -15,7 +15,7 @@ from engine.layout import (
     MV_E, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS, MV_K_PEN, MV_MASS, MV_MU_K, MV_MU_S,
     MV_SQRT_MASS, MV_WEIGHT, MV_ZETA_INT, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
     RP_COLS, RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_PERIOD,
-    RP_START, RP_VOXEL_SIZE, RR_COLS, VE_COLS, VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT, RP_ENERGY_CHECK,
+    RP_START, RP_CLOCK0, RP_VOXEL_SIZE, RR_COLS, VE_COLS, VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT, RP_ENERGY_CHECK,
     RP_WEIGHT, RP_E_FLOOR, RP_REBUILD_DRIFT, F_COLLIDE, F_FIXED, F_FLOOR, F_GRAVITY, F_LOADS, F_MULTI,
     F_THERMAL,
 )
@@ -242,6 +242,7 @@ def _robot_params(scene: Scene, dt: float, ext, mat_voxel, voxel_mat) -> np.ndar
         p[0, RP_PERIOD] = act.period
         p[0, RP_BASE] = act.base
         p[0, RP_START] = act.start_time
+        p[0, RP_CLOCK0] = act.clock_origin
         p[0, RP_CONTRACT_ONLY] = float(act.contraction_only)
     return p
 

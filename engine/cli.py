@@ -22,7 +22,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="trace interval in simulated seconds (default: first and last sample)")
     p.add_argument("--dt-frac", type=float, default=None, help="override the scene's dt fraction")
     p.add_argument("--dt-rule", choices=("safe", "reference"), default=None,
-                   help="time-step rule: voxevo's safe default or Voxelyze's recommended step")
+                   help="time-step rule that the dt fraction applies to (default: the file's own: a VXA "
+                        "file's DtFrac is a fraction of VoxCAD's recommended step, 'reference'; our "
+                        "scene files default to 'safe'); 'safe' runs within voxevo's stability limit")
     p.add_argument("--retry", action="store_true", help="on divergence, retry at 1/2 and 1/4 of the step")
     p.add_argument("--out", type=Path, default=None, help="write the JSON here (default: stdout)")
     p.set_defaults(func=cmd_simulate)
@@ -73,7 +75,7 @@ def _check_options(args) -> None:
 
 def cmd_simulate(args) -> int:
     from engine.errors import SceneError
-    from engine.simulation import simulate
+    from engine.simulation import Simulation, simulate
     from voxevo.cli import CliError
 
     scene = _load(args)
@@ -81,11 +83,15 @@ def cmd_simulate(args) -> int:
             and scene.stop_formula is None:
         scene.warnings.append(f"no stop condition in the file: running {DEFAULT_TIME} s (give --time or --steps)")
         args.time = DEFAULT_TIME
+    try:
+        sim = Simulation(scene)  # built first: a step past the safe limit adds a warning
+    except SceneError as exc:
+        raise CliError(f"{args.scene}: {exc}") from None
     for w in scene.warnings:
         print(f"voxevo simulate: warning: {w}", file=sys.stderr)
     try:
         res = simulate(scene, time=args.time, steps=args.steps, record_every=args.record_every,
-                       retry_fractions=(0.5, 0.25) if args.retry else ())
+                       retry_fractions=(0.5, 0.25) if args.retry else (), sim=sim)
     except SceneError as exc:
         raise CliError(f"{args.scene}: {exc}") from None
     text = json.dumps(res.to_json())

@@ -58,14 +58,16 @@ def fma(typingctx, a, b, c):
 
 
 @njit(**_NJ)
-def _set_temperatures(v0, v1, t, amplitude, period, base, start, contraction_only, voxel_phase, voxel_mat,
-                      mat_voxel,
+def _set_temperatures(v0, v1, t, amplitude, period, base, start, origin, contraction_only, voxel_phase,
+                      voxel_mat, mat_voxel,
                       # outputs
                       voxel_temp, voxel_len):
-    """T_v = base + A sin(2 pi ((t - start) / P + phase_v)), T = base before `start` (section 11), and
-    each voxel's length factor 1 + cte T (float32, as Voxelyze keeps it), which is all that the step
-    kernels read of T.
+    """T_v = base + A sin(2 pi ((t - origin) / P + phase_v)) from t >= `start`, T = base before it
+    (section 11), and each voxel's length factor 1 + cte T (float32, as Voxelyze keeps it), which is
+    all that the step kernels read of T.
 
+    `origin` is the actuation clock's zero (Actuation.clock_origin): 0 on VoxCAD's absolute clock,
+    where a switch-on at InitCmTime lands mid-cycle, or `start` on the from-start clock.
     voxel_phase[v] holds (cos, sin) of 2 pi phase_v: the sine of the sum is expanded, so one sine and
     one cosine per call serve every voxel (and the phase is not rounded into a growing argument).
     """
@@ -73,7 +75,7 @@ def _set_temperatures(v0, v1, t, amplitude, period, base, start, contraction_onl
     sa = 0.0
     ca = 0.0
     if on:
-        arg = TWO_PI * ((t - start) / period)
+        arg = TWO_PI * ((t - origin) / period)
         sa = amplitude * math.sin(arg)
         ca = amplitude * math.cos(arg)
     for i in range(v0, v1):

@@ -69,7 +69,7 @@ RP_ACTUATED = 4
 RP_AMPLITUDE = 5
 RP_PERIOD = 6
 RP_BASE = 7
-RP_START = 8
+RP_START = 8  # s, actuation switch-on (T = base before it)
 RP_CONTRACT_ONLY = 9
 RP_VOXEL_SIZE = 10
 RP_ENERGY_CHECK = 11  # 1 if the scene has no energy source but gravity: KE must stay in budget
@@ -78,7 +78,8 @@ RP_Z0 = 13  # m, COM height at step 0
 RP_WEIGHT = 14  # N, total weight (0 without gravity)
 RP_E_FLOOR = 15  # J, absolute slack of the energy budget (1e-9 of sum E s^3)
 RP_REBUILD_DRIFT = 16  # m, candidate lists are rebuilt after this drift (0: every step)
-RP_COLS = 17
+RP_CLOCK0 = 17  # s, zero of the actuation clock: 0 (absolute, VoxCAD) or RP_START (from-start clock)
+RP_COLS = 18
 
 # Per-robot index ranges `robot_range` (n_robots, RR_COLS), half-open.
 RR_V0, RR_V1, RR_L0, RR_L1, RR_S0, RR_S1 = 0, 1, 2, 3, 4, 5  # voxels, links, surface voxels

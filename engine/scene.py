@@ -111,15 +111,26 @@ class BoundaryCondition:
         return m
 
 
+ACTUATION_CLOCKS = ("absolute", "from_start")
+
+
 @dataclass(frozen=True)
 class Actuation:
-    """Global sinusoidal temperature T(t) = base + amplitude * sin(2 pi (t / period + phase)).
+    """Global sinusoidal temperature T(t) = base + amplitude * sin(2 pi (tau / period + phase)).
 
     Each voxel's phase is its material's `temp_phase` plus its per-voxel phase offset (fraction of a
-    period). Rest sizes follow 1 + CTE * T (physics.md section 11). Actuation is held at its t = 0
-    value (T = base) until `start_time`, the settling period of evosoro's InitCmTime, and the clock of
-    the sine starts there. `contraction_only` clamps T <= 0 (voxcraft's default without
-    EnableExpansion).
+    period). Rest sizes follow 1 + CTE * T (physics.md section 11). T is held at `base` (nominal
+    size when base = 0) until `start_time`, the settling period of evosoro's InitCmTime, and switches
+    on there. `clock` says what tau is:
+
+    - "absolute": tau = t, the simulated time (VoxCAD and evosoro: a switch-on at InitCmTime lands
+      wherever the sine is then, mid-cycle if InitCmTime is not a whole number of periods). Every
+      scene read from a VXA file uses this clock.
+    - "from_start": tau = t - start_time, so the sine starts from phase 0 at switch-on (voxevo's
+      settle-then-actuate convention, used by the evolution tasks). This is the default, so scenes
+      written before the clock existed run as they did; the two clocks agree when start_time is 0.
+
+    `contraction_only` clamps T <= 0 (voxcraft's default without EnableExpansion).
     """
 
     amplitude: float = 0.0  # degC
@@ -127,6 +138,12 @@ class Actuation:
     base: float = 0.0  # degC, relative temperature offset
     start_time: float = 0.0  # s
     contraction_only: bool = False
+    clock: str = "from_start"  # "absolute" (VoxCAD/evosoro) or "from_start"; see above
+
+    @property
+    def clock_origin(self) -> float:
+        """The time (s) at which the sine's argument is zero: 0 on the absolute clock, else start_time."""
+        return float(self.start_time) if self.clock == "from_start" else 0.0
 
 
 @dataclass
@@ -193,6 +210,9 @@ class Scene:
             )
         if self.actuation is not None and not self.actuation.period > 0:
             raise SceneError(f"scene '{self.name}': actuation period = {self.actuation.period!r} must be > 0")
+        if self.actuation is not None and self.actuation.clock not in ACTUATION_CLOCKS:
+            raise SceneError(f"scene '{self.name}': actuation clock must be 'absolute' or 'from_start', "
+                             f"not {self.actuation.clock!r}")
         self._check_actuation()
         return self
 

@@ -11,7 +11,7 @@ import yaml
 
 from engine.errors import SceneError
 from engine.materials import Material
-from engine.scene import DOF_ALL, Actuation, BoundaryCondition, Box, FractionBox, Scene
+from engine.scene import ACTUATION_CLOCKS, DOF_ALL, Actuation, BoundaryCondition, Box, FractionBox, Scene
 
 FORMAT_VERSION = 1
 _MATERIAL_FIELDS = {f.name: f for f in dataclasses.fields(Material)}
@@ -250,7 +250,12 @@ def _read_actuation(value, path: str) -> Actuation | None:
               if obj.has(k)}
     if obj.has("contraction_only"):
         kwargs["contraction_only"] = _flag(obj.get("contraction_only"), obj.key("contraction_only"))
-    obj.done({"amplitude", "period", "base", "start_time", "contraction_only"})
+    if obj.has("clock"):  # "from_start" (the default: the sine starts at start_time) or "absolute"
+        clock = obj.get("clock")
+        if clock not in ACTUATION_CLOCKS:
+            raise SceneError(f"{obj.key('clock')}: {clock!r} is not one of {', '.join(ACTUATION_CLOCKS)}")
+        kwargs["clock"] = clock
+    obj.done({"amplitude", "period", "base", "start_time", "contraction_only", "clock"})
     return Actuation(**kwargs)
 
 

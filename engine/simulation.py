@@ -18,6 +18,7 @@ from engine.layout import (
     MV_MASS, RP_ENERGY_CHECK, RP_KE0, RP_Z0, VE_COLS,
 )
 from engine.scene import Scene
+from engine.timestep import step_warning
 
 MAX_STEPS = 1_000_000  # hard cap when a run is bounded only by a stop formula
 CHECK_EVERY = 16  # steps between divergence checks
@@ -114,6 +115,8 @@ class Simulation:
                  parallel: bool | None = None):
         self.scene = scene
         self.model: Model = build_model(scene, dt=dt)
+        if dt is None:  # the scene's own step: say so if it is past the safe limit
+            _note_step(scene, self.model)
         self.state: State = initial_state(self.model)
         self.steps = 0
         self.strain_limit = float(strain_limit)
@@ -363,12 +366,20 @@ def scene_steps(scene: Scene, dt: float) -> int:
     return MAX_STEPS
 
 
+def _note_step(scene: Scene, model: Model) -> None:
+    """Adds timestep.step_warning to the scene's warnings (once)."""
+    warning = step_warning(scene, model)
+    if warning is not None and warning not in scene.warnings:
+        scene.warnings.append(warning)
+
+
 def simulate(scene: Scene, time: float | None = None, steps: int | None = None,
              record_every: float | None = None, record_state: bool = False, dt: float | None = None,
-             retry_fractions: tuple[float, ...] = ()) -> SimResult:
+             retry_fractions: tuple[float, ...] = (), sim: Simulation | None = None) -> SimResult:
     """Builds and runs a scene. With `retry_fractions`, a diverged run is retried with dt scaled by
-    each fraction in turn, and the result lists the fractions tried in `retries`."""
-    sim = Simulation(scene, dt=dt)
+    each fraction in turn, and the result lists the fractions tried in `retries`. `sim`: the scene
+    already built (Simulation(scene, dt=dt), not yet stepped), e.g. to report its warnings first."""
+    sim = sim if sim is not None else Simulation(scene, dt=dt)
     res = sim.run(time=time, steps=steps, record_every=record_every, record_state=record_state)
     tried = []
     for frac in retry_fractions:

@@ -81,6 +81,26 @@ def safe_time_step(mat_voxel, mat_link, voxel_mat, voxel_links, link_ends, link_
     return float(min(SAFETY * min(limits), ref))
 
 
+def step_warning(scene, model) -> str | None:
+    """A warning when a scene's own step (its rule times dt_frac) is past the safe rule's limit.
+
+    A VXA file runs at its tool's step, DtFrac times the reference step, which can exceed what
+    voxevo's safe rule allows (evosoro's DtFrac 0.9 is above it for most scenes). The run goes on at
+    that step, as the tool ran it; divergence detection stops it if it blows up. Returns None for a
+    step within the limit (always so on the safe rule with dt_frac <= 1, which skips the check).
+    """
+    if scene.dt_rule == "safe" and scene.dt_frac <= 1.0:
+        return None
+    safe = safe_time_step(model.mat_voxel, model.mat_link, model.voxel_mat, model.voxel_links,
+                          model.link_ends, model.link_mat, scene)
+    if not model.dt > safe * (1.0 + 1e-12):
+        return None
+    rule = "the reference (VoxCAD recommended) step" if scene.dt_rule == "reference" else "the safe step"
+    return (f"time step {model.dt:.4g} s ({scene.dt_frac:g} x {rule}, {model.dt_reference:.4g} s reference) "
+            f"is {model.dt / safe:.2f}x voxevo's safe limit {safe:.4g} s; running at it as the file asks, "
+            f"with divergence detection on (--dt-rule safe runs {scene.dt_frac:g} x the safe step)")
+
+
 def _min_size_factor(mat_voxel, scene) -> np.ndarray:
     """Per material, the smallest rest-size factor 1 + CTE T over the actuation's temperature range."""
     act = scene.actuation

@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import binascii
 import copy
+import dataclasses
 import os
 import re
 import xml.etree.ElementTree as ET
@@ -299,7 +300,7 @@ def _build_scene(root: ET.Element, name: str) -> tuple[Scene, VxaInfo]:
     scene = Scene(
         grid=grid, materials=materials, voxel_size=_read_lattice(vxc), gravity=gravity, floor=floor,
         collisions=_read_collisions(ctx, sim_n), actuation=actuation, phase_offset=phase,
-        boundary_conditions=_read_bcs(ctx, env, grid), dt_frac=_read_dt_frac(sim_n),
+        boundary_conditions=_read_bcs(ctx, env, grid), dt_frac=_read_dt_frac(sim_n), dt_rule=_read_dt_rule(sim_n),
         stop_time=stop_time, stop_steps=stop_steps, stop_formula=formula, name=name, warnings=ctx.warnings,
     )
     _warn_unmodelled(ctx, root)
@@ -327,10 +328,28 @@ def _read_lattice(vxc: _Node) -> float:
 
 
 def _read_dt_frac(sim: _Node) -> float:
-    dt_frac = sim.sub("Integration").num("DtFrac", 0.9)
+    """DtFrac: the fraction of VoxCAD's recommended step (the reference rule) the file runs at.
+
+    A file voxevo wrote for a scene on its safe rule also holds VoxevoDtRule and VoxevoDtFrac (the
+    safe rule's fraction; DtFrac then says the same step as a fraction of the recommended one, for
+    VoxCAD): voxevo reads those, so the step is bit for bit the one the scene had.
+    """
+    integ = sim.sub("Integration")
+    tag = "VoxevoDtFrac" if integ.has("VoxevoDtRule") and integ.has("VoxevoDtFrac") else "DtFrac"
+    dt_frac = integ.num(tag, 0.9)
     if not dt_frac > 0:
-        raise SceneError(f"{sim.path}/Integration/DtFrac: {dt_frac!r} must be > 0")
+        raise SceneError(f"{integ.path}/{tag}: {dt_frac!r} must be > 0")
     return dt_frac
+
+
+def _read_dt_rule(sim: _Node) -> str:
+    """The rule DtFrac applies to: "reference" (VoxCAD's recommended step), unless voxevo wrote the
+    file for a scene on its safe rule (VoxevoDtRule)."""
+    integ = sim.sub("Integration")
+    rule = integ.text("VoxevoDtRule", "reference")
+    if rule not in ("safe", "reference"):
+        raise SceneError(f"{integ.path}/VoxevoDtRule: {rule!r} must be 'safe' or 'reference'")
+    return rule
 
 
 def _read_damping(ctx: _Ctx, sim: _Node, has_sim: bool) -> tuple[float, float, float]:
@@ -643,13 +662,16 @@ def _read_thermal(ctx: _Ctx, env: _Node | None, sim: _Node) -> tuple[Actuation |
         contraction_only = not sim.flag("EnableExpansion", False)
     else:
         contraction_only = sim.has("EnableExpansion") and not sim.flag("EnableExpansion", True)
+    # VoxCAD's clock: T = A sin(2 pi (t / TempPeriod + phase)) in absolute time t, switched on at
+    # evosoro's InitCmTime (mid-cycle if it falls there) and 0 (nominal size) before it, as
+    # evosoro's CVXS_Voxel scales a voxel only once CurTime >= InitCmTime
     start = sim.sub("StopCondition").num("InitCmTime", 0.0)
     if th.flag("VaryTempEnabled", False):
         act = Actuation(amplitude=amplitude, period=period, start_time=start,
-                        contraction_only=contraction_only)
+                        contraction_only=contraction_only, clock="absolute")
     else:  # a static temperature: the voxels take the amplitude as a constant relative temperature
         act = Actuation(amplitude=0.0, period=period, base=amplitude, start_time=start,
-                        contraction_only=contraction_only)
+                        contraction_only=contraction_only, clock="absolute")
     return act, period
 
 
@@ -809,7 +831,8 @@ def _round_region_mask(prim: int, pos, size, radius: float, shape) -> np.ndarray
 
 # Element paths (indices dropped) that voxevo reads or deliberately ignores without a warning.
 _QUIET = {
-    "Simulator/Integration/DtFrac", "Simulator/Damping", "Simulator/Collisions/SelfColEnabled",
+    "Simulator/Integration/DtFrac", "Simulator/Integration/VoxevoDtRule", "Simulator/Integration/VoxevoDtFrac",
+    "Simulator/Damping", "Simulator/Collisions/SelfColEnabled",
     "Simulator/Collisions/ColSystem", "Simulator/Collisions/CollisionHorizon",
     "Simulator/Features/VolumeEffectsEnabled", "Simulator/Features/FluidDampEnabled",
     "Simulator/Features/EnforceLatticeEnabled", "Simulator/Features/PoissonKickBackEnabled",
@@ -937,7 +960,7 @@ def scene_to_vxa(scene: Scene, strict: bool = False) -> str:
     Raises:
         SceneError: the scene is invalid, or (strict) not representable.
     """
-    scene.validate()
+    scene = _on_absolute_clock(scene.validate())
     out = _XmlOut()
     out.lines.append('<?xml version="1.0" encoding="UTF-8"?>')
     out.comment("written by voxevo")
@@ -954,9 +977,47 @@ def scene_to_vxa(scene: Scene, strict: bool = False) -> str:
     return "\n".join(out.lines) + "\n"
 
 
+def _on_absolute_clock(scene: Scene) -> Scene:
+    """The scene with its actuation on VoxCAD's absolute clock, which is what a VXA file means.
+
+    A from-start clock (sine at phase 0 at switch-on) is the absolute one with every voxel's phase
+    moved back by start_time / period: sin(2 pi ((t - S) / P + phase)) = sin(2 pi (t / P + phase - S / P)).
+    Only the fractional part of S / P is subtracted (whole periods change nothing), into the
+    per-voxel PhaseOffset that evosoro reads; T is 0 before InitCmTime on both clocks.
+    """
+    act = scene.actuation
+    if act is None or act.clock == "absolute":
+        return scene
+    absolute = dataclasses.replace(act, clock="absolute")
+    periods = act.start_time / act.period
+    shift = periods - np.floor(periods)
+    if act.amplitude == 0 or shift == 0:  # a static temperature, or whole periods: nothing to move
+        return dataclasses.replace(scene, actuation=absolute)
+    grid = np.asarray(scene.grid)
+    phase = np.zeros(grid.shape) if scene.phase_offset is None else np.asarray(scene.phase_offset, float)
+    return dataclasses.replace(scene, actuation=absolute, phase_offset=phase - shift)
+
+
+def _time_step_fields(scene: Scene) -> dict:
+    """Integration: DtFrac is a fraction of VoxCAD's recommended step (voxevo's reference rule).
+
+    A scene on voxevo's safe rule gets the DtFrac that gives its own step in VoxCAD, plus
+    VoxevoDtRule/VoxevoDtFrac, which voxevo reads back so that its step is exactly the scene's.
+    """
+    fields = {"Integrator": 0, "DtFrac": float(scene.dt_frac)}
+    if scene.dt_rule == "reference":
+        return fields
+    from engine.builder import build_model  # the safe step needs the built scene (NumPy; Numba loads)
+
+    model = build_model(scene)
+    fields["DtFrac"] = float(model.dt / model.dt_reference)
+    fields.update({"VoxevoDtRule": scene.dt_rule, "VoxevoDtFrac": float(scene.dt_frac)})
+    return fields
+
+
 def _write_simulator(out: _XmlOut, scene: Scene, lost: list[str]) -> None:
     out.open("Simulator")
-    out.leaves("Integration", {"Integrator": 0, "DtFrac": float(scene.dt_frac)})
+    out.leaves("Integration", _time_step_fields(scene))
     first = scene.materials[0]
     damping = (first.zeta_internal, first.zeta_collision, first.zeta_global)
     if any((m.zeta_internal, m.zeta_collision, m.zeta_global) != damping for m in scene.materials):

@@ -36,7 +36,11 @@ def build_scene(cfg: RunConfig, grid: np.ndarray, phase: np.ndarray | None = Non
     """Builds the task's scene around a decoded body.
 
     Every task uses a floor, gravity and the temperature actuation of evolution-reference.md 5.4:
-    `amplitude` degC at `frequency` Hz, held off until `settle_time`.
+    `amplitude` degC at `frequency` Hz, held off until `settle_time`. The actuation runs on the
+    from-start clock (the sine starts at phase 0 at settle_time: the convention every stored result
+    was evaluated with); an exported VXA file says the same on VoxCAD's absolute clock
+    (engine.vxa folds the offset into the phases). The scene stops at `sim_time` (what evaluation
+    runs), so a file written from it runs as long as the task.
 
     Args:
         cfg: the run config (task, palette, simulation settings).
@@ -55,10 +59,12 @@ def build_scene(cfg: RunConfig, grid: np.ndarray, phase: np.ndarray | None = Non
         gravity=t.gravity,
         floor=t.floor,
         collisions=t.collisions,
-        actuation=Actuation(amplitude=t.amplitude, period=1.0 / t.frequency, start_time=t.settle_time),
+        actuation=Actuation(amplitude=t.amplitude, period=1.0 / t.frequency, start_time=t.settle_time,
+                            clock="from_start"),
         phase_offset=None if phase is None else np.asarray(phase, dtype=float),
         dt_frac=cfg.sim.dt_frac * dt_scale,
         dt_rule=cfg.sim.dt_rule,
+        stop_time=t.sim_time,
         name=f"{cfg.name}:{t.kind}",
     )
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import locale
 import pickle
 import re
@@ -55,7 +56,7 @@ def test_every_shared_file_loads(name, shape, n_voxels, n_materials):
     assert scene.n_voxels == n_voxels
     assert len(scene.materials) == n_materials
     assert scene.dt_frac == 0.9
-    assert scene.dt_rule == "safe"
+    assert scene.dt_rule == "reference"  # DtFrac is a fraction of VoxCAD's recommended step
 
 
 @needs_shared
@@ -73,7 +74,7 @@ def test_example_2_maps_materials_environment_and_legacy_temp_amp():
     assert {(m.zeta_internal, m.zeta_collision, m.zeta_global) for m in scene.materials} == {(1, 0.8, 0.001)}
     first = scene.materials[0]
     assert (first.mu_static, first.mu_kinetic, first.density) == (1, 0.5, 1e6)
-    assert scene.actuation == Actuation(amplitude=14.0, period=0.025)  # TempAmp 39 - TempBase 25
+    assert scene.actuation == Actuation(amplitude=14.0, period=0.025, clock="absolute")  # TempAmp 39 - TempBase 25
     assert scene.gravity == pytest.approx(27.468) and scene.floor and scene.collisions
     assert scene.stop_time == 0.25 and scene.stop_steps is None
     # layer 0 row y=3 reads "1110001111": index = x + X*y
@@ -130,7 +131,7 @@ def test_voxcraft_base_and_vxd_defaults():
                "<TempAmplitude>3</TempAmplitude><VaryTempEnabled>1</VaryTempEnabled>"
                "<TempPeriod>0.5</TempPeriod></Thermal></VXD>")
     act = parse_vxa(base.read_bytes(), [thermal]).actuation
-    assert act == Actuation(amplitude=3.0, period=0.5, contraction_only=True)
+    assert act == Actuation(amplitude=3.0, period=0.5, contraction_only=True, clock="absolute")
     expand = '<VXD><EnableExpansion replace="VXA.Simulator.EnableExpansion">1</EnableExpansion></VXD>'
     assert not parse_vxa(base.read_bytes(), [thermal, expand]).actuation.contraction_only
 
@@ -166,10 +167,11 @@ def test_phase_offset_one_value_per_voxel_in_data_order():
 
 def test_thermal_static_temperature_and_amplitude_precedence():
     static = "<Thermal><TempEnabled>1</TempEnabled><TempAmp>30</TempAmp><TempBase>25</TempBase></Thermal>"
-    assert parse_vxa(_vxa(environment=static)).actuation == Actuation(amplitude=0.0, period=0.1, base=5.0)
+    assert parse_vxa(_vxa(environment=static)).actuation == Actuation(amplitude=0.0, period=0.1, base=5.0,
+                                                                      clock="absolute")
     both = ("<Thermal><TempEnabled>1</TempEnabled><TempAmplitude>2</TempAmplitude><TempAmp>30</TempAmp>"
             "<VaryTempEnabled>1</VaryTempEnabled><TempPeriod>0.2</TempPeriod></Thermal>")
-    assert parse_vxa(_vxa(environment=both)).actuation == Actuation(amplitude=2.0, period=0.2)
+    assert parse_vxa(_vxa(environment=both)).actuation == Actuation(amplitude=2.0, period=0.2, clock="absolute")
 
 
 def test_gravity_dialects():
@@ -459,7 +461,8 @@ def test_round_trip_write_read(tmp_path):
     assert np.array_equal(back.grid, scene.grid)
     assert back.materials == scene.materials
     assert (back.voxel_size, back.gravity, back.floor, back.collisions) == (0.01, 9.81, True, True)
-    assert back.actuation == scene.actuation
+    # VXA means VoxCAD's absolute clock; start 0.5 s is two whole periods, so no phase moves
+    assert back.actuation == dataclasses.replace(scene.actuation, clock="absolute")
     assert np.array_equal(back.phase_offset, scene.phase_offset)
     assert _per_voxel_loads(back) == _per_voxel_loads(scene)
     assert (back.stop_time, back.stop_steps, back.dt_frac) == (3.0, 20_000, 0.7)
@@ -469,7 +472,8 @@ def test_round_trip_write_read(tmp_path):
 
 def test_written_file_has_voxcad_sections_and_reads_without_unexpected_warnings():
     text = scene_to_vxa(_rich_scene())
-    for piece in ('<VXA Version="1.0">', "<DtFrac>0.7</DtFrac>", "<BondDampingZ>", "<SelfColEnabled>1",
+    for piece in ('<VXA Version="1.0">', "<VoxevoDtRule>safe</VoxevoDtRule>", "<VoxevoDtFrac>0.7</VoxevoDtFrac>",
+                  "<BondDampingZ>", "<SelfColEnabled>1",
                   "<StopConditionType>2</StopConditionType>", "<FloorEnabled>1</FloorEnabled>",
                   "<TempPeriod>0.25</TempPeriod>", '<VXC Version="0.94">', "<Lattice_Dim>0.01</Lattice_Dim>",
                   '<Structure Compression="ASCII_READABLE">', "<PhaseOffset>", "hard &amp; &lt;x&gt;"):
@@ -485,7 +489,7 @@ def test_write_falls_back_to_base64_beyond_nine_materials_and_static_actuation()
     text = scene_to_vxa(scene)
     assert 'Compression="BASE64"' in text
     back = parse_vxa(text)
-    assert np.array_equal(back.grid, grid) and back.actuation == scene.actuation
+    assert np.array_equal(back.grid, grid) and back.actuation == dataclasses.replace(scene.actuation, clock="absolute")
     assert back.materials == mats
 
 
