@@ -19,6 +19,7 @@ from server.evo import EvolutionApi
 from server.orchestrator import Orchestrator
 from server.settings import ServerSettings
 from server.store import Store
+from server.ui import install as install_dashboard
 from voxevo import __version__
 
 log = logging.getLogger("voxevo.server")
@@ -187,6 +188,7 @@ def create_app(settings: ServerSettings | None = None, evolution: EvolutionApi |
     app.state.pool = pool
     app.state.orchestrator = orchestrator
     app.include_router(api_router)
+    install_dashboard(app)  # the HTML pages, /static and /docs from local assets (server/ui)
     plain_openapi = app.openapi
     app.openapi = lambda: document_limits(plain_openapi(), settings)  # type: ignore[method-assign]
     add_handlers(app)

@@ -368,3 +368,9 @@ UPDATE trajectory SET status = 'ready', path = :path, bytes = :bytes, frames = :
 -- trajectory_failed --
 -- The render job of a trajectory failed for good.
 UPDATE trajectory SET status = 'failed', error = :error, updated_at = :now WHERE job_id = :job_id;
+
+-- children --
+-- The individuals an individual is a parent of, oldest first.
+SELECT i.* FROM parent p JOIN individual i ON i.id = p.child_id
+ WHERE p.parent_id = :parent_id
+ GROUP BY i.id ORDER BY i.id LIMIT :limit;

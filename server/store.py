@@ -1176,3 +1176,12 @@ class Store:
                 self._q["finish_job"], {"job_id": job_id, "status": "done", "error": None, "now": now}
             )
         return self.get_trajectory(row["id"])
+
+    def children(self, individual_id: int, limit: int = 1000) -> list[Individual]:
+        """Return the individuals bred from this one (it is one of their parents), oldest first.
+
+        Raises:
+            NotFound: no such individual.
+        """
+        self.get_individual(individual_id)
+        return [Individual.from_row(r) for r in self._all("children", parent_id=individual_id, limit=limit)]

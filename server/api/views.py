@@ -139,7 +139,18 @@ def _one_generation(generation: int, rows: list) -> GenerationStats:
         invalid=statuses.count("invalid"),
         diverged=statuses.count("diverged"),
         failed=statuses.count("failed"),
+        worst=min(fits) if fits else None,
+        q1=_quartiles(fits)[0] if fits else None,
+        q3=_quartiles(fits)[1] if fits else None,
     )
+
+
+def _quartiles(fits: list[float]) -> tuple[float, float]:
+    """The lower and upper quartiles (the value itself when there is one)."""
+    if len(fits) < 2:
+        return fits[0], fits[0]
+    q = statistics.quantiles(fits, n=4, method="inclusive")
+    return q[0], q[2]
 
 
 def job_public(claimed: ClaimedJob, token: str, config: dict) -> JobPublic:

@@ -20,3 +20,6 @@ CREATE TABLE trajectory (
 );
 
 CREATE INDEX trajectory_job ON trajectory (job_id);
+
+-- The dashboard walks lineage both ways: an individual's children are found by their parent.
+CREATE INDEX parent_parent ON parent (parent_id);

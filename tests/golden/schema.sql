@@ -12,6 +12,8 @@ CREATE INDEX job_run ON job (run_id, status);
 
 CREATE INDEX lease_expiry_worker ON lease_expiry (worker_id);
 
+CREATE INDEX parent_parent ON parent (parent_id);
+
 CREATE INDEX trajectory_job ON trajectory (job_id);
 
 CREATE TABLE candidate (

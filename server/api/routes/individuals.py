@@ -20,7 +20,7 @@ from server.api.deps import (
 )
 from server.api.views import individual_public, lineage_node, video_public
 from server.errors import responses
-from server.schemas import ErrorOut, IndividualPublic, LineagePublic, VideoPublic
+from server.schemas import ErrorOut, IndividualPublic, IndividualsPublic, LineagePublic, VideoPublic
 from server.settings import ServerSettings
 from server.store import Individual, Store, Video
 
@@ -52,6 +52,15 @@ def get_lineage(individual_id: IndividualId, store: StoreDep) -> LineagePublic:
     """The individual and every ancestor back to generation 0, nearest first."""
     nodes = [lineage_node(ind, depth) for ind, depth in store.lineage(individual_id)]
     return LineagePublic(data=nodes, count=len(nodes))
+
+
+@router.get("/{individual_id}/children")
+def get_children(
+    individual_id: IndividualId, store: StoreDep, limit: Annotated[int, Query(ge=1, le=1000)] = 100
+) -> IndividualsPublic:
+    """The individuals bred from this one (it is one of their parents), oldest first."""
+    data = [individual_public(c, store.stored_parent_ids(c.id)) for c in store.children(individual_id, limit)]
+    return IndividualsPublic(data=data, count=len(data))
 
 
 @router.get(

@@ -45,7 +45,7 @@ MEDIA_TYPE = "application/vnd.voxevo.trajectory"
 _BINARY = {"content": {MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}}}
 _PENDING = {"model": TrajectoryPublic, "description": "queued or recording; retry after Retry-After seconds"}
 _GET_DOC = {
-    200: _BINARY | {"description": "the trajectory: b'VXTR', a JSON header, float32 arrays (docs/dashboard.md)"},
+    200: _BINARY | {"description": "b'VXTR', a JSON header, float32 arrays (docs/dashboard.md)"},
     202: _PENDING,
     404: {"model": ErrorOut, "description": "no such individual, or this trajectory was not recorded: "
           "POST the same URL (with the token) to request it"},
@@ -126,7 +126,9 @@ def get_trajectory(
             404, f"trajectory: not recorded ({gone}); request it with POST {url} (with the token)"
         )
     if found.status == "failed":
-        raise HTTPException(409, f"trajectory: recording failed for good: {found.error}; POST {url} to try again")
+        raise HTTPException(
+            409, f"trajectory: recording failed for good: {found.error}; POST {url} to try again"
+        )
     return _answer(found, settings)
 
 

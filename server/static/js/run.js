@@ -1,0 +1,124 @@
+// One run: status and controls, fitness over generations, its best designs, generation statistics and
+// its config. Polled while the run can still change.
+import {
+  api, badge, chartLegend, el, fact, fitnessChart, fmt, paletteOf, percent, poll, setupToken, showError,
+  thumbnail,
+} from "./common.js";
+
+const runId = Number(location.pathname.split("/").pop());
+const LIVE = new Set(["running", "paused"]);
+const ALLOWED = { pause: ["running"], resume: ["paused"], cancel: ["running", "paused"] };
+let palette = null;
+let shownConfig = false;
+let lastKey = null;
+
+function summary(run) {
+  const p = run.progress;
+  document.getElementById("title").textContent = `#${run.id} ${run.name || "run"}`;
+  document.getElementById("crumb").textContent = `#${run.id} ${run.name || ""}`;
+  document.getElementById("status").replaceChildren(badge(run.status));
+  document.getElementById("bar").style.width = `${percent(p).toFixed(1)}%`;
+  document.getElementById("progress-text").textContent =
+    `${p.evaluations_done.toLocaleString("en")} of ${p.evaluations_total.toLocaleString("en")} evaluations`;
+  const best = p.best_individual_id
+    ? el("a", { href: `/ui/individuals/${p.best_individual_id}`, text: fmt(p.best_fitness) })
+    : fmt(p.best_fitness);
+  document.getElementById("facts").replaceChildren(
+    fact("Generation", `${p.generation} / ${p.generations}`, { id: "fact-generation" }),
+    fact("Best fitness", best),
+    fact("Fragile", String(p.fragile)),
+    fact("Failed", String(p.failed)),
+    fact("Jobs queued", String(p.jobs_queued)),
+    fact("Jobs leased", String(p.jobs_leased)),
+    fact("Jobs failed", String(p.jobs_failed)),
+    fact("Seed", String(run.seed)),
+  );
+  const warning = document.getElementById("warning");
+  warning.hidden = !run.warning && !run.error;
+  warning.textContent = [run.error, run.warning].filter(Boolean).join(" · ");
+  for (const button of document.querySelectorAll("[data-action]")) {
+    button.disabled = !ALLOWED[button.dataset.action].includes(run.status);
+  }
+}
+
+function config(run) {
+  if (shownConfig || !run.config) return;
+  shownConfig = true;
+  const c = run.config;
+  const grid = c.grid ? `${c.grid.x} × ${c.grid.y} × ${c.grid.z}` : "–";
+  const task = c.task || {};
+  document.getElementById("config-facts").replaceChildren(
+    fact("Grid", grid),
+    fact("Population", `${c.population ?? "–"}${c.newcomers ? ` + ${c.newcomers} new` : ""}`),
+    fact("Generations", String(c.generations ?? "–")),
+    fact("Algorithm", c.algorithm || "–"),
+    fact("Task", task.kind ? `${task.kind}, ${task.sim_time} s` : "–"),
+    fact("Fragility threshold", fmt(c.fragility_threshold)),
+  );
+  document.getElementById("config").textContent = JSON.stringify(c, null, 2);
+  document.getElementById("png").href = `/runs/${run.id}/fitness.png`;
+}
+
+function generations(stats) {
+  const cell = (v) => el("td", { class: "num", text: fmt(v) });
+  const rows = stats.slice().reverse().map((s) =>
+    el("tr", {}, [s.generation, s.candidates, s.evaluated, s.selected, s.best, s.median, s.mean, s.invalid,
+      s.diverged, s.failed].map(cell)),
+  );
+  document.querySelector("#generations tbody").replaceChildren(...rows);
+  document.getElementById("chart").replaceChildren(fitnessChart(stats));
+  document.getElementById("chart-legend").replaceChildren(chartLegend());
+}
+
+function designs(best) {
+  document.getElementById("no-best").hidden = best.length > 0;
+  const cards = best.map((ind, rank) =>
+    el(
+      "a",
+      { class: "design", href: `/ui/individuals/${ind.id}`, "data-individual": ind.id },
+      thumbnail(ind.id, palette),
+      el("div", { class: "rank" }, `#${rank + 1} · id ${ind.id} · gen ${ind.born}`),
+      el("div", { class: "fit", text: fmt(ind.fitness) }),
+      ind.fragile ? badge("fragile") : null,
+    ),
+  );
+  document.getElementById("best").replaceChildren(...cards);
+}
+
+async function refresh() {
+  const run = await api(`/runs/${runId}`);
+  palette = palette || paletteOf(run.config);
+  summary(run);
+  config(run);
+  const key = `${run.updated_at}:${run.progress.evaluations_done}:${run.status}`;
+  if (key !== lastKey) {
+    const [stats, best] = await Promise.all([
+      api(`/runs/${runId}/generations`),
+      api(`/runs/${runId}/best?k=8`),
+    ]);
+    generations(stats.data);
+    designs(best.data);
+    lastKey = key;
+  }
+  return LIVE.has(run.status);
+}
+
+for (const button of document.querySelectorAll("[data-action]")) {
+  button.addEventListener("click", async () => {
+    const action = button.dataset.action;
+    if (action === "cancel" && !confirm("Cancel this run? Its queued evaluations are dropped.")) return;
+    const error = document.getElementById("action-error");
+    try {
+      summary(await api(`/runs/${runId}/${action}`, { method: "POST" }));
+      showError(error, null);
+      lastKey = null;
+      await refresh();
+    } catch (err) {
+      const hint = err.status === 401 || err.status === 403 ? " (set the token at the top right)" : "";
+      showError(error, { detail: `${action}: ${err.detail}${hint}` });
+    }
+  });
+}
+
+setupToken();
+poll(refresh);
