@@ -8,7 +8,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine.collision import EXCLUDE_HOPS, MAX_CANDIDATES, _hop_exclusions
 from engine.layout import (
     LS_COLS, ML_A1, ML_A2, ML_AREA, ML_B1, ML_B2, ML_B3, ML_COLS, ML_E, ML_FAIL_STRAIN, ML_SA1,
     ML_SA2, ML_SB1, ML_SB2, ML_SB3, MV_C_BOND, MV_C_COLL, MV_C_GLOBAL_LIN, MV_C_GLOBAL_ROT, MV_COLS, MV_CTE,
@@ -293,6 +292,8 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
         surf = np.zeros(0, np.int64)
     voxel_surf = np.full(len(index), -1, np.int64)
     voxel_surf[surf] = np.arange(len(surf))
+    from engine.collision import EXCLUDE_HOPS, _hop_exclusions  # Numba: only to build
+
     excl_ptr, excl_ids = _hop_exclusions(voxel_links, link_ends, surf, voxel_surf, EXCLUDE_HOPS)
     set_bond_damping(mat_voxel, float(dt))
     robot_param = _robot_params(scene, float(dt), ext, mat_voxel, voxel_mat)
@@ -313,6 +314,8 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
 
 def initial_state(model: Model) -> State:
     """The reset state: nominal positions, identity orientations, at rest, static friction set."""
+    from engine.collision import MAX_CANDIDATES
+
     n, nl, ns = model.n_voxels, model.n_links, model.surf_ids.shape[0]
     q = np.zeros((n, 4))
     q[:, 0] = 1.0

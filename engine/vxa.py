@@ -1007,10 +1007,18 @@ def _time_step_fields(scene: Scene) -> dict:
     fields = {"Integrator": 0, "DtFrac": float(scene.dt_frac)}
     if scene.dt_rule == "reference":
         return fields
-    from engine.builder import build_model  # the safe step needs the built scene (NumPy; Numba loads)
+    # the step as build_model sets it, from the same NumPy helpers (no Numba: the service exports too)
+    from engine.builder import _link_materials, _voxels_and_links, voxel_material_table
+    from engine.timestep import reference_time_step, safe_time_step
 
-    model = build_model(scene)
-    fields["DtFrac"] = float(model.dt / model.dt_reference)
+    grid = np.asarray(scene.grid)
+    index, _, voxel_links, link_ends = _voxels_and_links(grid)
+    voxel_mat = grid[index[:, 0], index[:, 1], index[:, 2]].astype(np.int64) - 1
+    link_mat, mat_link = _link_materials(scene, voxel_mat, link_ends)
+    mat_voxel = voxel_material_table(scene.materials, scene.voxel_size, scene.gravity)
+    dt_ref = reference_time_step(mat_voxel, mat_link, voxel_mat, link_ends, link_mat)
+    dt = safe_time_step(mat_voxel, mat_link, voxel_mat, voxel_links, link_ends, link_mat, scene) * scene.dt_frac
+    fields["DtFrac"] = float(dt / dt_ref)
     fields.update({"VoxevoDtRule": scene.dt_rule, "VoxevoDtFrac": float(scene.dt_frac)})
     return fields
 
