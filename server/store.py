@@ -1135,8 +1135,7 @@ class Store:
         job_id: int,
         worker_id: str,
         token: str,
-        place: Callable[[Trajectory], Path],
-        frames: int,
+        place: Callable[[Trajectory], tuple[Path, int]],
         fitness: float | None,
     ) -> Trajectory:
         """Record an uploaded trajectory, if the worker still holds the job's lease.
@@ -1145,9 +1144,9 @@ class Store:
             job_id: the render job that records it.
             worker_id: the uploading worker.
             token: its lease token.
-            place: writes the uploaded file into the cache for this trajectory and returns its path;
-                called inside the transaction, after the lease check.
-            frames: how many frames the upload holds.
+            place: checks the upload, writes it into the cache for this trajectory and returns its path
+                and frame count; called inside the transaction, after the lease check, so whatever it
+                raises (a bad upload) writes nothing.
             fitness: the fitness the worker's replay gave, or None.
 
         Raises:
@@ -1160,7 +1159,7 @@ class Store:
             row = self._one("trajectory_of_job", job_id=job_id)
             if job.kind != "render" or row is None:
                 raise LeaseLost(f"job {job_id} is a {job.kind} job that records no trajectory")
-            path = place(Trajectory.from_row(row))
+            path, frames = place(Trajectory.from_row(row))
             self.conn.execute(
                 self._q["trajectory_ready"],
                 {

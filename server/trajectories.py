@@ -91,12 +91,18 @@ def trajectory_file(folder: Path, trajectory: Trajectory) -> Path:
 
 
 def placer(folder: Path, data: bytes):
-    """Returns a function that writes `data` as a trajectory's cached file, atomically, and returns its path.
+    """Returns a function that checks `data` (read_header), writes it as a trajectory's cached file,
+    atomically, and returns its path and frame count.
 
-    The store calls it after the lease check, so a refused upload leaves nothing behind.
+    The store calls it after the lease check, so a stranger's upload is refused for its lease (409)
+    before its bytes are looked at, and a refused upload leaves nothing behind.
+
+    Raises (from the function):
+        BadTrajectory: `data` is not a trajectory in the wire format.
     """
 
-    def place(trajectory: Trajectory) -> Path:
+    def place(trajectory: Trajectory) -> tuple[Path, int]:
+        header = read_header(data)
         folder.mkdir(parents=True, exist_ok=True)
         target = trajectory_file(folder, trajectory)
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=".upload-", suffix=".vxtr")
@@ -107,6 +113,6 @@ def placer(folder: Path, data: bytes):
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
-        return target
+        return target, int(header["frames"])
 
     return place

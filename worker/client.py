@@ -125,7 +125,7 @@ class ServiceClient:
         params: dict[str, Any] = {"worker_id": worker_id, "lease_token": lease_token}
         if fitness is not None:
             params["fitness"] = repr(fitness)
-        headers = {"Content-Type": "application/vnd.voxevo.trajectory"}
+        headers = {"Content-Type": "application/octet-stream"}
         return self.request(
             "POST", f"/jobs/{job_id}/trajectory", 30.0, params=params, content=data, headers=headers
         ).json()

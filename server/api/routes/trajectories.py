@@ -24,7 +24,7 @@ from server.errors import responses
 from server.schemas import ErrorOut, TrajectoryAck, TrajectoryPublic
 from server.settings import ServerSettings
 from server.store import Individual, Store, Trajectory
-from server.trajectories import BadTrajectory, estimated_bytes, placer, read_header
+from server.trajectories import BadTrajectory, estimated_bytes, placer
 
 individuals = APIRouter(
     prefix="/individuals",
@@ -192,7 +192,10 @@ async def read_trajectory_body(request: Request, settings: SettingsDep) -> bytes
 
 
 TrajectoryBody = Annotated[bytes, Depends(read_trajectory_body)]
-_UPLOAD_DOC = {"content": {MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}}, "required": True}
+_UPLOAD_DOC = {
+    "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
+    "required": True,
+}
 _LOST = responses(404) | {
     409: responses(409)[409] | {"description": "the worker no longer holds this lease; nothing was written"}
 }
@@ -210,18 +213,17 @@ def upload_trajectory(
         float | None, Query(allow_inf_nan=False, description="the fitness the replay gave")
     ] = None,
 ) -> TrajectoryAck:
-    """Complete a render job with its recorded trajectory (the raw body); 409 when the lease moved on."""
+    """Complete a render job with its recorded trajectory (the raw body, b'VXTR' + JSON header + float32
+    arrays): 409 when the worker no longer holds the lease, then 422 when the body is no trajectory."""
+    place = placer(settings.videos_path(), data)
     try:
-        header = read_header(data)
+        trajectory = store.finish_trajectory(job_id, worker_id, lease_token, place, fitness)
     except BadTrajectory as exc:
         raise HTTPException(422, str(exc)) from None
-    frames = int(header["frames"])
-    place = placer(settings.videos_path(), data)
-    trajectory = store.finish_trajectory(job_id, worker_id, lease_token, place, frames, fitness)
     return TrajectoryAck(
         trajectory_id=trajectory.id,
         job_id=job_id,
         bytes=trajectory.bytes or 0,
-        frames=frames,
+        frames=trajectory.frames or 0,
         status=trajectory.status,
     )
