@@ -1,4 +1,5 @@
-"""Headless renderer for voxel robots: deformed voxels, shaded and depth-sorted, over a checker floor."""
+"""Headless renderer for voxel robots: deformed voxels, shaded and depth-sorted, over a checker floor
+(where the scene has one), and the MP4/GIF writer."""
 
 from __future__ import annotations
 
@@ -418,11 +419,13 @@ class Renderer:
         camera: Camera placement.
         style: Colours, light and overlay.
         deform: "hex" draws hexahedra from neighbour-averaged corners, "cube" oriented cubes.
+        floor: Whether the scene has a floor: without one, neither the checker floor nor the robot's
+            shadow is drawn, only the sky.
     """
 
     def __init__(self, voxel_size: float, colors: np.ndarray, voxel_index: np.ndarray | None = None, *,
                  width: int = 640, height: int = 480, camera: Camera = Camera(), style: Style = Style(),
-                 deform: str = "hex"):
+                 deform: str = "hex", floor: bool = True):
         if deform not in ("hex", "cube"):
             raise ValueError(f"deform must be 'hex' or 'cube', not {deform!r}")
         if width < 2 or height < 2:
@@ -432,6 +435,7 @@ class Renderer:
         self.mesh = build_mesh(len(self.rgb), voxel_index)
         self.width, self.height = int(width), int(height)
         self.camera, self.style, self.deform = camera, style, deform
+        self.floor = bool(floor)
         self.light = light_direction(camera, style)
         self._distance: float | None = camera.distance
         self._floor: FloorCaster | None = None
@@ -479,7 +483,9 @@ class Renderer:
         return hex_corners(cubes, self.mesh) if self.deform == "hex" else cubes
 
     def background(self, view: View) -> np.ndarray:
-        """Returns the (H, W, 3) float32 floor-and-sky image for `view`."""
+        """Returns the (H, W, 3) float32 floor-and-sky image for `view` (the sky alone without a floor)."""
+        if not self.floor:
+            return np.broadcast_to(np.asarray(self.style.sky, dtype=np.float32), (self.height, self.width, 3))
         if self._floor is None:  # the camera's orientation is fixed, so its rays are too
             self._floor = FloorCaster(view, self.floor_z, self.style.tile * self.voxel_size, self.style)
         fog = None if self.style.fog is None else self.style.fog * float(self._distance or 1.0)
@@ -503,12 +509,14 @@ class Renderer:
         """
         corners = self.corners(positions, orientations, sizes)
         self._set_faces(visible_faces(corners, self.mesh, self.rgb, view, self.light, self.style))
-        self.shadow.set_path(shadow_path(corners, self.mesh, view, self.light, self.floor_z))
-        self.shadow.set_visible(self.style.shadow > 0)
+        shadow = self.floor and self.style.shadow > 0  # a shadow needs a floor to fall on
+        if shadow:
+            self.shadow.set_path(shadow_path(corners, self.mesh, view, self.light, self.floor_z))
+        self.shadow.set_visible(shadow)
         self.time_text.set_text("" if time is None else f"t = {time:6.2f} s")
         self.label_text.set_text(label or "")
         return self._draw(self.background(view), [self.shadow, self.faces, self.time_text, self.label_text],
-                          [self.style.shadow > 0, True, time is not None, bool(label)])
+                          [shadow, True, time is not None, bool(label)])
 
     def _draw(self, background: np.ndarray, artists: list, shown: list[bool]) -> np.ndarray:
         """Fills the Agg buffer with `background`, draws the shown artists over it, returns the RGB."""
@@ -571,18 +579,27 @@ def shadow_path(corners: np.ndarray, mesh: Mesh, view: View, light: np.ndarray, 
     return Path(verts, codes)
 
 
+# GIF: at most this frame rate (every k-th frame is kept) and width (frames are scaled down), one
+# palette of this many colours for the whole clip (no dithering, so still pixels stay still), and
+# each frame stores only the pixels that changed (the rest transparent over the previous frame).
+GIF_MAX_FPS = 15.0
+GIF_MAX_WIDTH = 480
+GIF_COLORS = 128
+
+
 def write_video(frames, path, fps: float, *, crf: int = 20, preset: str = "medium") -> int:
     """Writes frames to an MP4 (H.264, yuv420p) or, for a .gif path, an animated GIF.
 
     Args:
         frames: Iterable of (H, W, 3) uint8 frames, all of one size (even width and height for MP4).
         path: Output file; the suffix picks the format (.gif for GIF, anything else MP4).
-        fps: Frames per second (GIF stores delays in 10 ms steps, so 30 fps plays at about 33).
+        fps: Frames per second. A GIF keeps every k-th frame to stay at or below GIF_MAX_FPS, scales
+            frames down to GIF_MAX_WIDTH and stores delays in 10 ms steps (see write_gif).
         crf: x264 constant rate factor (lower is better quality, larger files).
         preset: x264 speed preset.
 
     Returns:
-        The number of frames written.
+        The number of frames written (for a GIF, the frames it kept).
 
     Raises:
         ValueError: No frames, frames of mixed sizes, or an odd size for MP4.
@@ -642,12 +659,63 @@ def _chain(first, rest):
     yield from rest
 
 
-def _write_gif(frames, path: str, fps: float) -> int:
-    """Writes an endlessly looping GIF through Pillow; see write_video."""
-    import imageio.v3 as iio
+def gif_step(fps: float, max_fps: float = GIF_MAX_FPS) -> int:
+    """How many frames per GIF frame: the smallest k with fps / k <= max_fps."""
+    return max(1, int(np.ceil(fps / max_fps - 1e-9)))
 
-    stack = list(_checked_frames(frames, even=False))
-    if not stack:
+
+def _write_gif(frames, path: str, fps: float) -> int:
+    """write_video's GIF branch: every gif_step-th frame, through write_gif."""
+    step = gif_step(fps)
+    kept = [frame for k, frame in enumerate(_checked_frames(frames, even=False)) if k % step == 0]
+    return write_gif(kept, path, fps / step)
+
+
+def write_gif(frames, path, fps: float, *, max_width: int = GIF_MAX_WIDTH, colors: int = GIF_COLORS) -> int:
+    """Writes frames as an endlessly looping GIF that stays small.
+
+    A replay's frames share most pixels (a fixed camera sees the same floor) and few colours, so:
+    frames wider than `max_width` are scaled down; one palette of `colors` - 1 colours, taken from a
+    sample of the frames, serves every frame, without dithering (a still pixel keeps its index); and
+    each frame after the first marks the pixels equal to the previous frame's as transparent (the
+    last palette entry), which LZW stores in a few bits per run.
+
+    Args:
+        frames: Sequence of (H, W, 3) uint8 frames of one size.
+        path: Output .gif file.
+        fps: Frames per second (GIF stores delays in 10 ms steps).
+        max_width: Widest frame written, in pixels.
+        colors: Palette size including the transparent entry (at most 256).
+
+    Returns:
+        The number of frames written.
+    """
+    from PIL import Image
+
+    if not 2 <= colors <= 256:
+        raise ValueError(f"colors = {colors} must be 2 to 256")
+    images = [Image.fromarray(f) for f in _checked_frames(frames, even=False)]
+    if not images:
         raise ValueError("no frames to write")
-    iio.imwrite(path, np.stack(stack), extension=".gif", duration=1000.0 / fps, loop=0)
-    return len(stack)
+    if images[0].width > max_width:
+        size = (int(max_width), max(1, round(images[0].height * max_width / images[0].width)))
+        images = [im.resize(size, Image.Resampling.BILINEAR) for im in images]
+    sample = [images[k] for k in np.unique(np.linspace(0, len(images) - 1, 8).astype(int))]
+    strip = Image.new("RGB", (sample[0].width, sample[0].height * len(sample)))
+    for k, im in enumerate(sample):
+        strip.paste(im, (0, k * im.height))
+    palette = strip.quantize(colors=colors - 1, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    rgb = (palette.getpalette() or [])[: 3 * (colors - 1)]
+    rgb += [0] * (3 * (colors - 1) - len(rgb)) + [255, 0, 255]  # the transparent entry, never shown
+    clear = colors - 1
+    out, previous = [], None
+    for im in images:
+        index = np.asarray(im.quantize(palette=palette, dither=Image.Dither.NONE))
+        delta = index if previous is None else np.where(index == previous, clear, index)
+        frame = Image.fromarray(delta.astype(np.uint8), mode="P")
+        frame.putpalette(rgb)
+        out.append(frame)
+        previous = index
+    out[0].save(path, format="GIF", save_all=True, append_images=out[1:], duration=1000.0 / fps, loop=0,
+                disposal=1, transparency=clear, optimize=False)
+    return len(out)

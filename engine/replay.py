@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 import time as _time
 from collections.abc import Iterator, Sequence
@@ -10,9 +11,26 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.render import Camera, Renderer, Style, write_video
+from engine.render import Camera, Renderer, Style, gif_step, write_gif, write_video
 
 DEFAULT_DURATION = 5.0  # s, when the scene has no stop_time
+CAMERA_MODES = ("auto", "fixed", "follow")
+
+
+def has_fixed_voxels(scene) -> bool:
+    """Whether any boundary condition of the scene fixes (or prescribes) a degree of freedom."""
+    return any(int(bc.fixed) for bc in getattr(scene, "boundary_conditions", ()))
+
+
+def scene_camera(scene, camera: Camera, mode: str = "auto") -> Camera:
+    """The camera for a scene: `fixed` looks at the first frame's centre throughout, `follow` tracks
+    the robot; `auto` is fixed when the scene holds voxels fixed (a clamped beam would seem to drift
+    under a following camera) and otherwise keeps `camera.follow`."""
+    if mode not in CAMERA_MODES:
+        raise ValueError(f"camera mode {mode!r}: give one of {', '.join(CAMERA_MODES)}")
+    if mode == "auto":
+        return dataclasses.replace(camera, follow=False) if has_fixed_voxels(scene) else camera
+    return dataclasses.replace(camera, follow=mode == "follow")
 
 
 def camera_targets(positions: np.ndarray, camera: Camera, com: np.ndarray | None = None) -> np.ndarray:
@@ -48,7 +66,7 @@ def render_trajectory(positions: np.ndarray, orientations: np.ndarray, times: np
                       colors: np.ndarray, *, width: int = 640, height: int = 480, camera: Camera = Camera(),
                       labels: str | Sequence[str] | None = None, voxel_index: np.ndarray | None = None,
                       com: np.ndarray | None = None, style: Style = Style(),
-                      deform: str = "hex") -> Iterator[np.ndarray]:
+                      deform: str = "hex", floor: bool = True) -> Iterator[np.ndarray]:
     """Renders a recorded trajectory frame by frame.
 
     Args:
@@ -66,6 +84,7 @@ def render_trajectory(positions: np.ndarray, orientations: np.ndarray, times: np
         com: Optional (T, 3) centre of mass for the camera to follow.
         style: Colours, light and overlay.
         deform: "hex" (neighbour-averaged hexahedra) or "cube" (oriented cubes).
+        floor: Whether to draw the floor (and the shadow on it); False for a scene without one.
 
     Yields:
         (height, width, 3) uint8 frames.
@@ -79,7 +98,7 @@ def render_trajectory(positions: np.ndarray, orientations: np.ndarray, times: np
     if voxel_index is None:
         voxel_index = infer_lattice(positions[0], voxel_size)
     renderer = Renderer(voxel_size, colors, voxel_index, width=width, height=height, camera=camera,
-                        style=style, deform=deform)
+                        style=style, deform=deform, floor=floor)
     targets = camera_targets(positions, camera, com)
     for k, label in enumerate(_frame_labels(labels, len(times))):
         view = renderer.view_for(targets[k], positions[0])
@@ -124,7 +143,8 @@ def scene_colors(scene, voxel_material: np.ndarray) -> np.ndarray:
 
 def replay_scene(scene, out_path, *, duration: float | None = None, fps: float = 30, width: int = 640,
                  height: int = 480, camera: Camera = Camera(), label: str | None = None,
-                 style: Style = Style(), deform: str = "hex") -> dict:
+                 style: Style = Style(), deform: str = "hex", camera_mode: str = "auto",
+                 gif_path=None) -> dict:
     """Simulates a scene with recording and writes its replay video.
 
     Args:
@@ -138,10 +158,13 @@ def replay_scene(scene, out_path, *, duration: float | None = None, fps: float =
         label: Text shown top right, for example the fitness.
         style: Colours, light and overlay.
         deform: "hex" or "cube"; see Renderer.
+        camera_mode: "fixed", "follow", or "auto" (fixed for a scene with fixed voxels); see scene_camera.
+        gif_path: Also write a GIF of the same frames here (engine.render.write_gif's size caps).
 
     Returns:
         {"path", "frames", "seconds" (wall, total), "sim_seconds", "render_seconds", "status",
-        "sim_time" (simulated s), "width", "height", "fps"}.
+        "sim_time" (simulated s), "width", "height", "fps", "camera" ("fixed" or "follow"), and with
+        gif_path "gif" {"path", "frames", "fps", "bytes"}}.
     """
     from engine.simulation import Simulation  # the simulator (and Numba) load only when replaying
 
@@ -153,18 +176,37 @@ def replay_scene(scene, out_path, *, duration: float | None = None, fps: float =
     sim_done = _time.perf_counter()
     trace = result.trace
     pick = frame_samples(trace.t, fps)
+    camera = scene_camera(scene, camera, camera_mode)
     frames = render_trajectory(
         trace.positions[pick], trace.orientations[pick], trace.t[pick], scene.voxel_size,
         scene_colors(scene, sim.voxel_material), width=width, height=height, camera=camera, labels=label,
         voxel_index=sim.voxel_index, com=trace.com[pick], style=style, deform=deform,
+        floor=bool(getattr(scene, "floor", True)),
     )
+    step = gif_step(fps)
+    kept: list[np.ndarray] = []
+    if gif_path is not None:
+        frames = _keeping(frames, kept, step)
     count = write_video(frames, out_path, fps)
+    info = {"camera": "follow" if camera.follow and camera.target is None else "fixed"}
+    if gif_path is not None:
+        gif_frames = write_gif(kept, gif_path, fps / step)
+        info["gif"] = {"path": str(gif_path), "frames": gif_frames, "fps": fps / step,
+                       "bytes": Path(gif_path).stat().st_size}
     end = _time.perf_counter()
     return {
         "path": str(out_path), "frames": count, "seconds": end - start, "sim_seconds": sim_done - start,
         "render_seconds": end - sim_done, "status": result.status, "sim_time": float(trace.t[pick[-1]]),
-        "width": width, "height": height, "fps": fps,
+        "width": width, "height": height, "fps": fps, **info,
     }
+
+
+def _keeping(frames: Iterator[np.ndarray], kept: list, step: int) -> Iterator[np.ndarray]:
+    """Yields every frame, keeping every `step`-th one in `kept` (for a GIF beside the MP4)."""
+    for k, frame in enumerate(frames):
+        if k % step == 0:
+            kept.append(frame)
+        yield frame
 
 
 def synthetic_trajectory(shape: tuple[int, int, int] = (10, 5, 5), frames: int = 150, fps: float = 30,

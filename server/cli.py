@@ -158,10 +158,16 @@ def _status(args: argparse.Namespace) -> int:
         run = _client(args).run(args.run)
     except ServiceError as exc:
         raise CliError(str(exc)) from None
+    from voxevo.fitness import fitness_text, run_unit
+
     print(
         f"run {run['id']} {run['name']!r}: {run['status']}" + (f" ({run['error']})" if run["error"] else "")
     )
     print(progress_line(run))
+    p = run["progress"]
+    if p["best_fitness"] is not None:
+        print(f"best fitness {fitness_text(p['best_fitness'], run_unit(run.get('config')), 6)}, "
+              f"individual {p['best_individual_id']}")
     if run.get("warning"):
         print(f"warning: {run['warning']}")
     return 0
@@ -180,8 +186,12 @@ def _best(args: argparse.Namespace) -> int:
     from voxevo.cli import CliError
     from worker.client import ServiceError
 
+    from voxevo.fitness import run_unit
+
     client = _client(args)
     try:
+        unit = run_unit(client.run(args.run).get("config"))
+        print(f"fitness in {unit}")
         print(best_table(client, args.run, args.k))
     except ServiceError as exc:
         raise CliError(str(exc)) from None
@@ -189,7 +199,9 @@ def _best(args: argparse.Namespace) -> int:
 
 
 def _add_up(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("up", help="evolve locally: server, workers, run, progress and the best designs")
+    p = sub.add_parser("up", help="the main job: evolve locally (server, workers, progress, best designs)",
+                       description="Evolve one run on this machine: a local server on a SQLite file, one "
+                       "worker per core, a progress line, then the best designs and their URLs.")
     p.add_argument("config", nargs="?", type=Path, help="run config (default: the quickstart config)")
     p.add_argument(
         "--db", type=Path, default=Path("runs/voxevo.sqlite"), help="SQLite file (default %(default)s)"

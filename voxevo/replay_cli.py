@@ -61,16 +61,20 @@ def _add_replay(sub: argparse._SubParsersAction) -> None:
         help="replay a scene file or a run's individual to MP4 (and GIF)",
         description="Re-simulate a scene file, or an individual of a run from its stored genome and the "
         "run's config, and render it to video. For an individual the replayed fitness must equal the "
-        f"stored one to 1e-9 relative; otherwise it warns and exits {MISMATCH_EXIT}.",
+        f"stored one to 1e-9 relative; otherwise it warns and exits {MISMATCH_EXIT}. --run RUN alone "
+        "replays the run's champion.",
     )
     p.add_argument("scene", nargs="?", type=Path, help="scene file (.vxa, .vxc, .yaml, .json)")
     _server_args(p)
-    p.add_argument("--run", type=int, help="run id (with --rank)")
+    p.add_argument("--run", type=int, help="run id: its champion, or its --rank K-th best")
     who = p.add_mutually_exclusive_group()
-    who.add_argument("--rank", type=int, help="the run's K-th best individual (1 = champion)")
+    who.add_argument("--rank", type=int, help="the run's K-th best individual (default 1, the champion)")
     who.add_argument("--id", type=int, help="an individual's id")
     p.add_argument("--out", type=Path, required=True, help="output file (.mp4, or .gif)")
-    p.add_argument("--gif", action="store_true", help="also write a GIF beside the MP4")
+    p.add_argument("--gif", action="store_true", help="also write a GIF of the same frames beside the MP4")
+    p.add_argument("--camera", choices=("fixed", "follow"), default=None,
+                   help="fixed: one view throughout; follow: track the robot (default: fixed for a scene "
+                   "with fixed voxels, else follow)")
     p.add_argument("--width", type=int, default=640, help="frame width in pixels (default 640, even)")
     p.add_argument("--height", type=int, default=480, help="frame height in pixels (default 480, even)")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
@@ -101,7 +105,7 @@ def _replay(args: argparse.Namespace) -> int:
     if args.rank is not None and args.run is None:
         raise _cli_error("--rank needs --run")
     if from_service and args.id is None and args.rank is None:
-        raise _cli_error("--run needs --rank K (or give --id)")
+        args.rank = 1  # --run RUN alone: the champion
     spec = _video_spec(args)
     if args.scene is not None:
         return _replay_scene_file(args, spec)
@@ -116,7 +120,8 @@ def _replay_scene_file(args: argparse.Namespace, spec: Any) -> int:
     try:
         scene = load_scene(args.scene)
     except (SceneError, OSError) as exc:
-        raise _cli_error(f"{args.scene}: {exc}") from None
+        msg = str(exc)  # the reader's messages already start with the file name
+        raise _cli_error(msg if msg.startswith(str(args.scene)) else f"{args.scene}: {msg}") from None
     info = replay_scene(
         scene,
         args.out,
@@ -126,9 +131,16 @@ def _replay_scene_file(args: argparse.Namespace, spec: Any) -> int:
         height=spec.height,
         camera=spec.camera(),
         label=scene.name or args.scene.name,
+        camera_mode=args.camera or "auto",
+        gif_path=_gif_path(args),
     )
     _report_video(info, args)
     return 0
+
+
+def _gif_path(args: argparse.Namespace) -> Path | None:
+    """The GIF written beside the MP4 with --gif (none when --out is itself a GIF)."""
+    return args.out.with_suffix(".gif") if args.gif and args.out.suffix.lower() != ".gif" else None
 
 
 def _pick_individual(client: Any, args: argparse.Namespace) -> int:
@@ -156,25 +168,36 @@ def _fetch(args: argparse.Namespace) -> tuple[dict, dict]:
 
 
 def _replay_individual(args: argparse.Namespace, spec: Any) -> int:
+    from engine.replay import replay_scene
     from evolution.config import load_run_config
-    from worker.render import fitness_label, render_individual, rescore
+    from evolution.tasks import fitness_unit
+    from voxevo.fitness import fitness_text
+    from worker.render import individual_scene, rescore
 
     ind, run = _fetch(args)
     cfg = load_run_config(run["config"])
+    unit = fitness_unit(cfg.task.kind)
     score = rescore(cfg, ind["genome"])
-    ok = _check_fitness(ind, score)
+    ok = _check_fitness(ind, score, unit)
     if not score.identical:
         _warn("the engine's batch path and a lone Simulation differ: " + "; ".join(score.details))
         ok = False
     try:
-        info = render_individual(cfg, ind["genome"], args.out, spec, fitness_label(score.fitness))
+        # as worker.render.render_individual, with the camera mode and the GIF of the same frames
+        info = replay_scene(
+            individual_scene(cfg, ind["genome"]), args.out,
+            duration=spec.duration if spec.duration is not None else cfg.task.sim_time, fps=spec.fps,
+            width=spec.width, height=spec.height, camera=spec.camera(),
+            label=f"fitness {fitness_text(score.fitness, unit)}", camera_mode=args.camera or "auto",
+            gif_path=_gif_path(args),
+        )
     except ValueError as exc:
         raise _cli_error(f"individual {ind['id']}: {exc}") from None
     _report_video(info, args)
     return 0 if ok or args.allow_mismatch else MISMATCH_EXIT
 
 
-def _check_fitness(ind: dict, score: Any) -> bool:
+def _check_fitness(ind: dict, score: Any, unit: str) -> bool:
     """Compares the replay with the stored evaluation; prints the verdict (a loud warning when off)."""
     from worker.render import FITNESS_RTOL, fitness_matches
 
@@ -182,7 +205,7 @@ def _check_fitness(ind: dict, score: Any) -> bool:
     same = ind["status"] == score.status and fitness_matches(stored, replayed)
     line = (
         f"individual {ind['id']} (run {ind['run_id']}): replayed {score.status} fitness {replayed!r}, "
-        f"stored {ind['status']} fitness {stored!r}"
+        f"stored {ind['status']} fitness {stored!r} ({unit})"
     )
     if same:
         print(f"{line}: equal to {FITNESS_RTOL:g} relative")
@@ -201,28 +224,18 @@ def _warn(message: str) -> None:
 
 
 def _report_video(info: dict, args: argparse.Namespace) -> None:
+    size = os.path.getsize(info["path"])
     print(
-        f"wrote {info['path']}: {info['frames']} frames, {info['width']}x{info['height']} at {info['fps']:g} fps, "
-        f"{info['sim_time']:.2f} s simulated ({info['status']}), in {info['seconds']:.1f} s "
-        f"(simulation {info['sim_seconds']:.1f} s, rendering {info['render_seconds']:.1f} s)"
+        f"wrote {info['path']}: {info['frames']} frames, {info['width']}x{info['height']} at "
+        f"{info['fps']:g} fps, {info['sim_time']:.2f} s simulated ({info['status']}), "
+        f"{info['camera']} camera, "
+        f"{size / 1e3:,.0f} kB, in {info['seconds']:.1f} s (simulation {info['sim_seconds']:.1f} s, "
+        f"rendering {info['render_seconds']:.1f} s)"
     )
-    if args.gif and args.out.suffix.lower() != ".gif":
-        gif = args.out.with_suffix(".gif")
-        print(f"wrote {gif}: {mp4_to_gif(args.out, gif, info['fps'])} frames")
-
-
-def mp4_to_gif(mp4: Path, gif: Path, fps: float) -> int:
-    """Writes an MP4's frames as a looping GIF; returns the frame count."""
-    import imageio_ffmpeg
-    import numpy as np
-
-    from engine.render import write_video
-
-    reader = imageio_ffmpeg.read_frames(str(mp4))
-    meta = next(reader)
-    width, height = meta["size"]
-    frames = (np.frombuffer(raw, np.uint8).reshape(height, width, 3) for raw in reader)
-    return write_video(frames, gif, fps)
+    gif = info.get("gif")
+    if gif:
+        print(f"wrote {gif['path']}: {gif['frames']} frames at {gif['fps']:g} fps, "
+              f"{gif['bytes'] / 1e3:,.0f} kB")
 
 
 # -- report ---------------------------------------------------------------------------------------------

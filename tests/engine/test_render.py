@@ -228,9 +228,9 @@ def test_gif_writes_and_decodes(tmp_path):
     frames = render_small(small_trajectory(frames=5), width=80, height=61)
     path = tmp_path / "replay.gif"
     assert write_video(frames, path, fps=10) == 5
-    decoded = iio.imread(path, index=None)
-    assert decoded.shape[:3] == (5, 61, 80)
-    assert np.abs(decoded[2][..., :3].astype(int) - frames[2].astype(int)).mean() < 12
+    decoded = [f[..., :3] for f in iio.imiter(path)]  # later frames decode as RGBA (they have transparency)
+    assert len(decoded) == 5 and all(f.shape == (61, 80, 3) for f in decoded)
+    assert np.abs(decoded[2].astype(int) - frames[2].astype(int)).mean() < 12
 
 
 @dataclass
