@@ -80,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _no_repeated_path(message: str) -> str:
-    """Drops a leading "PATH: " that the rest of the message repeats ("a.vxa: a.vxa:2: ..." -> "a.vxa:2: ...")."""
+    """Drops a leading "PATH: " that the rest of the message repeats ("a.vxa: a.vxa:2: x" -> "a.vxa:2: x")."""
     head, sep, rest = message.partition(": ")
     if sep and head and rest.startswith(head) and rest[len(head):len(head) + 1] in (":", " ", ""):
         return rest

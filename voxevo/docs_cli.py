@@ -79,7 +79,8 @@ def limits_text(field: Any) -> str:
     parts = []
     lows = [(bounds[k], op) for k, op in (("gt", ">"), ("ge", ">=")) if k in bounds]
     highs = [(bounds[k], op) for k, op in (("lt", "<"), ("le", "<=")) if k in bounds]
-    low = tuple(reversed(max(lows))) if lows else None  # the tighter bound, when a type and Field both set one
+    # the tighter bound, when both the type (PositiveFloat) and the Field set one
+    low = tuple(reversed(max(lows))) if lows else None
     high = tuple(reversed(min(highs))) if highs else None
     if low and high:
         parts.append(f"{_num(low[1])} {'<' if low[0] == '>' else '<='} x {high[0]} {_num(high[1])}")
@@ -100,7 +101,8 @@ def _num(value: Any) -> str:
             return "2^63 - 1"
         return f"{value:,}".replace(",", "_") if abs(value) >= 100_000 else str(value)
     if isinstance(value, float):
-        return re.sub(r"e([+-])0*(\d)", lambda m: "e" + m.group(1).replace("+", "") + m.group(2), f"{value:g}")
+        text = f"{value:g}"  # 1e+06 -> 1e6, 1e-05 -> 1e-5
+        return re.sub(r"e([+-])0*(\d)", lambda m: "e" + m.group(1).replace("+", "") + m.group(2), text)
     return str(value)
 
 
@@ -176,7 +178,8 @@ def config_reference() -> str:
         lines += _table(model, f"{name}.")
     lines += ["", "## palette.soft, palette.stiff, palette.muscle_pos, palette.muscle_neg", "",
               _first_line(MaterialConfig.__doc__) + " Each material takes these keys; the defaults below "
-              "are a material's own, the palette's four differ in name, stiffness, CTE and colour (above).", ""]
+              "are a material's own, the palette's four differ in name, stiffness, CTE and colour "
+              "(above).", ""]
     lines += _table(MaterialConfig, "palette.<material>.")
     lines += ["", "## What a run may cost (RunLimits)", "",
               _first_line(RunLimits.__doc__) + " These are not config keys but the service's settings.", ""]
@@ -188,7 +191,8 @@ def _palette(palette: Any) -> list[str]:
     """The palette's four materials and their defaults."""
     fields = type(getattr(palette, "soft")).model_fields
     unit = {k: split_unit(fields[k].description)[1] for k in ("youngs_modulus", "cte")}
-    rows = [f"| field | meaning | name | youngs_modulus ({unit['youngs_modulus']}) | cte ({unit['cte']}) | color |",
+    rows = [f"| field | meaning | name | youngs_modulus ({unit['youngs_modulus']}) | cte ({unit['cte']}) "
+            "| color |",
             "| --- | --- | --- | --- | --- | --- |"]
     for name, field in type(palette).model_fields.items():
         m = getattr(palette, name)

@@ -53,7 +53,8 @@ def progress_text(run: dict[str, Any]) -> str:
     p = run["progress"]
     total = p["evaluations_total"]
     share = f" ({100.0 * p['evaluations_done'] / total:.0f}%)" if total else ""
-    return f"generation {p['generation']}/{p['generations']}, {p['evaluations_done']}/{total} evaluations{share}"
+    done = p["evaluations_done"]
+    return f"generation {p['generation']}/{p['generations']}, {done}/{total} evaluations{share}"
 
 
 def runs_table(runs: list[dict[str, Any]]) -> str:
