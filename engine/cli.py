@@ -73,6 +73,14 @@ def _check_options(args) -> None:
         raise CliError(f"--steps {args.steps}: must be >= 0")
 
 
+def _rescued(res) -> str:
+    """", rescued by --retry at 1/4 of the step (diverged at 1, 1/2)" for a run that only a retry saved."""
+    if not res.retries or not res.ok:
+        return ""
+    tried = ["1"] + [f"1/{round(1 / f)}" if abs(1 / f - round(1 / f)) < 1e-9 else f"{f:g}" for f in res.retries]
+    return f", rescued by --retry at {tried[-1]} of the step (diverged at {', '.join(tried[:-1])})"
+
+
 def cmd_simulate(args) -> int:
     from engine.errors import SceneError
     from engine.simulation import Simulation, simulate
@@ -98,11 +106,14 @@ def cmd_simulate(args) -> int:
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(text)
-        print(f"{res.status}: {res.steps} steps, {res.time:.4g} s simulated in {res.wall_seconds:.2f} s "
-              f"-> {args.out}", file=sys.stderr)
+        print(f"{res.status}: {res.steps} steps, {res.time:.4g} s simulated in {res.wall_seconds:.2f} s"
+              f"{_rescued(res)} -> {args.out}", file=sys.stderr)
+    elif res.retries and res.ok:
+        print(f"voxevo simulate: {_rescued(res).strip()}", file=sys.stderr)
     else:
         print(text)
     if res.status != "ok":
-        print(f"voxevo simulate: diverged: {res.reason}", file=sys.stderr)
+        tried = f" (also at {', '.join(f'{f:g}' for f in res.retries)} of the step)" if res.retries else ""
+        print(f"voxevo simulate: diverged{tried}: {res.reason}", file=sys.stderr)
         return 3
     return 0
