@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
+
+PROGRESS_EVERY_S = 10.0
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -35,6 +38,14 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         metavar="S",
         help="stop once the queue has been empty for S seconds",
     )
+    p.add_argument(
+        "--progress-every",
+        type=float,
+        default=PROGRESS_EVERY_S,
+        metavar="S",
+        help="each process logs its evaluations done and their rate every S seconds, on stderr "
+        "(default %(default)g; 0: never)",
+    )
     p.set_defaults(func=_worker)
 
 
@@ -44,12 +55,22 @@ def _worker(args: argparse.Namespace) -> int:
 
     if args.processes < 1 or args.batch < 1:
         raise CliError("--processes and --batch must be at least 1")
+    if not args.progress_every >= 0:
+        raise CliError(f"--progress-every {args.progress_every!r}: must be a number >= 0")
     options = WorkerOptions(
         server=args.server,
         token=args.token,
         batch=args.batch,
         fake_eval_s=args.fake_eval,
         exit_when_idle_s=args.exit_when_idle,
+        progress_every_s=args.progress_every or None,
+    )
+    print(
+        f"voxevo worker: {args.processes} process{'es' if args.processes > 1 else ''} pulling batches of "
+        f"{args.batch} from {args.server}"
+        + (f"; progress every {args.progress_every:g} s" if args.progress_every else ""),
+        file=sys.stderr,
+        flush=True,
     )
     try:
         return run_workers(options, args.processes)

@@ -39,6 +39,7 @@ class WorkerOptions:
     max_batches: int | None = None  # stop after this many batches (tests)
     exit_when_idle_s: float | None = None  # stop after the queue stayed empty this long
     parent_pid: int | None = None  # stop when this process (a pool or `voxevo up`) is gone
+    progress_every_s: float | None = None  # log a progress line this often (`voxevo worker`); None: never
 
 
 class WorkerFatal(Exception):
@@ -170,6 +171,10 @@ class WorkerLoop:
         self.client = ServiceClient(options.server, options.token, stop=self.stop)
         self.evaluator = evaluator or choose_evaluator(options.fake_eval_s)
         self.batches = 0
+        self.evaluated = 0  # evaluation results reported
+        self.rendered = 0  # render jobs done
+        self._progress_at = time.monotonic()
+        self._progress_count = 0
         self._heartbeat: Heartbeat | None = None
 
     @property
@@ -198,14 +203,27 @@ class WorkerLoop:
                     self.stop.wait(idle_s)
                     idle_total += idle_s
                     idle_s = min(idle_s * 2, IDLE_MAX_S)
+                    self._progress()
                     continue
                 idle_s, idle_total = 0.05, 0.0
                 self._work(tasks, lease_s)
+                self._progress()
         finally:
             if self._heartbeat is not None:
                 self._heartbeat.close()
             self.client.close()
         return self.batches
+
+    def _progress(self) -> None:
+        """Every progress_every_s, one line: evaluations done, the rate since the last line, renders."""
+        every = self.options.progress_every_s
+        now = time.monotonic()
+        if every is None or now - self._progress_at < every:
+            return
+        rate = (self.evaluated - self._progress_count) / (now - self._progress_at)
+        log.info("%d evaluations done (%.2f/s over the last %.0f s), %d renders",
+                 self.evaluated, rate, now - self._progress_at, self.rendered)
+        self._progress_at, self._progress_count = now, self.evaluated
 
     def _parent_alive(self) -> bool:
         parent = self.options.parent_pid
@@ -251,6 +269,7 @@ class WorkerLoop:
                 log.error("could not report batch: %s", exc)
                 return
         self.batches += 1
+        self.evaluated += len(reports)
         refused = [a for a in answers["data"] if not a["accepted"]]
         if refused:  # a heartbeat's "lost" for a job whose result was taken is no loss
             log.warning(
@@ -270,6 +289,7 @@ class WorkerLoop:
                 except ServiceError as exc:
                     log.error("could not report failed renders: %s", exc)
         self.batches += 1
+        self.rendered += len(tasks)
 
     def _render_one(self, task: Task) -> Report | None:
         """Renders and uploads one video; returns the failure report when it could not."""
