@@ -170,7 +170,7 @@ export class Replay {
   resetView() {
     const target = this.centroid(Math.round(this.frame));
     target.z = this.start.z;
-    const distance = Math.max((1.6 * this.radius) / Math.sin((20 * Math.PI) / 180), 4 * this.vs);
+    const distance = Math.max((1.25 * this.radius) / Math.sin((20 * Math.PI) / 180), 4 * this.vs);
     const az = (-60 * Math.PI) / 180;
     const el = (25 * Math.PI) / 180;
     const offset = new THREE.Vector3(Math.cos(el) * Math.cos(az), Math.cos(el) * Math.sin(az), Math.sin(el));
