@@ -211,6 +211,10 @@ def _add_up(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--batch", type=int, default=4, help="jobs per claim (default %(default)s)")
     p.add_argument("-k", type=int, default=5, help="best designs to print (default %(default)s)")
+    p.add_argument(
+        "--serve", action="store_true",
+        help="after the run, keep the server, the dashboard and the workers up until Ctrl-C",
+    )
     p.add_argument("--fake-eval", type=float, default=None, metavar="S", help=argparse.SUPPRESS)
     p.set_defaults(func=_up)
 
@@ -218,7 +222,7 @@ def _add_up(sub: argparse._SubParsersAction) -> None:
 def _up(args: argparse.Namespace) -> int:
     from server.local import run_up
 
-    return run_up(args.config, args.db, args.workers, args.batch, args.k, args.fake_eval)
+    return run_up(args.config, args.db, args.workers, args.batch, args.k, args.fake_eval, serve=args.serve)
 
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:

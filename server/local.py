@@ -44,13 +44,13 @@ def free_port() -> int:
 class LocalServer:
     """The service on a free loopback port, in a thread of this process."""
 
-    def __init__(self, db: Path, **settings: Any) -> None:
+    def __init__(self, db: Path, port: int | None = None, **settings: Any) -> None:
         import uvicorn
 
         from server.app import create_app
         from server.settings import ServerSettings
 
-        self.port = free_port()
+        self.port = port or free_port()
         self.settings = ServerSettings(db=db, host="127.0.0.1", port=self.port, **settings)
         config = uvicorn.Config(
             create_app(self.settings), host="127.0.0.1", port=self.port, log_level="warning"
@@ -163,8 +163,13 @@ def _watch(client: Any, run_id: int, stop: threading.Event) -> dict[str, Any]:
             return run
 
 
-def run_up(config: Path | None, db: Path, workers: int, batch: int, k: int, fake_eval_s: float | None) -> int:
+def run_up(config: Path | None, db: Path, workers: int, batch: int, k: int, fake_eval_s: float | None,
+           serve: bool = False) -> int:
     """`voxevo up`: evolve one run locally from start to end and print the best designs.
+
+    On a first run it compiles the engine once, in one process, before the workers start. At the end
+    its workers render the champion's video, written beside the database with its VXA; with `serve`
+    the server (and dashboard) and the workers stay up until Ctrl-C.
 
     Returns:
         The exit code: 0 when the run is done, 1 when it failed, 130 on Ctrl-C.
@@ -177,33 +182,227 @@ def run_up(config: Path | None, db: Path, workers: int, batch: int, k: int, fake
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise CliError(f"{path}: {exc.strerror}") from None
-    server = LocalServer(db)
+    port = SERVE_PORT if serve and _port_free(SERVE_PORT) else None
+    server = LocalServer(db, port=port)
     server.start()
     children: list = []
+    warm: WarmUp | None = None
     stop = threading.Event()
     client = ServiceClient(server.url)
     terminated, previous = _stop_on_sigterm()
+    run_id = None
     try:
         try:
             run = client.submit(text)
         except ServiceError as exc:
             raise CliError(f"{path}: {exc}") from None
-        print(f"run {run['id']} ({path}) on {server.url} with {workers} workers; db {db}")
-        children = start_workers(server.url, workers, batch, fake_eval_s)
+        run_id = run["id"]
+        print(f"run {run_id} ({path}) on {server.url} with {workers} workers; db {db}", flush=True)
         try:
-            run = _watch(client, run["id"], stop)
+            if fake_eval_s is None:
+                warm = WarmUp(run.get("config") or client.request("GET", f"/runs/{run_id}", 10.0).json()["config"])
+                warm.wait_batch()
+            children = start_workers(server.url, workers, batch, fake_eval_s)
+            run = _watch(client, run_id, stop)
+            _summary(client, run, db, k)
+            files = champion_files(client, run, db, warm, video=fake_eval_s is None)
+            if serve:
+                _serve_until_interrupted(server.url, run_id, files)
+                return 0 if run["status"] == "done" else 1
+            for line in closing_lines(run_id, db, run["progress"]["best_individual_id"]):
+                print(line)
         except KeyboardInterrupt:
-            print(f"\ninterrupted; the run is saved in {db}: `voxevo serve --db {db}` resumes it")
+            if serve and run.get("status") in FINISHED:
+                print("\nstopped")
+                return 0 if run["status"] == "done" else 1
+            print(f"\ninterrupted; run {run_id} is saved in {db}. To carry it on: `voxevo serve --db {db}` "
+                  f"and, beside it, `voxevo worker --server {SERVE_URL}`")
             return 128 + signal.SIGTERM if terminated.is_set() else 130
-        _summary(client, run, db, k)
         return 0 if run["status"] == "done" else 1
     finally:
         terminated.set()  # from here on SIGTERM only waits for the clean-up
+        if warm is not None:
+            warm.stop()
         stop_workers(children)
         client.close()
         server.stop()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+SERVE_PORT = 8765  # `voxevo serve`'s default; `up --serve` takes it when it is free
+SERVE_URL = f"http://127.0.0.1:{SERVE_PORT}"
+VIDEO_WAIT_S = 900.0  # the longest `up` waits for its champion's video
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+class WarmUp:
+    """The engine's kernels compiled (or loaded from the cache) in one child process (voxevo/warmup.py).
+
+    It compiles the evaluation (batch) kernels first: `wait_batch` blocks until then, showing the
+    elapsed time when it takes more than a moment; then the replay kernels (lone Simulation) that the
+    champion's video needs, in the background while the run goes on.
+    """
+
+    QUIET_S = 1.5  # a warm cache loads within this; no message then
+
+    def __init__(self, config: dict[str, Any]) -> None:
+        from voxevo.warmup import warm_engine
+
+        ctx = mp.get_context("spawn")
+        self._queue = ctx.SimpleQueue()
+        self._proc = ctx.Process(target=warm_engine, args=(config, self._queue), daemon=True)
+        self._t0 = time.monotonic()
+        self._proc.start()
+        self.batch_s: float | None = None
+        self.lone_s: float | None = None
+        self.error: str | None = None
+
+    def _poll(self, what: str, timeout_s: float) -> bool:
+        """Read the child's reports until `what` arrived (True) or `timeout_s` passed."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            while not self._queue.empty():
+                kind, value = self._queue.get()
+                if kind == "batch":
+                    self.batch_s = value
+                elif kind == "lone":
+                    self.lone_s = value
+                else:
+                    self.error = str(value).strip().splitlines()[-1]
+            if self.error is not None or getattr(self, f"{what}_s") is not None:
+                return True
+            if not self._proc.is_alive():
+                self.error = self.error or f"the compiling process exited with code {self._proc.exitcode}"
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.1)
+
+    def _wait(self, what: str, message: str) -> None:
+        if self._poll(what, self.QUIET_S):
+            return
+        tty = sys.stdout.isatty()
+        print(message + ("" if tty else " ..."), end="" if tty else "\n", flush=True)
+        while not self._poll(what, 1.0):
+            if tty:
+                print(f"\r{message} ... {time.monotonic() - self._t0:.0f} s", end="", flush=True)
+        took = time.monotonic() - self._t0
+        if self.error is not None:
+            print(f"\r{message}: failed ({self.error}); the workers compile for themselves")
+        else:
+            print(f"\r{message}: done in {took:.0f} s" + " " * 8, flush=True)
+
+    def wait_batch(self) -> None:
+        """Block until the evaluation kernels are ready (a first run compiles them: about a minute)."""
+        self._wait("batch", "compiling the engine (first run only): evaluation kernels")
+
+    def wait_lone(self) -> None:
+        """Block until the replay kernels are ready (compiled in the background meanwhile)."""
+        self._wait("lone", "compiling the engine (first run only): replay kernels")
+
+    def stop(self) -> None:
+        """End the child if it still runs."""
+        if self._proc.is_alive():
+            self._proc.terminate()
+        self._proc.join(5.0)
+
+
+def champion_files(client: Any, run: dict[str, Any], db: Path, warm: WarmUp | None,
+                   video: bool = True) -> dict[str, Path]:
+    """Write the champion's VXA and (rendered by this run's workers) MP4 beside the database.
+
+    Returns:
+        {"vxa": path, "mp4": path} for what was written; each written path is printed.
+    """
+    from worker.client import ServiceError
+
+    champion = run["progress"]["best_individual_id"]
+    written: dict[str, Path] = {}
+    if champion is None:
+        return written
+    stem = db.parent / f"{db.stem}-run{run['id']}-champion"
+    try:
+        vxa = client.request("GET", f"/individuals/{champion}/scene.vxa", 30.0)
+        written["vxa"] = stem.with_suffix(".vxa")
+        written["vxa"].write_bytes(vxa.content)
+    except (ServiceError, OSError) as exc:
+        print(f"the champion's VXA was not written: {exc}")
+    if not video:
+        print("(--fake-eval: no video of the champion)")
+    else:
+        if warm is not None:
+            warm.wait_lone()
+        mp4 = _render_video(client, champion)
+        if mp4 is not None:
+            written["mp4"] = stem.with_suffix(".mp4")
+            try:
+                written["mp4"].write_bytes(mp4)
+            except OSError as exc:
+                print(f"the champion's video was not written: {exc}")
+                del written["mp4"]
+    for kind, path in written.items():
+        print(f"the champion (individual {champion}) as {kind.upper()}: {path}")
+    return written
+
+
+def _render_video(client: Any, champion: int) -> bytes | None:
+    """Ask this run's workers for the champion's video and wait for it; None (and why) when it fails."""
+    from worker.client import ServiceError
+
+    url = f"/individuals/{champion}/video"
+    tty = sys.stdout.isatty()
+    t0 = time.monotonic()
+    message = f"rendering the champion's video (individual {champion})"
+    print(message + ("" if tty else " ..."), end="" if tty else "\n", flush=True)
+    try:
+        client.request("POST", url, 10.0)
+        while time.monotonic() - t0 < VIDEO_WAIT_S:
+            answer = client.request("GET", url, 10.0)
+            if answer.status_code == 200 and answer.headers.get("content-type", "").startswith("video/"):
+                print(f"\r{message}: done in {time.monotonic() - t0:.0f} s" + " " * 8)
+                return answer.content
+            if tty:
+                print(f"\r{message} ... {time.monotonic() - t0:.0f} s", end="", flush=True)
+            time.sleep(0.5)
+        print(f"\r{message}: not ready after {VIDEO_WAIT_S:.0f} s")
+    except ServiceError as exc:
+        print(f"\r{message}: failed ({exc})")
+    return None
+
+
+def closing_lines(run_id: int, db: Path, champion: int | None) -> list[str]:
+    """The commands that serve a stored run and what needs them (the end of `up` and `evolve`)."""
+    url = SERVE_URL
+    lines = [
+        f"\nthe run is stored in {db}; to look at it:",
+        f"  voxevo serve --db {db}      # then open {url}/ (dashboard), {url}/runs/{run_id}, {url}/docs",
+        f"  voxevo report {run_id} --server {url}",
+    ]
+    if champion is not None:
+        lines += [
+            f"  voxevo export --server {url} --id {champion} --format vxa --out champion.vxa",
+            f"  voxevo replay --server {url} --run {run_id} --rank 1 --out champion.mp4",
+        ]
+    lines.append(f"videos and 3D replays asked for through the server also need a worker beside it: "
+                 f"voxevo worker --server {url}")
+    return lines
+
+
+def _serve_until_interrupted(url: str, run_id: int, files: dict[str, Path]) -> None:
+    """`up --serve`: keep the server, the dashboard and the workers until Ctrl-C."""
+    print(f"\nserving run {run_id}: the dashboard is at {url}/ (the API at {url}/docs); "
+          "the workers stay for videos; Ctrl-C stops both", flush=True)
+    while True:
+        time.sleep(3600)
 
 
 def _stop_on_sigterm() -> tuple[threading.Event, Any]:
@@ -230,26 +429,8 @@ def _stop_on_sigterm() -> tuple[threading.Event, Any]:
 
 def _summary(client: Any, run: dict[str, Any], db: Path, k: int) -> None:
     run_id = run["id"]
-    url = "http://127.0.0.1:8765"
     print(f"run {run_id}: {run['status']}" + (f" ({run['error']})" if run["error"] else ""))
     if run.get("warning"):
         print(f"warning: {run['warning']}")
     print(best_table(client, run_id, k))
-    print(f"\nstored in {db.resolve()}; serve it with `voxevo serve --db {db}`, then open:")
-    for path in (
-        f"/runs/{run_id}",
-        f"/runs/{run_id}/best?k={k}",
-        f"/runs/{run_id}/generations",
-        "/individuals/ID",
-        "/individuals/ID/lineage",
-        "/individuals/ID/scene.vxa",
-        "/individuals/ID/video",
-        f"/runs/{run_id}/fitness.png",
-    ):
-        print(f"  {url}{path}")
-    champion = run["progress"]["best_individual_id"]
-    if champion is not None:
-        print(
-            f"the champion's video: POST {url}/individuals/{champion}/video asks a worker to render it "
-            "(with the token, if the server has one); then GET the same URL"
-        )
+    print(f"stored in {db.resolve()}", flush=True)

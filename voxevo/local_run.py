@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 DEFAULT_DB = Path("runs/voxevo.sqlite")  # the default of `voxevo up` and `voxevo serve` too
-SERVE_URL = "http://127.0.0.1:8765"  # where `voxevo serve` listens by default
 MAX_BATCH = 256  # jobs per claim: one engine batch (robots in parallel)
 
 
@@ -161,23 +160,6 @@ def evolve_stored(
         store.close()
 
 
-def closing_lines(run_id: int, db: Path, champion: int | None) -> list[str]:
-    """The commands that serve and use a stored run (printed at the end of `evolve` and `up`)."""
-    url = SERVE_URL
-    lines = [
-        f"stored in {db}; to look at it:",
-        f"  voxevo serve --db {db}                 # then open {url}/ (dashboard) or {url}/runs/{run_id}",
-        f"  voxevo report {run_id} --server {url}      # fitness and ancestry plots",
-    ]
-    if champion is not None:
-        lines += [
-            f"  voxevo export --server {url} --id {champion} --format vxa --out champion.vxa",
-            f"  voxevo replay --server {url} --run {run_id} --rank 1 --out champion.mp4",
-        ]
-    lines.append(f"videos asked for through the server need a worker too: voxevo worker --server {url}")
-    return lines
-
-
 def run_evolve(config: dict[str, Any], db: Path | None, k: int = 5) -> int:
     """`voxevo evolve`: evolve in this process into the store, with a progress line and the best designs.
 
@@ -186,7 +168,7 @@ def run_evolve(config: dict[str, Any], db: Path | None, k: int = 5) -> int:
     """
     import sys
 
-    from server.local import best_table, progress_line
+    from server.local import SERVE_URL, best_table, closing_lines, progress_line
     from voxevo.cli import CliError
 
     path = DEFAULT_DB if db is None else db
@@ -228,7 +210,6 @@ def run_evolve(config: dict[str, Any], db: Path | None, k: int = 5) -> int:
         print(best_table(StoreReader(store), outcome.run_id, k))
     finally:
         store.close()
-    print()
     for line in closing_lines(outcome.run_id, path, run["progress"]["best_individual_id"]):
         print(line)
     return 0 if run["status"] == "done" else 1
