@@ -716,6 +716,7 @@ def write_gif(frames, path, fps: float, *, max_width: int = GIF_MAX_WIDTH, color
         frame.putpalette(rgb)
         out.append(frame)
         previous = index
+    # palette=: one global colour table (without it Pillow repeats the table in every later frame)
     out[0].save(path, format="GIF", save_all=True, append_images=out[1:], duration=1000.0 / fps, loop=0,
-                disposal=1, transparency=clear, optimize=False)
+                disposal=1, transparency=clear, optimize=False, palette=bytes(rgb))
     return len(out)

@@ -284,3 +284,82 @@ def test_benchmark_renders_150_frames_under_30_s(tmp_path):
     start = time.perf_counter()
     info = bench(tmp_path / "bench.mp4")
     assert info["frames"] == 150 and time.perf_counter() - start < 30
+
+
+def test_no_floor_is_drawn_where_the_scene_has_none():
+    traj = small_trajectory(frames=2)
+    sky = np.round(np.asarray(Style().sky) * 255).astype(np.uint8)
+    bare = render_small(traj, floor=False)[0]
+    floored = render_small(traj)[0]
+    bottom = slice(-20, None)  # below the robot: floor (and shadow) with one, sky without
+    assert (bare[bottom] == sky).all()
+    assert np.abs(floored[bottom].astype(int) - sky.astype(int)).max() > 30
+
+
+def test_fixed_camera_keeps_the_floor_still_and_follow_slides_it():
+    traj = synthetic_trajectory(shape=(3, 2, 2), frames=12, fps=10, voxel_size=S)
+    traj["positions"] += np.linspace(0, 3 * S, 12)[:, None, None] * np.array([1.0, 0, 0])  # crawl 3 voxels
+    corner = (slice(-15, None), slice(0, 15))  # a floor patch the robot never covers
+    fixed = render_small(traj, camera=Camera(follow=False), style=PLAIN)
+    follow = render_small(traj, camera=Camera(follow=True), style=PLAIN)
+    assert np.array_equal(fixed[0][corner], fixed[-1][corner])
+    assert not np.array_equal(follow[0][corner], follow[-1][corner])
+
+
+def test_default_camera_is_fixed_exactly_for_scenes_with_fixed_voxels():
+    from engine.replay import has_fixed_voxels, scene_camera
+    from engine.scene import DOF_ALL, BoundaryCondition, Box
+
+    grid = np.ones((3, 1, 1), dtype=int)
+    free = Scene(grid, [Material(youngs_modulus=1e6)], voxel_size=S)
+    clamped = Scene(grid, [Material(youngs_modulus=1e6)], voxel_size=S,
+                    boundary_conditions=[BoundaryCondition(Box((0, 0, 0), (1, 1, 1)), fixed=DOF_ALL)])
+    loaded = Scene(grid, [Material(youngs_modulus=1e6)], voxel_size=S,
+                   boundary_conditions=[BoundaryCondition(Box((0, 0, 0), (1, 1, 1)), force=(0, 0, -1e-3))])
+    assert has_fixed_voxels(clamped) and not has_fixed_voxels(free) and not has_fixed_voxels(loaded)
+    assert scene_camera(clamped, Camera()).follow is False
+    assert scene_camera(free, Camera()).follow is True and scene_camera(loaded, Camera()).follow is True
+    assert scene_camera(clamped, Camera(), "follow").follow is True
+    assert scene_camera(free, Camera(), "fixed").follow is False
+    with pytest.raises(ValueError, match="camera mode"):
+        scene_camera(free, Camera(), "orbit")
+
+
+def _few_colour_frames(count: int, width: int, height: int) -> list[np.ndarray]:
+    """A still, noisy background of 16 colours and a square that moves across it."""
+    rng = np.random.default_rng(3)
+    palette = rng.integers(0, 256, size=(16, 3), dtype=np.uint8)
+    background = palette[rng.integers(0, 16, size=(height, width))]
+    frames = []
+    for k in range(count):
+        frame = background.copy()
+        frame[10:20, 5 + 3 * k:15 + 3 * k] = (255, 255, 255)
+        frames.append(frame)
+    return frames
+
+
+def test_gif_round_trips_and_stores_only_what_changed(tmp_path):
+    from engine.render import write_gif
+
+    frames = _few_colour_frames(12, 80, 60)
+    moving, still = tmp_path / "moving.gif", tmp_path / "one.gif"
+    assert write_gif(frames, moving, fps=10) == 12
+    decoded = [f[..., :3] for f in iio.imiter(moving)]
+    assert len(decoded) == 12 and all(np.array_equal(d, f) for d, f in zip(decoded, frames, strict=True))
+    write_gif(frames[:1], still, fps=10)
+    # 11 more frames of a noisy 80x60 background cost less than a second copy of it: only the square moves
+    assert moving.stat().st_size < 2 * still.stat().st_size
+
+
+def test_gif_caps_frame_rate_and_width(tmp_path):
+    from engine.render import GIF_MAX_WIDTH
+
+    frames = _few_colour_frames(10, 640, 60)
+    path = tmp_path / "wide.gif"
+    assert write_video(frames, path, fps=30) == 5  # every second frame: 15 fps
+    decoded = list(iio.imiter(path))
+    assert len(decoded) == 5 and decoded[0].shape[:2] == (round(60 * GIF_MAX_WIDTH / 640), GIF_MAX_WIDTH)
+    from PIL import Image
+
+    with Image.open(path) as im:
+        assert abs(im.info["duration"] - 1000 / 15) <= 10  # GIF delays are in 10 ms steps
