@@ -243,18 +243,22 @@ def _report_video(info: dict, args: argparse.Namespace) -> None:
 
 def _add_report(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "report", help="plots of a run (fitness per generation, champion's ancestry) and a page"
+        "report", help="plots and a page of a run; or the engine's speed-error and scenes reports",
+        description="RUN: plots of a run (fitness per generation, the champion's ancestry) and a page. "
+        "speed-error: the engine's speed-against-error report (docs/). scenes: runs the demo scenes and "
+        "rewrites the figures of scenes/README.md.",
     )
-    p.add_argument("run", type=_report_target, help="run id, or speed-error (the engine's speed-vs-error report)")
+    p.add_argument("run", type=_report_target, help="a run id, speed-error or scenes")
     _server_args(p)
-    p.add_argument("--out", type=Path, help="output folder (default report-run<RUN>; docs for speed-error)")
-    p.add_argument("--quick", action="store_true", help="speed-error: a short smoke run")
+    p.add_argument("--out", type=Path, help="output folder (default report-run<RUN>; docs for speed-error); "
+                   "for scenes, the README to rewrite (default scenes/README.md)")
+    p.add_argument("--quick", action="store_true", help="speed-error, scenes: a short smoke run")
     p.set_defaults(func=_report)
 
 
 def _report_target(text: str) -> int | str:
     """A run id, or the name of the speed-against-error report."""
-    return text if text == "speed-error" else int(text)
+    return text if text in ("speed-error", "scenes") else int(text)
 
 
 def _report_speed_error(args: argparse.Namespace) -> int:
@@ -269,9 +273,19 @@ def _report_speed_error(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report_scenes(args: argparse.Namespace) -> int:
+    from voxevo.scene_report import run
+
+    readme = run(args.out, quick=args.quick, log=lambda msg: print(msg, file=sys.stderr))
+    print(f"wrote {readme}")
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
     if args.run == "speed-error":
         return _report_speed_error(args)
+    if args.run == "scenes":
+        return _report_scenes(args)
     from server.plots import ancestry_png, fitness_png
 
     out = args.out or Path(f"report-run{args.run}")
