@@ -260,7 +260,6 @@ class WarmUp:
         ctx = mp.get_context("spawn")
         self._queue = ctx.SimpleQueue()
         self._proc = ctx.Process(target=warm_engine, args=(config, self._queue), daemon=True)
-        self._t0 = time.monotonic()
         self._proc.start()
         self.batch_s: float | None = None
         self.lone_s: float | None = None
@@ -292,14 +291,14 @@ class WarmUp:
             return
         tty = sys.stdout.isatty()
         print(message + ("" if tty else " ..."), end="" if tty else "\n", flush=True)
+        start = time.monotonic()
         while not self._poll(what, 1.0):
             if tty:
-                print(f"\r{message} ... {time.monotonic() - self._t0:.0f} s", end="", flush=True)
-        took = time.monotonic() - self._t0
+                print(f"\r{message} ... {time.monotonic() - start:.0f} s", end="", flush=True)
         if self.error is not None:
             print(f"\r{message}: failed ({self.error}); the workers compile for themselves")
-        else:
-            print(f"\r{message}: done in {took:.0f} s" + " " * 8, flush=True)
+        else:  # the child's own measure: this stage's compile from its start
+            print(f"\r{message}: compiled in {getattr(self, f'{what}_s'):.0f} s" + " " * 8, flush=True)
 
     def wait_batch(self) -> None:
         """Block until the evaluation kernels are ready (a first run compiles them: about a minute)."""

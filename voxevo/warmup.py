@@ -15,7 +15,10 @@ import time
 import traceback
 from typing import Any
 
-MAX_LONE_VARIANTS = 2  # lone-Simulation specialisations warmed (each a compile of its own)
+# Lone-Simulation specialisations warmed: the commonest body's only. Each is a compile of its own (86 s
+# measured alone on the 2 shared cores, load ~17; two took 330 s beside the workers); a champion with
+# other feature bits is compiled by the worker that renders it.
+MAX_LONE_VARIANTS = 1
 
 
 def sample_scenes(config: dict[str, Any]) -> list[Any]:
