@@ -215,7 +215,7 @@ def run_up(config: Path | None, db: Path, workers: int, batch: int, k: int, fake
             if serve and run.get("status") in FINISHED:
                 print("\nstopped")
                 return 0 if run["status"] == "done" else 1
-            print(f"\ninterrupted; run {run_id} is saved in {db}. To carry it on: `voxevo serve --db {db}` "
+            print(f"\ninterrupted; the run is saved in {db} (run {run_id}). To carry it on: `voxevo serve --db {db}` "
                   f"and, beside it, `voxevo worker --server {SERVE_URL}`")
             return 128 + signal.SIGTERM if terminated.is_set() else 130
         return 0 if run["status"] == "done" else 1

@@ -195,7 +195,7 @@ def run_evolve(config: dict[str, Any], db: Path | None, k: int = 5) -> int:
         raise CliError(str(exc)) from None
     except KeyboardInterrupt:
         if started:
-            print(f"\ninterrupted; run {started[0]} is saved in {path}. To carry it on: "
+            print(f"\ninterrupted; the run is saved in {path} (run {started[0]}). To carry it on: "
                   f"`voxevo serve --db {path}` and, beside it, `voxevo worker --server {SERVE_URL}`")
         return 130
     if tty:
