@@ -339,10 +339,17 @@ def _voxel_step(i, features, dt, voxel_size, gravity, floor, voxel_mat, mat_voxe
     pz = fma(fz, dt, voxel_mom[i, 2])
     tf = float(f32(dt * inv_m))
     if on_floor and pen >= 0.0:
-        # work-energy test: friction would reverse the motion -> static (section 7)
+        # work-energy test: friction would stop the motion -> static (section 7). Voxelyze's test
+        # (kin + work <= 0) only catches a voxel that friction slows but does not turn round; when
+        # the step's friction impulse mu_k N dt exceeds the momentum, the motion reverses, friction
+        # then points along the new displacement (work > 0, which sliding friction cannot do) and
+        # the test misses it: the voxel rattles at the Nyquist frequency with |v| -> mu_k N dt / 2m
+        # for ever, which bond damping does not remove. A reversed horizontal motion sticks:
+        # Coulomb friction holds a voxel whose velocity passes through zero, and the next step's
+        # breakaway test frees it if the other forces exceed mu_s N.
         work = frx * (px * tf) + fry * (py * tf)
         kin = (px * px + py * py) * 0.5 * inv_m
-        if kin + work <= 0.0:
+        if kin + work <= 0.0 or work > 0.0:
             voxel_static[i] = True
         if voxel_static[i]:
             px = 0.0
