@@ -109,9 +109,13 @@ def test_a_wrong_token_or_a_refused_batch_ends_the_worker_with_one_line(serve):
     ):
         out = _worker(url, *args)
         assert out.returncode == 2, (args, out.stderr)
+        # the start line ("N processes pulling batches ..."), then the reason in one line, no traceback
         lines = out.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("voxevo worker: error:"), out.stderr
-        assert reason in lines[0] and "refuses this worker" in lines[0]
+        errors = [line for line in lines if "error" in line.lower() or "Traceback" in line]
+        assert len(errors) == 1 and errors[0] == lines[-1], out.stderr
+        assert lines[-1].startswith("voxevo worker: error:"), out.stderr
+        assert reason in lines[-1] and "refuses this worker" in lines[-1]
+        assert len(lines) <= 2 and all(line.startswith("voxevo worker:") for line in lines), out.stderr
 
 
 def test_heartbeats_go_on_while_the_evaluation_holds_the_gil(serve):
