@@ -107,6 +107,10 @@ def test_voxcad_cantilever_tip_deflection_is_euler_bernoulli():
     assert abs(deflection[0] - eb) / eb < 0.01
     root = sim.model.voxel_index[:, 0] == 0
     assert np.array_equal(sim.positions[root], sim.model.voxel_rest_pos[root])  # the clamp holds
+    # evosoro voxelyzeMain @b95ec957, built -O2 here, 2026-12-15, runs this file for the same 110385
+    # steps: its COM (20 equal masses) ends 0.313542002 voxel lower and 0.006828910 voxel shorter
+    drop = (sim.model.voxel_rest_pos - sim.positions).mean(axis=0) / s
+    assert drop[2] == pytest.approx(0.313542002, rel=1e-5) and drop[0] == pytest.approx(0.006828910, rel=1e-4)
 
 
 def test_voxcad_tension_block_obeys_hookes_law_with_the_force_split():
@@ -271,6 +275,10 @@ def test_evosoro_passive_body_stays_put():
     sim, c0, _, end = _run(scene)
     assert np.abs(end[:2] - c0[:2]).max() < 1e-4 * scene.voxel_size
     assert sim.kinetic_energy() < 1e-12
+    # evosoro voxelyzeMain @b95ec957, built -O2 here, 2026-12-15: same 49366 steps, the COM sags
+    # 1.142857143 - 1.141626677 = 0.001230466 voxel onto its legs (floor stiffness 2 E s, gravity, the
+    # hard/soft links in series)
+    assert (c0[2] - end[2]) / scene.voxel_size == pytest.approx(0.001230466, rel=1e-5)
 
 
 @needs_shared
@@ -294,3 +302,95 @@ def test_evosoro_actuated_examples_run_to_their_stop_condition(name, stop):
     scene = _load(SHARED / "evosoro" / f"{name}.vxa")
     sim, _, _, _ = _run(scene)
     assert sim.time == pytest.approx(stop, abs=sim.dt)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Side by side with evosoro's simulator
+#
+# The reference: evosoro's voxelyzeMain @b95ec957 (skriegman/evosoro, 2018-05-30; the Voxelyze-era
+# VoxCAD simulator evosoro runs), built -O2 here with g++ 12.2 (USE_ZLIB_COMPRESSION), 2026-12-15.
+# FinalDist is its fitness file's figure: the horizontal distance of the COM from IniCM (the COM at the
+# first step past InitCmTime) to the last step, in voxels. Its step counts are those it ran.
+EVOSORO_STEPS = {"Example_1": 49366, "Example_2": 5520, "Example_withPhaseOffset": 5059,
+                 "Example_no_actuation": 49366, "evosoro_walker": 1185, "voxcad_cantilever": 110385}
+EVOSORO_FINAL_DIST = {"Example_1": 0.0795605, "Example_2": 23.2315, "Example_withPhaseOffset": 9.86025,
+                      "evosoro_walker": 0.00575154}
+
+
+def _evosoro_path(name: str) -> Path:
+    return FIXTURES / f"{name}.vxa" if name in ("evosoro_walker", "voxcad_cantilever") else (
+        SHARED / "evosoro" / f"{name}.vxa")
+
+
+def _evosoro_size_cap(scene):
+    """The scene under evosoro's actuation law. evosoro sizes a voxel 1 + CTE A sin(2 pi (t / P + phase))
+    but never above (1 + GrowthAmplitude) x nominal (CVXS_Voxel::EulerStep, maxScale), and GrowthAmplitude
+    is 0 unless the file sets it: every voxel only shrinks, a CTE < 0 one on the sine's positive half.
+    The engine's contraction_only clamps T <= 0 (voxcraft's rule), a size cap for CTE > 0 only, so a
+    CTE < 0 material gets the opposite CTE and half a period more phase: the same size, min(1, 1 - |CTE| A
+    sin(...)). Under a size cap that swap changes nothing, so this stays right once the engine caps the
+    size itself; the reader does not apply the cap yet (docs/vxa-dialects.md)."""
+    import dataclasses
+
+    mats = [dataclasses.replace(m, cte=-m.cte, temp_phase=m.temp_phase + 0.5) if m.cte < 0 else m
+            for m in scene.materials]
+    return dataclasses.replace(scene, materials=mats,
+                               actuation=dataclasses.replace(scene.actuation, contraction_only=True))
+
+
+def _final_dist(scene) -> tuple[Simulation, float]:
+    """voxelyzeMain's FinalDist: IniCM after the first step past InitCmTime, the run to the stop."""
+    sim = Simulation(scene)
+    total = scene_steps(scene, sim.dt)
+    n0 = math.floor(scene.actuation.start_time / sim.dt) + 1
+    sim.step(n0)
+    ini = sim.com()
+    sim.step(total - n0)
+    assert sim.status == "ok", sim.reason
+    return sim, math.hypot(*(sim.com()[:2] - ini[:2])) / scene.voxel_size
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=[] if n in ("evosoro_walker", "voxcad_cantilever")
+                                               else [needs_shared]) for n in EVOSORO_STEPS])
+def test_evosoro_files_run_voxelyzemains_step_count(name):
+    """DtFrac x the recommended step and the stop rule (time: stop once past StopConditionValue) give
+    the number of steps voxelyzeMain ran."""
+    scene = _load(_evosoro_path(name))
+    assert scene_steps(scene, Simulation(scene).model.dt) == EVOSORO_STEPS[name]
+
+
+@needs_shared
+@pytest.mark.parametrize("name", ["Example_2", "Example_withPhaseOffset"])
+def test_evosoro_walkers_travel_as_voxelyzemain_under_its_size_cap(name):
+    """Under evosoro's size cap the two walkers travel what voxelyzeMain reports; without it (as the
+    reader has them) they travel 76 and 60 voxels, which is what voxelyzeMain gives with the cap lifted
+    (GrowthAmplitude 1 in the file: 54.6 and 56.1).
+
+    - Example_2 (a hopper, 2.3 voxels a cycle) is not smooth in dt: over DtFrac 0.85-0.95 voxelyzeMain
+      gives 23.2-24.9 voxels and this engine 20.0-23.1, so 15%.
+    - Example_withPhaseOffset: evosoro's angular global damping is 10 x SlowDampingZ (EulerStep's
+      AngMomFact), Voxelyze 0.9's and ours 1 x; voxelyzeMain rebuilt with 1 x travels 12.475792 voxels.
+      The travel lies between the two reference figures.
+    """
+    _, dist = _final_dist(_evosoro_size_cap(_load(_evosoro_path(name))))
+    if name == "Example_2":
+        assert dist == pytest.approx(EVOSORO_FINAL_DIST[name], rel=0.15)
+    else:
+        assert EVOSORO_FINAL_DIST[name] <= dist <= 12.475792
+
+
+@pytest.mark.parametrize(("name", "cycles", "stroke"), [
+    pytest.param("evosoro_walker", 5, 6 * 0.14, id="evosoro_walker"),
+    pytest.param("Example_1", 40, 10 * 0.14, id="Example_1", marks=needs_shared),
+])
+def test_evosoro_crawlers_stay_put_under_its_size_cap(name, cycles, stroke):
+    """Contracting only, these two barely move in voxelyzeMain: 0.14% of the stroke bound (a stride per
+    cycle no longer than the body's stroke, 6 or 10 voxels x CTE 0.01 x 14 degC) over their cycles.
+    Ours stays under 0.2% too. The direction and the exact figure hang on model details in which
+    evosoro's VoxCAD-era simulator and Voxelyze 0.9 differ (docs/vxa-dialects.md): with its floor
+    friction rule replaced by Voxelyze 0.9's, voxelyzeMain's walker turns round (+0.0059 -> -0.0035
+    voxel; ours -0.0034)."""
+    ref = EVOSORO_FINAL_DIST[name]
+    assert ref < 0.0015 * cycles * stroke
+    _, dist = _final_dist(_evosoro_size_cap(_load(_evosoro_path(name))))
+    assert dist < 0.002 * cycles * stroke
