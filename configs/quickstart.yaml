@@ -1,5 +1,5 @@
 # A small walker run: about two minutes on 2 cores (5x5x5, 10 + 1 per generation, 2.5 s runs).
-#   voxevo evolve configs/quickstart.yaml --local --out runs/quickstart
+#   voxevo evolve configs/quickstart.yaml --out runs/quickstart.sqlite   (or: voxevo up configs/quickstart.yaml)
 name: quickstart
 seed: 1
 grid: {x: 5, y: 5, z: 5}

@@ -309,7 +309,7 @@ class RunConfig(_Frozen):
 
 class RunLimits(_Frozen):
     """What one run may cost. The service applies these to every submitted config (its settings may
-    lower or raise them) and `voxevo evolve --local` applies them unless told `--no-limits`.
+    lower or raise them) and `voxevo evolve` (in-process) applies them unless told `--no-limits`.
 
     Costs are counted in units that do not depend on the machine: a time step of one voxel
     (the engine does about 5 M voxel-steps/s per core, docs/performance.md), and a lattice cell decoded
