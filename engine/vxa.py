@@ -358,7 +358,11 @@ def _read_damping(ctx: _Ctx, sim: _Node, has_sim: bool) -> tuple[float, float, f
         if ctx.dialect == "1.1" and has_sim:
             ctx.warn(f"{sim.path}/Damping: absent; voxcraft-sim leaves damping uninitialised, "
                      f"voxevo uses BondDampingZ/ColDampingZ/SlowDampingZ = {DEFAULT_DAMPING}")
-        return DEFAULT_DAMPING
+            return DEFAULT_DAMPING
+        # no Damping element: evosoro's simulator keeps its CVX_Sim constructor's values, SlowDampingZ
+        # 0.001 (its reader's 1.0 is for an entry missing inside the element); its voxelyzeMain runs a file
+        # without the element bit for bit as with BondDampingZ 0.1, ColDampingZ 1, SlowDampingZ 0.001
+        return DEFAULT_DAMPING[0], DEFAULT_DAMPING[1], 0.001
     values = []
     for tag, default in zip(("BondDampingZ", "ColDampingZ", "SlowDampingZ"), DEFAULT_DAMPING, strict=True):
         v = damping.num(tag, default)

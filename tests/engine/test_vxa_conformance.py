@@ -394,3 +394,21 @@ def test_evosoro_crawlers_stay_put_under_its_size_cap(name, cycles, stroke):
     assert ref < 0.0015 * cycles * stroke
     _, dist = _final_dist(_evosoro_size_cap(_load(_evosoro_path(name))))
     assert dist < 0.002 * cycles * stroke
+
+
+def test_a_10_file_without_a_damping_element_gets_evosoros_constructor_damping():
+    """No Damping element: evosoro's CVX_Sim keeps its constructor's BondDampingZ 0.1, ColDampingZ 1,
+    SlowDampingZ 0.001 (evosoro voxelyzeMain @b95ec957, built -O2 here, 2026-12-15: Example_withPhaseOffset
+    with its Damping element removed travels 24.835193 voxels, bit for bit as with those three values
+    written in; with SlowDampingZ 1 it diverges to NaN). The reader's per-entry defaults (SlowDampingZ 1)
+    hold only for an entry missing inside the element."""
+    import re
+
+    from engine.vxa import parse_vxa
+
+    text = (FIXTURES / "evosoro_walker.vxa").read_text(encoding="iso-8859-1")
+    bare = parse_vxa(re.sub(r"<Damping>.*?</Damping>", "", text, flags=re.DOTALL))
+    assert {(m.zeta_internal, m.zeta_collision, m.zeta_global) for m in bare.materials} == {(0.1, 1.0, 0.001)}
+    partial = parse_vxa(re.sub(r"<Damping>.*?</Damping>", "<Damping><BondDampingZ>1</BondDampingZ></Damping>",
+                               text, flags=re.DOTALL))
+    assert {(m.zeta_internal, m.zeta_collision, m.zeta_global) for m in partial.materials} == {(1.0, 1.0, 1.0)}
