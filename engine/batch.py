@@ -7,18 +7,20 @@ the batch (the service's results are the same whatever the number of workers).
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 
 import numba
 import numpy as np
 
-from engine.builder import Model, build_model, initial_state
+from engine.builder import Model, build_model, initial_state, wide_link_state
 from engine.drivers import OK, _run_batch, literal_entry
 from engine.errors import SceneError
-from engine.layout import F_MULTI
+from engine.layout import F_MULTI, F_WIDE_LINKS
 from engine.scene import Scene
 from engine.simulation import (
-    CHECK_EVERY, REASONS, STRAIN_LIMIT_DEFAULT, SimResult, Trace, _note_step, scene_steps, time_steps,
+    CHECK_EVERY, REASONS, STRAIN_LIMIT_DEFAULT, SimResult, Trace, _note_step, failure_report, scene_steps,
+    time_steps,
 )
 
 
@@ -92,6 +94,9 @@ def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | 
                       for m, n in zip(models, n_steps, strict=True)], np.int64)
     tables, ranges = _concat(models)
     states = [initial_state(m) for m in models]
+    if any(m.features & F_WIDE_LINKS for m in models):  # one link-state width for the whole batch
+        states = [dataclasses.replace(s, link_state=wide_link_state(m, s.link_state))
+                  for s, m in zip(states, models, strict=True)]
     st = {f: np.concatenate([getattr(s, f) for s in states]) for f in states[0].__dataclass_fields__}
     st["voxel_col"] = _per_voxel([s.voxel_col for s in states], models, 0.0)  # contact forces
     st["voxel_len"] = _per_voxel([s.voxel_len for s in states], models, 1.0)  # length factors at T = 0
@@ -160,4 +165,5 @@ def _result(scene, model, rng, st, status, t, com, ke, wall) -> SimResult:
         final_orientations=st["voxel_q"][v0:v1].copy(), trace=Trace(t.copy(), com.copy(), ke.copy()),
         wall_seconds=wall, diverged_voxel=diverged_voxel, dt_reference=model.dt_reference,
         warnings=list(scene.warnings),
+        **failure_report(st["link_flags"][rng[2]:rng[3]], model.link_ends, model.voxel_index, steps * model.dt),
     )

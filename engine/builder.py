@@ -16,9 +16,11 @@ from engine.layout import (
     RP_COLS, RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_PERIOD,
     RP_START, RP_CLOCK0, RP_VOXEL_SIZE, RR_COLS, VE_COLS, VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT, RP_ENERGY_CHECK,
     RP_WEIGHT, RP_E_FLOOR, RP_REBUILD_DRIFT, F_COLLIDE, F_FIXED, F_FLOOR, F_GRAVITY, F_LOADS, F_MULTI,
-    F_THERMAL,
+    F_THERMAL, F_NONLINEAR, F_POISSON, F_WIDE_LINKS, LS_AREA, LS_COLS_FULL, MAX_CURVE_POINTS, ML_CURVE,
+    ML_EHAT, ML_NPTS, ML_NU, MV_NU,
 )
-from engine.materials import Material
+from engine.errors import SceneError
+from engine.materials import Material, composite_curve, curve_strain
 from engine.scene import Scene
 from engine.timestep import reference_time_step, safe_time_step
 
@@ -83,8 +85,9 @@ class State:
     col_count: np.ndarray  # (n_surface,) int32
 
 
-def voxel_material_table(materials: list[Material], s: float, gravity: float) -> np.ndarray:
-    """Derived per-material constants in float32 as Voxelyze keeps them (section 2.1)."""
+def voxel_material_table(materials: list[Material], s: float, gravity: float, volume: bool = False) -> np.ndarray:
+    """Derived per-material constants in float32 as Voxelyze keeps them (section 2.1); with `volume`
+    (the scene's volume effects) each material's Poisson ratio enters MV_NU."""
     t = np.zeros((len(materials), MV_COLS), np.float64)
     s32 = F32(s)
     for r, m in enumerate(materials):
@@ -108,6 +111,7 @@ def voxel_material_table(materials: list[Material], s: float, gravity: float) ->
         t[r, MV_CTE] = F32(m.cte)
         t[r, MV_WEIGHT] = F32(mass * F32(gravity))
         t[r, MV_E] = e
+        t[r, MV_NU] = F32(m.poissons_ratio) if volume else 0.0
     return t
 
 
@@ -119,13 +123,19 @@ def set_bond_damping(mat_voxel: np.ndarray, dt: float) -> None:
 
 
 @functools.lru_cache(maxsize=4096)
-def _link_row(a: Material, b: Material, s: float) -> tuple:
+def _link_row(a: Material, b: Material, s: float, volume: bool = False) -> tuple:
     """link_material_row, remembered: a batch's robots share one palette."""
-    return tuple(link_material_row(a, b, s).tolist())
+    return tuple(link_material_row(a, b, s, volume).tolist())
 
 
-def link_material_row(a: Material, b: Material, s: float) -> np.ndarray:
-    """Composite beam constants of a link between materials a and b (section 2.2), in float32."""
+def link_material_row(a: Material, b: Material, s: float, volume: bool = False) -> np.ndarray:
+    """Composite beam constants of a link between materials a and b (section 2.2), in float32.
+
+    With `volume` (the scene's volume effects) the composite Poisson ratio and E-hat enter the
+    stress law (ML_NU, ML_EHAT; section 11.3); without, nu acts only in the torsion constant a2. A
+    link with a nonlinear material gets the composite stress-strain curve (ML_NPTS, ML_CURVE) and
+    its failure strain is looked up on that curve (section 12).
+    """
     e1, e2 = F32(a.youngs_modulus), F32(b.youngs_modulus)
     e = F32(F32(2.0) * e1 * e2 / (e1 + e2))
     if a.poissons_ratio == 0 and b.poissons_ratio == 0:
@@ -151,6 +161,21 @@ def link_material_row(a: Material, b: Material, s: float) -> np.ndarray:
     fails = [m.fail_stress for m in (a, b) if m.fail_stress is not None and m.fail_stress > 0]
     r[ML_FAIL_STRAIN] = F32(min(fails) / e) if fails else -1.0
     r[ML_AREA] = F32(L * L)
+    r[ML_EHAT] = e
+    if volume and nu != 0:
+        r[ML_NU] = nu
+        r[ML_EHAT] = F32(e / F32(F32(F32(1.0) - F32(2.0) * nu) * F32(F32(1.0) + nu)))
+    if not (a.is_linear and b.is_linear):
+        strains, stresses = composite_curve(a, b)
+        if len(strains) > MAX_CURVE_POINTS:
+            raise SceneError(f"materials '{a.name}' and '{b.name}': their link's stress-strain curve has "
+                             f"{len(strains)} points; voxevo supports at most {MAX_CURVE_POINTS}")
+        if len(strains) > 2:  # one segment is linear: no plasticity
+            r[ML_NPTS] = len(strains)
+            r[ML_CURVE:ML_CURVE + len(strains)] = strains
+            r[ML_CURVE + MAX_CURVE_POINTS:ML_CURVE + MAX_CURVE_POINTS + len(strains)] = stresses
+            if fails:
+                r[ML_FAIL_STRAIN] = F32(curve_strain(strains, stresses, float(F32(min(fails)))))
     return r
 
 
@@ -187,8 +212,8 @@ def _link_materials(scene: Scene, voxel_mat, link_ends):
     nm = len(scene.materials)
     code = np.minimum(a, b) * nm + np.maximum(a, b)  # the sorted pair, ordered as (low, high)
     uniq, inverse = np.unique(code, return_inverse=True)
-    rows = [_link_row(scene.materials[c // nm], scene.materials[c % nm], float(scene.voxel_size))
-            for c in uniq.tolist()]
+    rows = [_link_row(scene.materials[c // nm], scene.materials[c % nm], float(scene.voxel_size),
+                      bool(scene.volume_effects)) for c in uniq.tolist()]
     table = np.array(rows, np.float64).reshape(len(rows), ML_COLS)
     return np.asarray(inverse, np.int64).reshape(-1), table
 
@@ -246,8 +271,12 @@ def _robot_params(scene: Scene, dt: float, ext, mat_voxel, voxel_mat) -> np.ndar
     return p
 
 
-def scene_features(robot_param: np.ndarray, voxel_mat, dof, ext, n_surface: int) -> int:
-    """The feature bits (layout.F_*) of a built scene: only what it uses is compiled into its step."""
+def scene_features(robot_param: np.ndarray, voxel_mat, dof, ext, n_surface: int, mat_link=None) -> int:
+    """The feature bits (layout.F_*) of a built scene: only what it uses is compiled into its step.
+
+    mat_link (the link-material table, rows only for the material pairs links use) gives F_POISSON
+    (volume effects with nu != 0) and F_NONLINEAR (a link with a stress-strain curve).
+    """
     p = robot_param[0]
     bits = 0
     bits |= F_GRAVITY if p[RP_GRAVITY] != 0.0 else 0
@@ -257,6 +286,9 @@ def scene_features(robot_param: np.ndarray, voxel_mat, dof, ext, n_surface: int)
     bits |= F_FIXED if (dof != 0).any() else 0
     bits |= F_LOADS if np.abs(ext[:, VE_FORCE:VE_MOMENT + 3]).any() else 0
     bits |= F_MULTI if len(voxel_mat) and (voxel_mat != voxel_mat[0]).any() else 0
+    if mat_link is not None and len(mat_link):
+        bits |= F_POISSON if (mat_link[:, ML_NU] != 0.0).any() else 0
+        bits |= F_NONLINEAR if (mat_link[:, ML_NPTS] > 0.0).any() else 0
     return bits
 
 
@@ -278,7 +310,7 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     index, ids, voxel_links, link_ends = _voxels_and_links(grid)
     voxel_mat = grid[index[:, 0], index[:, 1], index[:, 2]].astype(np.int64) - 1
     link_mat, mat_link = _link_materials(scene, voxel_mat, link_ends)
-    mat_voxel = voxel_material_table(scene.materials, scene.voxel_size, scene.gravity)
+    mat_voxel = voxel_material_table(scene.materials, scene.voxel_size, scene.gravity, bool(scene.volume_effects))
     dof, ext = _boundary_arrays(scene, ids, len(index))
     dt_ref = reference_time_step(mat_voxel, mat_link, voxel_mat, link_ends, link_mat)
     if dt is None:
@@ -297,7 +329,7 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     excl_ptr, excl_ids = _hop_exclusions(voxel_links, link_ends, surf, voxel_surf, EXCLUDE_HOPS)
     set_bond_damping(mat_voxel, float(dt))
     robot_param = _robot_params(scene, float(dt), ext, mat_voxel, voxel_mat)
-    features = scene_features(robot_param, voxel_mat, dof, ext, len(surf))
+    features = scene_features(robot_param, voxel_mat, dof, ext, len(surf), mat_link)
     if not features & (F_FIXED | F_LOADS):
         ext = np.zeros((0, VE_COLS), np.float64)  # never read: kept empty (Simulation.set_force fills it)
     i32 = np.int32  # indices in 32 bits: less memory per voxel and link, and less to stream each step
@@ -312,6 +344,18 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     )
 
 
+def wide_link_state(model: Model, link_state: np.ndarray) -> np.ndarray:
+    """link_state with the columns of the volume effects and plasticity (LS_COLS_FULL wide), the
+    added ones at their reset values: transverse area s^2 (float32), strain sum and offset 0."""
+    if link_state.shape[1] >= LS_COLS_FULL:
+        return link_state
+    out = np.zeros((link_state.shape[0], LS_COLS_FULL))
+    out[:, :link_state.shape[1]] = link_state
+    s = F32(model.robot_param[0, RP_VOXEL_SIZE])
+    out[:, LS_AREA] = F32(s * s)
+    return out
+
+
 def initial_state(model: Model) -> State:
     """The reset state: nominal positions, identity orientations, at rest, static friction set."""
     from engine.collision import MAX_CANDIDATES
@@ -323,7 +367,9 @@ def initial_state(model: Model) -> State:
         voxel_pos=model.voxel_rest_pos.copy(), voxel_mom=np.zeros((n, 3)), voxel_q=q,
         voxel_ang=np.zeros((n, 3)), voxel_static=np.ones(n, np.bool_), voxel_temp=np.zeros(n),
         voxel_len=np.ones(n if model.features & F_THERMAL else 0, np.float32),
-        voxel_col=np.zeros((n if model.features & F_COLLIDE else 0, 3)), link_state=np.zeros((nl, LS_COLS)),
+        voxel_col=np.zeros((n if model.features & F_COLLIDE else 0, 3)),
+        link_state=wide_link_state(model, np.zeros((nl, LS_COLS))) if model.features & F_WIDE_LINKS
+        else np.zeros((nl, LS_COLS)),
         link_flags=np.zeros(nl, np.int32), link_out=np.zeros((nl, 4, 3)), surf_watch=np.full((ns, 3), np.inf),
         col_nbr=np.zeros((ns, MAX_CANDIDATES), np.int32), col_count=np.zeros(ns, np.int32),
     )

@@ -11,7 +11,8 @@ from numba import literally, njit, prange, types
 
 from engine.collision import _NJ as _NJ_PLAIN  # diagnostics: no contraction, the same sums as NumPy's
 from engine.collision import _needs_rebuild, _rebuild_candidates
-from engine.kernels import _contact_force, _link_forces, _set_temperatures, _voxel_step
+from engine.kernels import _contact_force, _link_forces, _link_transverse, _set_temperatures, _voxel_step
+from engine.layout import F_POISSON, LF_FAILED
 from engine.layout import (
     F_COLLIDE, F_THERMAL, LS_STRAIN, MV_INV_INERTIA, MV_INV_MASS, MV_MASS, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
     RP_CLOCK0, RP_CONTRACT_ONLY, RP_DT, RP_E_FLOOR, RP_ENERGY_CHECK, RP_FLOOR, RP_GRAVITY, RP_KE0, RP_PERIOD, RP_START,
@@ -28,10 +29,11 @@ ENERGY_SLACK = 1.5  # KE may exceed its budget by this factor (symplectic Euler'
 
 @njit(**_NJ_PLAIN)
 def _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel, link_state, link_ends,
-           param, strain_limit):
+           link_flags, param, strain_limit):
     """Cheap divergence test: non-finite state, a link strained past the limit, a voxel moving more
     than a quarter voxel in one step (no stable explicit step does that), or kinetic energy above
-    what the scene's sources can supply. Returns (code, voxel)."""
+    what the scene's sources can supply. Returns (code, voxel). Failed links (section 12) carry no
+    force and may stretch without bound: their strain is not a sign of divergence."""
     dt = param[RP_DT]
     voxel_size = param[RP_VOXEL_SIZE]
     step_limit = 0.25 * voxel_size
@@ -44,7 +46,7 @@ def _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel
         if sp2 > step_limit * step_limit:
             return RUNAWAY, i
     for k in range(l0, l1):
-        if abs(link_state[k, LS_STRAIN]) > strain_limit:
+        if abs(link_state[k, LS_STRAIN]) > strain_limit and (link_flags[k] & LF_FAILED) == 0:
             return STRAIN_LIMIT, link_ends[k, 0]
     if param[RP_ENERGY_CHECK] != 0.0:
         _, _, cz, ke = _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel)
@@ -110,6 +112,18 @@ def _links_pass(features, s, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel
 
 
 @njit(parallel=True, **_NJ)
+def _transverse_pass(features, s, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel, voxel_dof,
+                     voxel_ext,
+                     # outputs
+                     link_state):
+    """Transverse areas and strain sums of every link for the next force pass (volume effects), in
+    parallel: each link writes only its own LS_AREA and LS_TSUM and reads LS_STRAIN, not written here."""
+    for k in prange(link_ends.shape[0]):
+        _link_transverse(k, features, s, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel,
+                         voxel_dof, voxel_ext, link_state)
+
+
+@njit(parallel=True, **_NJ)
 def _contacts_pass(features, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat,
                    mat_voxel,
                    # outputs
@@ -165,6 +179,9 @@ def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_e
                               voxel_temp, voxel_len)
         _links_pass(f_links, s, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends,
                     link_mat, mat_link, link_state, link_flags, link_out)
+        if f_links & F_POISSON:  # transverse info for the next link pass, from this pass's strains
+            _transverse_pass(f_voxels, s, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel,
+                             voxel_dof, voxel_ext, link_state)
         if f_voxels & F_COLLIDE:
             if _needs_rebuild(0, ns, surf_ids, surf_watch, voxel_pos, p[RP_REBUILD_DRIFT]):
                 _rebuild_candidates(0, ns, surf_ids, voxel_pos, excl_ptr, excl_ids, 2.5 * s,
@@ -182,7 +199,7 @@ def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_e
                      voxel_static)
         if (n + 1) % check_every == 0 or n + 1 == n_steps:
             code, bad = _check(0, nv, 0, nl, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel,
-                               link_state, link_ends, robot_param[0], strain_limit)
+                               link_state, link_ends, link_flags, robot_param[0], strain_limit)
             if code != OK:
                 return n + 1, code, bad
     return n_steps, OK, -1
@@ -204,6 +221,10 @@ def _step_robot(p, rng, features, step, voxel_mat, mat_voxel, voxel_links, voxel
     for k in range(l0, l1):
         _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends, link_mat,
                      mat_link, s, link_state, link_flags, link_out)
+    if features & F_POISSON:
+        for k in range(l0, l1):
+            _link_transverse(k, features, s, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel,
+                             voxel_dof, voxel_ext, link_state)
     if (features & F_COLLIDE) and p[RP_COLLISIONS] != 0.0 and s1 > s0:
         if _needs_rebuild(s0, s1, surf_ids, surf_watch, voxel_pos, p[RP_REBUILD_DRIFT]):
             _rebuild_candidates(s0, s1, surf_ids, voxel_pos, excl_ptr, excl_ids, 2.5 * s,
@@ -282,7 +303,7 @@ def _batch_robots(features, robot_steps, robot_sample_every, robot_param, robot_
             done = step + 1
             if done % check_every == 0 or done == n_steps:
                 code, bad = _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel,
-                                   link_state, link_ends, robot_param[r], strain_limit)
+                                   link_state, link_ends, link_flags, robot_param[r], strain_limit)
                 if code != OK:
                     robot_status[r, 0], robot_status[r, 1], robot_status[r, 2] = done, code, bad
                     break

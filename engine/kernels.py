@@ -25,6 +25,10 @@ from engine.layout import (
     MV_INV_MASS, MV_K_PEN, MV_MASS, MV_MU_K, MV_MU_S, MV_WEIGHT,
     VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT,
 )
+from engine.layout import (  # volume effects and plasticity
+    F_NONLINEAR, F_POISSON, LS_AREA, LS_OFFSET, LS_TSUM, MAX_CURVE_POINTS, ML_CURVE, ML_EHAT, ML_NPTS, ML_NU, MV_E,
+    MV_NU,
+)
 from engine.quat import align_to_x, from_rotvec, qmul, qrot, qrot_inv, to_axis_original, to_axis_x, to_rotvec
 
 _NJ = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}  # a * b + c as one FMA
@@ -160,7 +164,14 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
     st[k, LS_ANG2], st[k, LS_ANG2 + 1], st[k, LS_ANG2 + 2] = t2x, t2y, t2z
     strain = float(f32(x / rest))
     st[k, LS_STRAIN] = strain
-    if strain > st[k, LS_MAX_STRAIN]:
+    # volume effects and plasticity are decided per link material at run time, so a scene that
+    # compiles them in with nu = 0 or linear materials takes the plain path below, bit for bit
+    poisson = (features & F_POISSON) != 0 and mat_link[ml, ML_NU] != 0.0
+    plastic = (features & F_NONLINEAR) != 0 and mat_link[ml, ML_NPTS] > 0.0
+    stress = 0.0
+    if plastic:
+        stress = _plastic_stress(k, ml, strain, poisson, mat_link, link_state)
+    elif strain > st[k, LS_MAX_STRAIN]:
         st[k, LS_MAX_STRAIN] = strain
     fail = mat_link[ml, ML_FAIL_STRAIN]
     if (flags & LF_FAILED) != 0 or (fail >= 0.0 and st[k, LS_MAX_STRAIN] > fail):
@@ -170,7 +181,13 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
                 link_out[k, r, c] = 0.0
         return
     m = mat_link
-    fx = float(f32(f32(m[ml, ML_E] * strain) * m[ml, ML_AREA]))  # sigma(eps) A, not a1 * delta (section 4.3)
+    if poisson or plastic:
+        if not plastic:
+            stress = _poisson_stress(m[ml, ML_EHAT], m[ml, ML_NU], strain, st[k, LS_TSUM])
+        area = st[k, LS_AREA] if poisson else m[ml, ML_AREA]  # the Poisson-corrected area (11.3)
+        fx = float(f32(stress * area))
+    else:
+        fx = float(f32(f32(m[ml, ML_E] * strain) * m[ml, ML_AREA]))  # sigma(eps) A, not a1 * delta (section 4.3)
     fy = m[ml, ML_B1] * y - m[ml, ML_B2] * (t1z + t2z)
     fz = m[ml, ML_B1] * z + m[ml, ML_B2] * (t1y + t2y)
     fpx, fpy, fpz = -fx, -fy, -fz
@@ -214,6 +231,178 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
     link_out[k, 1, 0], link_out[k, 1, 1], link_out[k, 1, 2] = to_axis_original(axis, fpx, fpy, fpz)
     link_out[k, 2, 0], link_out[k, 2, 1], link_out[k, 2, 2] = to_axis_original(axis, mnx, mny, mnz)
     link_out[k, 3, 0], link_out[k, 3, 1], link_out[k, 3, 2] = to_axis_original(axis, mpx, mpy, mpz)
+
+
+@njit(inline="always", **_NJ)
+def _poisson_stress(e_hat, nu, strain, tsum):
+    """Linear stress with volume effects: e_hat ((1 - nu) strain + nu tsum), in float32 (section 4.3)."""
+    return float(f32(e_hat * f32(f32(f32(1.0 - nu) * strain) + f32(nu * tsum))))
+
+
+@njit(inline="always", **_NJ)
+def _curve_stress(m, ml, strain, nu, tsum):
+    """Stress of link material ml's curve at `strain` (CVX_Material::stress, section 12): linear at
+    or below the first breakpoint (compression included), piecewise linear above, the last segment
+    extrapolated; with nu != 0 each segment is scaled to its own E-hat and the transverse strains."""
+    c = ML_CURVE
+    cs = ML_CURVE + MAX_CURVE_POINTS
+    if strain <= m[ml, c + 1]:
+        if nu == 0.0:
+            return float(f32(m[ml, ML_E] * strain))
+        return _poisson_stress(m[ml, ML_EHAT], nu, strain, tsum)
+    n = int(m[ml, ML_NPTS])
+    for i in range(2, n):
+        if strain <= m[ml, c + i] or i == n - 1:
+            x0, x1 = m[ml, c + i - 1], m[ml, c + i]
+            y0, y1 = m[ml, cs + i - 1], m[ml, cs + i]
+            basic = f32(y0 + f32(f32(strain - x0) / f32(x1 - x0)) * f32(y1 - y0))
+            if nu == 0.0:
+                return float(basic)
+            modulus = f32(f32(y1 - y0) / f32(x1 - x0))
+            mod_hat = f32(modulus / f32(f32(1.0 - 2.0 * nu) * f32(1.0 + nu)))
+            eff = f32(basic / modulus)  # the strain at which a line of this slope reaches the stress
+            eff_t = f32(tsum * f32(eff / strain))
+            return float(f32(mod_hat * f32(f32(f32(1.0 - nu) * eff) + f32(nu * eff_t))))
+    return 0.0
+
+
+@njit(inline="always", **_NJ)
+def _plastic_stress(k, ml, strain, poisson, m, st):
+    """Stress of a nonlinear link (CVX_Link::updateStrain, section 12): past its largest strain so
+    far it follows the curve and records the plastic offset; below, it unloads along E from that
+    offset. Updates LS_MAX_STRAIN and LS_OFFSET."""
+    nu = m[ml, ML_NU] if poisson else 0.0
+    tsum = st[k, LS_TSUM] if poisson else 0.0
+    if strain > st[k, LS_MAX_STRAIN]:
+        st[k, LS_MAX_STRAIN] = strain
+        stress = _curve_stress(m, ml, strain, nu, tsum)
+        if poisson:
+            plain = _curve_stress(m, ml, strain, nu, 0.0)
+            st[k, LS_OFFSET] = float(f32(strain - f32(plain / f32(m[ml, ML_EHAT] * f32(1.0 - nu)))))
+        else:
+            st[k, LS_OFFSET] = float(f32(strain - f32(stress / m[ml, ML_E])))
+        return stress
+    rel = float(f32(strain - st[k, LS_OFFSET]))
+    if poisson:
+        return _poisson_stress(m[ml, ML_EHAT], nu, rel, tsum)
+    return float(f32(m[ml, ML_E] * rel))
+
+
+@njit(inline="always", **_NJ)
+def _axis_strain(i, a, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel):
+    """Mean half-link strain of voxel i along axis a and its number of links there (section 11.3).
+
+    The half-link split uses r = E_pos / E_neg as CVX_Link::axialStrain does: the pos end gets
+    2 eps r / (1 + r), the neg end 2 eps / (1 + r) (swapped against the physics, kept as written).
+    """
+    tot = 0.0
+    cnt = 0
+    for e in range(2):
+        k = voxel_links[i, 2 * a + e]
+        if k >= 0:
+            strain = link_state[k, LS_STRAIN]
+            r = 1.0
+            if features & F_MULTI:
+                r = float(f32(mat_voxel[voxel_mat[link_ends[k, 1]], MV_E] / mat_voxel[voxel_mat[link_ends[k, 0]], MV_E]))
+            if e == 1:  # the link in i's negative direction: i is its pos end
+                h = f32(f32(f32(2.0 * strain) * r) / f32(1.0 + r))
+            else:
+                h = f32(f32(2.0 * strain) / f32(1.0 + r))
+            tot = float(f32(tot + h))
+            cnt += 1
+    if cnt == 2:
+        tot = float(f32(tot * 0.5))
+    return tot, cnt
+
+
+@njit(inline="always", **_NJ)
+def _in_tension(i, a, cnt, features, voxel_dof, voxel_ext):
+    """Axis a of voxel i is pulled from both sides: two links, or one and a fixed or loaded end."""
+    if cnt == 2:
+        return True
+    if cnt == 1:
+        if (features & F_FIXED) and (voxel_dof[i] >> a) & 1:
+            return True
+        if (features & F_LOADS) and voxel_ext[i, VE_FORCE + a] != 0.0:
+            return True
+    return False
+
+
+@njit(inline="always", **_NJ)
+def _poisson_strain(i, nu, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel, voxel_dof,
+                    voxel_ext):
+    """Voxel i's strain per axis for the volume effects (CVX_Voxel::strain(true), section 11.3):
+    the mean half-link strain on axes in tension; on the others, if any, (1 + sum of the tension
+    axes' strains)^-nu - 1."""
+    e0, n0 = _axis_strain(i, 0, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel)
+    e1, n1 = _axis_strain(i, 1, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel)
+    e2, n2 = _axis_strain(i, 2, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel)
+    t0 = _in_tension(i, 0, n0, features, voxel_dof, voxel_ext)
+    t1 = _in_tension(i, 1, n1, features, voxel_dof, voxel_ext)
+    t2 = _in_tension(i, 2, n2, features, voxel_dof, voxel_ext)
+    if not (t0 and t1 and t2):
+        add = 0.0
+        if t0:
+            add = float(f32(add + e0))
+        if t1:
+            add = float(f32(add + e1))
+        if t2:
+            add = float(f32(add + e2))
+        value = float(f32(f32(math.pow(f32(1.0 + add), -nu)) - 1.0))
+        if not t0:
+            e0 = value
+        if not t1:
+            e1 = value
+        if not t2:
+            e2 = value
+    return e0, e1, e2
+
+
+@njit(inline="always", **_NJ)
+def _voxel_transverse(v, axis, s2, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel,
+                      voxel_dof, voxel_ext):
+    """Voxel v's transverse area and strain sum across a link on `axis` (CVX_Voxel::transverseArea,
+    ::transverseStrainSum): s^2 and 0 for a material with nu = 0."""
+    mv = voxel_mat[v] if features & F_MULTI else voxel_mat[0]
+    nu = mat_voxel[mv, MV_NU]
+    if nu == 0.0:
+        return s2, 0.0
+    e0, e1, e2 = _poisson_strain(v, nu, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel,
+                                 voxel_dof, voxel_ext)
+    if axis == 0:
+        eb, ec = e1, e2
+    elif axis == 1:
+        eb, ec = e0, e2
+    else:
+        eb, ec = e0, e1
+    return float(f32(s2 * (1.0 + eb) * (1.0 + ec))), float(f32(eb + ec))
+
+
+@njit(inline="always", **_NJ)
+def _link_transverse(k, features, voxel_size, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel,
+                     voxel_dof, voxel_ext,
+                     # outputs
+                     link_state):
+    """Transverse area and strain sum of link k for its next force pass (CVX_Link::updateTransverseInfo):
+    the mean of its two voxels', from the link strains of the pass just done.
+
+    Voxelyze fills each voxel's Poisson cache lazily inside the link loop, so a link sees this
+    step's strains of links earlier in its list and last step's of the rest (a race under OpenMP).
+    Here every link sees the last pass's strains of all links: it writes only its own LS_AREA and
+    LS_TSUM and reads only LS_STRAIN, which this pass does not write, so links run in any order.
+    """
+    ml = link_mat[k] if features & F_MULTI else link_mat[0]
+    if mat_link[ml, ML_NU] == 0.0:  # both materials nu = 0: s^2 and 0, the values set at reset
+        return
+    n, p, axis = link_ends[k, 0], link_ends[k, 1], link_ends[k, 2]
+    s32 = f32(voxel_size)
+    s2 = float(f32(s32 * s32))
+    an, sn = _voxel_transverse(n, axis, s2, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel,
+                               voxel_dof, voxel_ext)
+    ap, sp = _voxel_transverse(p, axis, s2, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel,
+                               voxel_dof, voxel_ext)
+    link_state[k, LS_AREA] = float(f32(0.5 * f32(an + ap)))
+    link_state[k, LS_TSUM] = float(f32(0.5 * f32(sn + sp)))
 
 
 @njit(inline="always", **_NJ)

@@ -22,7 +22,8 @@ MV_CTE = 12
 MV_WEIGHT = 13  # N, m g (float32)
 MV_E = 14
 MV_C_BOND = 15  # 2 sqrt(m) zeta / dt, bond damping per unit bond-frame velocity (set with dt)
-MV_COLS = 16
+MV_NU = 16  # Poisson's ratio in the volume effects (0 unless the scene has them, section 11.3)
+MV_COLS = 17
 
 # Link-material table `mat_link` (n_link_materials, ML_COLS): the composite of two voxel materials.
 ML_E = 0  # Pa, harmonic mean (springs in series)
@@ -38,7 +39,12 @@ ML_SB2 = 9  # sqrt(b2 L / 2)
 ML_SB3 = 10  # sqrt(b3 L^2 / 6)
 ML_FAIL_STRAIN = 11  # -1 = never fails
 ML_AREA = 12  # m^2, nominal transverse area s^2
-ML_COLS = 13
+ML_NU = 13  # composite Poisson's ratio in the stress law (0 unless the scene has volume effects)
+ML_EHAT = 14  # Pa, E / ((1 - 2 nu)(1 + nu)) of the composite (= ML_E when ML_NU is 0)
+ML_NPTS = 15  # points of the composite stress-strain curve incl. (0, 0); 0: linear (no plasticity)
+ML_CURVE = 16  # the curve: strain j at ML_CURVE + j, stress j at ML_CURVE + MAX_CURVE_POINTS + j
+MAX_CURVE_POINTS = 32
+ML_COLS = ML_CURVE + 2 * MAX_CURVE_POINTS
 
 # Per-link state `link_state` (n_links, LS_COLS): bond-frame kinematics kept from the last step.
 LS_POS2 = 0  # 3 columns: pos2 (x has the rest length subtracted)
@@ -47,6 +53,11 @@ LS_ANG2 = 6  # 3 columns: rotation vector of the pos end
 LS_STRAIN = 9
 LS_MAX_STRAIN = 10
 LS_COLS = 11
+# Columns that only scenes with F_POISSON or F_NONLINEAR have (their link_state is LS_COLS_FULL wide).
+LS_AREA = 11  # m^2, transverse area of the volume effects (float32; s^2 at reset)
+LS_TSUM = 12  # transverse strain sum of the volume effects (float32)
+LS_OFFSET = 13  # plastic strain offset of a nonlinear link (section 12)
+LS_COLS_FULL = 14
 
 # Link flags `link_flags` (n_links,) int64 bits.
 LF_LARGE = 1  # large-angle mode (links start small)
@@ -94,9 +105,13 @@ F_THERMAL = 8  # actuation: temperature update, thermal rest lengths and contact
 F_FIXED = 16  # fixed degrees of freedom / prescribed poses: the constraint pass
 F_LOADS = 32  # external forces or moments
 F_MULTI = 64  # more than one material: per-element material lookups
-F_ALL = 127
+F_POISSON = 128  # volume effects: Poisson stress and transverse areas (section 11.3), the transverse pass
+F_NONLINEAR = 256  # nonlinear stress-strain curves with plastic unloading (section 12)
+F_ALL = 511
 FEATURE_NAMES = {F_GRAVITY: "gravity", F_FLOOR: "floor", F_COLLIDE: "collisions", F_THERMAL: "actuation",
-                 F_FIXED: "fixed", F_LOADS: "loads", F_MULTI: "materials"}
+                 F_FIXED: "fixed", F_LOADS: "loads", F_MULTI: "materials", F_POISSON: "poisson",
+                 F_NONLINEAR: "nonlinear"}
+F_WIDE_LINKS = F_POISSON | F_NONLINEAR  # features that need the LS_COLS_FULL link state
 # bits each pass of a step reads (the rest do not change its code)
-F_LINK_PASS = F_THERMAL | F_MULTI
+F_LINK_PASS = F_THERMAL | F_MULTI | F_POISSON | F_NONLINEAR
 F_CONTACT_PASS = F_THERMAL | F_MULTI

@@ -165,6 +165,9 @@ class Scene:
     boundary_conditions: list[BoundaryCondition] = field(default_factory=list)
     dt_frac: float = 1.0  # fraction of the time-step rule's dt
     dt_rule: str = "safe"  # "safe" (accounts for damping and contact) or "reference" (Voxelyze's)
+    # Poisson ("volume") effects (physics.md 11.3; VXA VolumeEffectsEnabled): materials' poissons_ratio
+    # enters the axial stress and the transverse areas. Off, nu acts only in the torsion stiffness.
+    volume_effects: bool = False
     stop_time: float | None = None  # s, the scene's own stop condition
     stop_steps: int | None = None
     # Optional stop formula f(t, com_x, com_y, com_z) -> float: the run stops once it is > 0

@@ -142,6 +142,7 @@ def _apply_simulation(scene: Scene, sim: _Obj) -> None:
         scene.stop_steps = steps
     scene.dt_frac = _number(sim.get("dt_frac", 1.0), sim.key("dt_frac"))
     scene.dt_rule = str(sim.get("dt_rule", "safe"))
+    scene.volume_effects = _flag(sim.get("volume_effects", False), sim.key("volume_effects"))
 
 
 def _read_materials(value, path: str) -> list[Material]:
@@ -349,7 +350,8 @@ def scene_to_dict(scene: Scene) -> dict:
         data["phase_offset"] = np.asarray(scene.phase_offset, dtype=float).transpose(2, 1, 0).tolist()
     data["boundary_conditions"] = [_bc_dict(bc, grid.shape) for bc in scene.boundary_conditions]
     data["simulation"] = {"stop_time": scene.stop_time, "stop_steps": scene.stop_steps,
-                          "dt_frac": float(scene.dt_frac), "dt_rule": scene.dt_rule}
+                          "dt_frac": float(scene.dt_frac), "dt_rule": scene.dt_rule,
+                          "volume_effects": bool(scene.volume_effects)}
     return data
 
 

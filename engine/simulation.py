@@ -10,13 +10,14 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from engine.builder import Model, State, build_model, initial_state, phase_table
+from engine.builder import Model, State, build_model, initial_state, phase_table, wide_link_state
 from engine.drivers import ENERGY_GROWTH, NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance, literal_entry
 from engine.errors import SceneError
 from engine.layout import (
     F_ALL, F_COLLIDE, F_CONTACT_PASS, F_FIXED, F_LINK_PASS, F_LOADS, F_THERMAL, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS,
     MV_MASS, RP_ENERGY_CHECK, RP_KE0, RP_Z0, VE_COLS,
 )
+from engine.layout import F_WIDE_LINKS, LF_FAILED, LS_COLS_FULL
 from engine.scene import Scene
 from engine.timestep import step_warning
 
@@ -70,6 +71,8 @@ class SimResult:
     dt_reference: float | None = None
     retries: list = field(default_factory=list)  # dt fractions tried before this result
     warnings: list = field(default_factory=list)
+    failed_links: int = 0  # links broken past their material's failure strain (section 12)
+    failure: str | None = None  # what failed, in words (None if no link failed)
 
     @property
     def ok(self) -> bool:
@@ -88,6 +91,7 @@ class SimResult:
                       "kinetic_energy": _finite_list(tr.kinetic_energy)},
             "wall_seconds": float(self.wall_seconds),
             "diverged_voxel": self.diverged_voxel, "retries": self.retries, "warnings": self.warnings,
+            "failed_links": int(self.failed_links), "failure": self.failure,
         }
 
 
@@ -152,6 +156,8 @@ class Simulation:
             self.model = m = dataclasses.replace(m, voxel_ext=np.zeros((m.n_voxels, VE_COLS)))
         if bits & F_COLLIDE and s.voxel_col.shape[0] == 0:
             self.state = s = dataclasses.replace(s, voxel_col=np.zeros((m.n_voxels, 3)))
+        if bits & F_WIDE_LINKS and s.link_state.shape[1] < LS_COLS_FULL:  # volume effects, plasticity
+            self.state = s = dataclasses.replace(s, link_state=wide_link_state(m, s.link_state))
         if bits & F_THERMAL and m.voxel_phase.shape[0] == 0:  # the actuation tables, left empty too
             phases = phase_table(self.scene, m.voxel_index, m.voxel_mat)
             self.model = dataclasses.replace(m, voxel_phase=phases)
@@ -219,6 +225,11 @@ class Simulation:
         if angular_velocity is not None:
             self.state.voxel_ang[:] = (np.broadcast_to(angular_velocity, (self.model.n_voxels, 3))
                                        * self._inertia[:, None])
+
+    @property
+    def failed_links(self) -> int:
+        """Links broken so far (stretched past their material's failure strain, section 12)."""
+        return int(np.count_nonzero(self.state.link_flags & LF_FAILED))
 
     def momentum(self) -> tuple[np.ndarray, np.ndarray]:
         """Total linear momentum (3,) and angular momentum about the origin (3,) incl. voxel spins."""
@@ -342,6 +353,7 @@ class Simulation:
             final_orientations=self.state.voxel_q.copy(), trace=trace.as_arrays(), wall_seconds=wall,
             diverged_voxel=self.diverged_voxel, dt_reference=self.model.dt_reference,
             warnings=list(self.scene.warnings),
+            **failure_report(self.state.link_flags, self.model.link_ends, self.model.voxel_index, self.time),
         )
 
 
@@ -364,6 +376,19 @@ def scene_steps(scene: Scene, dt: float) -> int:
     if scene.stop_formula is None:
         raise SceneError(f"scene '{scene.name}' has no stop condition: give time or steps")
     return MAX_STEPS
+
+
+def failure_report(link_flags: np.ndarray, link_ends: np.ndarray, voxel_index: np.ndarray, time: float) -> dict:
+    """SimResult's failed_links and failure for one robot's links (link_ends index voxel_index)."""
+    failed = np.nonzero(link_flags & LF_FAILED)[0]
+    if len(failed) == 0:
+        return {"failed_links": 0, "failure": None}
+    first = [[int(v) for v in voxel_index[link_ends[failed[0], e]]] for e in (0, 1)]
+    more = f" and {len(failed) - 1} more" if len(failed) > 1 else ""
+    return {"failed_links": int(len(failed)),
+            "failure": (f"{len(failed)} of {len(link_flags)} links failed by t = {time:.6g} s (stretched past "
+                        f"their material's failure strain; a failed link carries no force): the link "
+                        f"between voxels {first[0]} and {first[1]}{more}")}
 
 
 def _note_step(scene: Scene, model: Model) -> None:

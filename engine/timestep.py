@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from engine.layout import ML_A1, MV_C_COLL, MV_CTE, MV_K_PEN, MV_MASS, MV_ZETA_INT
+from engine.layout import ML_A1, ML_AREA, ML_EHAT, ML_NU, MV_C_COLL, MV_CTE, MV_K_PEN, MV_MASS, MV_ZETA_INT
 
 F32 = np.float32
 
@@ -29,15 +29,26 @@ LATTICE_ZETA = 1.44
 SAFETY = 0.75
 
 
+def axial_stiffness(mat_link) -> np.ndarray:
+    """Per link material, CVX_Link::axialStiffness at reset (N/m): a1 = E s, or with volume effects
+    (nu != 0) E-hat A / L0 = E s / ((1 - 2 nu)(1 + nu)), the stiffness of a laterally confined link."""
+    k = mat_link[:, ML_A1].copy()
+    poisson = mat_link[:, ML_NU] != 0.0
+    if poisson.any():
+        area = mat_link[poisson, ML_AREA]
+        k[poisson] = (mat_link[poisson, ML_EHAT] * area).astype(F32) / np.sqrt(area)
+    return k.astype(F32).astype(np.float64)
+
+
 def reference_time_step(mat_voxel, mat_link, voxel_mat, link_ends, link_mat) -> float:
-    """Voxelyze's recommendedTimeStep: per-link max of a1 / min(m_neg, m_pos), in float32."""
+    """Voxelyze's recommendedTimeStep: per-link max of k_axial / min(m_neg, m_pos), in float32."""
     if len(link_ends) == 0:
         e_s_over_m = (mat_voxel[:, MV_K_PEN] / 2.0).astype(F32) / mat_voxel[:, MV_MASS].astype(F32)
         w2 = float(e_s_over_m[voxel_mat].max())
     else:
         m_min = np.minimum(mat_voxel[voxel_mat[link_ends[:, 0]], MV_MASS],
                            mat_voxel[voxel_mat[link_ends[:, 1]], MV_MASS])
-        w2 = float((mat_link[link_mat, ML_A1].astype(F32) / m_min.astype(F32)).max())
+        w2 = float((axial_stiffness(mat_link)[link_mat].astype(F32) / m_min.astype(F32)).max())
     if w2 <= 0:
         return 0.0
     return float(F32(1.0) / (F32(6.283185) * F32(math.sqrt(F32(w2)))))
@@ -62,7 +73,7 @@ def safe_time_step(mat_voxel, mat_link, voxel_mat, voxel_links, link_ends, link_
         # axial stiffness is E s^2 / L0: a link whose voxels contract under actuation stiffens
         shrink = _min_size_factor(mat_voxel, scene)[voxel_mat]
         rest_min = 0.5 * (shrink[link_ends[:, 0]] + shrink[link_ends[:, 1]])
-        a1 = mat_link[link_mat, ML_A1] / rest_min
+        a1 = axial_stiffness(mat_link)[link_mat] / rest_min
         np.maximum.at(k_link, link_ends[:, 0], a1)
         np.maximum.at(k_link, link_ends[:, 1], a1)
     w2_lattice = LATTICE_GAIN ** 2 * k_link / m

@@ -302,6 +302,7 @@ def _build_scene(root: ET.Element, name: str) -> tuple[Scene, VxaInfo]:
         collisions=_read_collisions(ctx, sim_n), actuation=actuation, phase_offset=phase,
         boundary_conditions=_read_bcs(ctx, env, grid), dt_frac=_read_dt_frac(sim_n), dt_rule=_read_dt_rule(sim_n),
         stop_time=stop_time, stop_steps=stop_steps, stop_formula=formula, name=name, warnings=ctx.warnings,
+        volume_effects=sim_n.sub("Features").flag("VolumeEffectsEnabled", False),
     )
     _warn_unmodelled(ctx, root)
     return scene.validate(), info
@@ -438,17 +439,30 @@ def _read_model(ctx: _Ctx, mech: _Node, where: str, modulus: float) -> dict:
     out: dict = {"model": _MODELS[code]}
     if code == 0:
         return out
-    ctx.warn(f"{mech.path}/MatModel ({where.split(' ', 1)[1]}): {code} ({_MODELS[code]}) is a nonlinear "
-             "model; its parameters are kept in the Material, the linear kernel does not use them yet")
     if code == 2:
         out["plastic_modulus"] = mech.num("Plastic_Mod", 0.0)
         out["yield_stress"] = mech.num("Yield_Stress", 0.0)
     if code == 3:
+        # VoxCAD (ValidateSSData) and Voxelyze (setModel): E is the curve's first slope and the
+        # material fails at the curve's last point, whatever Elastic_Mod and Fail_* say
         out["strain_data"], out["stress_data"] = _read_ss_data(mech)
+        pts = [(e, s) for e, s in zip(out["strain_data"], out["stress_data"], strict=True) if (e, s) != (0.0, 0.0)]
+        if pts and pts[0][0] > 0:
+            slope = pts[0][1] / pts[0][0]
+            if abs(slope - modulus) > 1e-6 * abs(slope):
+                ctx.warn(f"{mech.path}/Elastic_Mod ({where.split(' ', 1)[1]}): {modulus!r} differs from the "
+                         f"data curve's first slope {slope:.9g}; the slope is used, as VoxCAD and Voxelyze do")
+            out["youngs_modulus"] = slope
+            out["fail_stress"] = pts[-1][1]
+        return out
     by_strain = mech.int("FailModel", 0) == 1
     fail = mech.num("Fail_Strain", 0.0) if by_strain else mech.num("Fail_Stress", 0.0)
     if fail > 0:
         out["fail_stress"] = _stress_at(out, modulus, fail) if by_strain else fail
+    elif code == 1:
+        ctx.warn(f"{mech.path}/MatModel ({where.split(' ', 1)[1]}): 1 (linear with failure) without a positive "
+                 "Fail_Stress or Fail_Strain; read as linear without failure (voxcraft-sim rejects the failure)")
+        out["model"] = "linear"
     return out
 
 
@@ -1161,6 +1175,8 @@ def _write_material(out: _XmlOut, m: Material) -> None:
     out.leaves("Display", dict(zip(("Red", "Green", "Blue", "Alpha"), map(float, m.color), strict=True)))
     out.open("Mechanical")
     code = {v: k for k, v in _MODELS.items()}[m.model]
+    if code == 0 and m.fail_stress is not None:
+        code = 1  # VoxCAD ignores Fail_Stress under MatModel 0
     mech = {"MatModel": code, "Elastic_Mod": float(m.youngs_modulus),
             "Plastic_Mod": float(m.plastic_modulus or 0.0), "Yield_Stress": float(m.yield_stress or 0.0),
             "FailModel": 0, "Fail_Stress": float(m.fail_stress or 0.0), "Density": float(m.density),
@@ -1170,9 +1186,13 @@ def _write_material(out: _XmlOut, m: Material) -> None:
     for k, v in mech.items():
         out.leaf(k, v)
     if m.model == "data":
+        # VoxCAD wants the curve from (0, 0); it fails the material at the last point
+        strains, stresses = tuple(m.strain_data), tuple(m.stress_data)
+        if not (strains and strains[0] == 0 and stresses[0] == 0):
+            strains, stresses = (0.0, *strains), (0.0, *stresses)
         out.open("SSData")
-        out.leaf("NumDataPts", len(m.strain_data))
-        curves = (("StrainData", "Strain", m.strain_data), ("StressData", "Stress", m.stress_data))
+        out.leaf("NumDataPts", len(strains))
+        curves = (("StrainData", "Strain", strains), ("StressData", "Stress", stresses))
         for group, prefix, values in curves:
             out.leaves(group, {f"{prefix}{i}": float(v) for i, v in enumerate(values, 1)})
         out.close("SSData")

@@ -113,7 +113,7 @@ def test_example_no_actuation_and_zlib_sample():
     assert [int(bc.mask(scene.grid.shape).sum()) for bc in scene.boundary_conditions] == [25, 25]
     assert first.mask(scene.grid.shape)[0].all() and second.mask(scene.grid.shape)[9].all()
     assert not any("region" in w for w in scene.warnings)
-    assert any("MatModel" in w and "bilinear" in w for w in scene.warnings)
+    assert not any("MatModel" in w for w in scene.warnings)  # bilinear is simulated, not warned about
 
 
 @needs_shared
@@ -420,7 +420,8 @@ def _rich_scene() -> Scene:
                      plastic_modulus=1e6, fail_stress=2e5, zeta_internal=1.0, zeta_global=1e-3,
                      zeta_collision=0.8, poissons_ratio=0.3),
             Material(name="curve", youngs_modulus=1e6, density=1e3, model="data", strain_data=(0.0, 0.1),
-                     stress_data=(0.0, 1e5), zeta_internal=1.0, zeta_global=1e-3, zeta_collision=0.8)]
+                     stress_data=(0.0, 1e5), fail_stress=1e5,  # VoxCAD fails a data curve at its end
+                     zeta_internal=1.0, zeta_global=1e-3, zeta_collision=0.8)]
     mask = np.zeros(grid.shape, dtype=bool)
     mask[3, 2, 1] = mask[2, 2, 1] = True
     bcs = [BoundaryCondition(Box((0, 0, 0), (1, 3, 2)), fixed=63),
