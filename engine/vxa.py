@@ -1051,7 +1051,7 @@ def _write_simulator(out: _XmlOut, scene: Scene, lost: list[str]) -> None:
     out.leaves("Damping", dict(zip(("BondDampingZ", "ColDampingZ", "SlowDampingZ"),
                                    map(float, damping), strict=True)))
     out.leaves("Collisions", {"SelfColEnabled": scene.collisions, "ColSystem": 3, "CollisionHorizon": 2.0})
-    volume = any(m.poissons_ratio != 0 for m in scene.materials)
+    volume = bool(scene.volume_effects)  # without it the tools (and our reader) keep nu out of the stress
     out.leaves("Features", {"VolumeEffectsEnabled": volume, "MaxVelLimitEnabled": 0, "BlendingEnabled": 0})
     _write_stop(out, scene, lost)
     if scene.actuation is not None:

@@ -431,7 +431,7 @@ def _rich_scene() -> Scene:
     return Scene(grid=grid, materials=mats, voxel_size=0.01, gravity=9.81, floor=True, collisions=True,
                  actuation=Actuation(amplitude=14.0, period=0.25, start_time=0.5, contraction_only=True),
                  phase_offset=rng.uniform(-0.5, 0.5, size=grid.shape), boundary_conditions=bcs, dt_frac=0.7,
-                 stop_time=3.0, stop_steps=20_000, stop_formula=stop_after(3.0), name="rich")
+                 stop_time=3.0, stop_steps=20_000, stop_formula=stop_after(3.0), volume_effects=True, name="rich")
 
 
 def _per_voxel_loads(scene: Scene) -> dict:
@@ -598,3 +598,14 @@ def test_importing_the_vxa_modules_does_not_import_numba():
     code = "import sys, engine.vxa, engine.scenefile, engine.mathtree; print('numba' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_volume_effects_round_trip_as_the_scene_says():
+    """VolumeEffectsEnabled is written from the scene, not from nu: nu without volume effects reads
+    back inert (0, with a warning), as VoxCAD reads it; with them, nu is kept."""
+    mat = Material(poissons_ratio=0.3)
+    for volume in (False, True):
+        scene = Scene(grid=np.ones((2, 1, 1), dtype=int), materials=[mat], volume_effects=volume)
+        back = parse_vxa(scene_to_vxa(scene))
+        assert back.volume_effects is volume
+        assert back.materials[0].poissons_ratio == (0.3 if volume else 0.0)
