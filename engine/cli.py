@@ -112,6 +112,8 @@ def cmd_simulate(args) -> int:
         print(f"voxevo simulate: {_rescued(res).strip()}", file=sys.stderr)
     else:
         print(text)
+    if res.failure:
+        print(f"voxevo simulate: {res.failure}", file=sys.stderr)  # broken links are physics, not an error
     if res.status != "ok":
         tried = f" (also at {', '.join(f'{f:g}' for f in res.retries)} of the step)" if res.retries else ""
         print(f"voxevo simulate: diverged{tried}: {res.reason}", file=sys.stderr)
