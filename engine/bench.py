@@ -468,6 +468,7 @@ def _phase_calls(sim, kern: dict) -> dict:
         RP_BASE,
         RP_CLOCK0,
         RP_CONTRACT_ONLY,
+        RP_MAX_LEN,
         RP_PERIOD,
         RP_START,
     )
@@ -480,8 +481,8 @@ def _phase_calls(sim, kern: dict) -> dict:
     def temps(k):
         for _ in range(k):
             kern["temperatures"](0, m.n_voxels, sim.time, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE],
-                                 p[RP_START], p[RP_CLOCK0], p[RP_CONTRACT_ONLY] != 0.0, m.voxel_phase, m.voxel_mat,
-                                 m.mat_voxel, st.voxel_temp, st.voxel_len)
+                                 p[RP_START], p[RP_CLOCK0], p[RP_CONTRACT_ONLY] != 0.0, p[RP_MAX_LEN],
+                                 m.voxel_phase, m.voxel_mat, m.mat_voxel, st.voxel_temp, st.voxel_len)
 
     def rebuild(k):
         for _ in range(k):

@@ -13,7 +13,7 @@ from engine.layout import (
     ML_SA2, ML_SB1, ML_SB2, ML_SB3, MV_C_BOND, MV_C_COLL, MV_C_GLOBAL_LIN, MV_C_GLOBAL_ROT, MV_COLS, MV_CTE,
     MV_E, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS, MV_K_PEN, MV_MASS, MV_MU_K, MV_MU_S,
     MV_SQRT_MASS, MV_WEIGHT, MV_ZETA_INT, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
-    RP_COLS, RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_PERIOD,
+    RP_COLS, RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_MAX_LEN, RP_PERIOD,
     RP_START, RP_CLOCK0, RP_VOXEL_SIZE, RR_COLS, VE_COLS, VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT, RP_ENERGY_CHECK,
     RP_WEIGHT, RP_E_FLOOR, RP_REBUILD_DRIFT, F_COLLIDE, F_FIXED, F_FLOOR, F_GRAVITY, F_LOADS, F_MULTI,
     F_THERMAL, F_NONLINEAR, F_POISSON, F_WIDE_LINKS, LS_AREA, LS_COLS_FULL, MAX_CURVE_POINTS, ML_CURVE,
@@ -268,6 +268,7 @@ def _robot_params(scene: Scene, dt: float, ext, mat_voxel, voxel_mat) -> np.ndar
         p[0, RP_START] = act.start_time
         p[0, RP_CLOCK0] = act.clock_origin
         p[0, RP_CONTRACT_ONLY] = float(act.contraction_only)
+        p[0, RP_MAX_LEN] = 0.0 if act.max_length_factor is None else act.max_length_factor
     return p
 
 

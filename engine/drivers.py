@@ -16,7 +16,7 @@ from engine.layout import F_POISSON, LF_FAILED
 from engine.layout import (
     F_COLLIDE, F_THERMAL, LS_STRAIN, MV_INV_INERTIA, MV_INV_MASS, MV_MASS, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
     RP_CLOCK0, RP_CONTRACT_ONLY, RP_DT, RP_E_FLOOR, RP_ENERGY_CHECK, RP_FLOOR, RP_GRAVITY, RP_KE0, RP_PERIOD, RP_START,
-    RP_REBUILD_DRIFT, RP_VOXEL_SIZE, RP_WEIGHT, RP_Z0, RR_L0,
+    RP_MAX_LEN, RP_REBUILD_DRIFT, RP_VOXEL_SIZE, RP_WEIGHT, RP_Z0, RR_L0,
     RR_L1, RR_S0, RR_S1, RR_V0, RR_V1,
 )
 
@@ -175,8 +175,8 @@ def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_e
         step = step0 + n
         if f_voxels & F_THERMAL:
             _set_temperatures(0, nv, step * dt, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START],
-                              p[RP_CLOCK0], p[RP_CONTRACT_ONLY] != 0.0, voxel_phase, voxel_mat, mat_voxel,
-                              voxel_temp, voxel_len)
+                              p[RP_CLOCK0], p[RP_CONTRACT_ONLY] != 0.0, p[RP_MAX_LEN], voxel_phase, voxel_mat,
+                              mat_voxel, voxel_temp, voxel_len)
         _links_pass(f_links, s, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends,
                     link_mat, mat_link, link_state, link_flags, link_out)
         if f_links & F_POISSON:  # transverse info for the next link pass, from this pass's strains
@@ -293,8 +293,8 @@ def _batch_robots(features, robot_steps, robot_sample_every, robot_param, robot_
         for step in range(n_steps):
             if actuated:
                 _set_temperatures(v0, v1, step * dt, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START],
-                                  p[RP_CLOCK0], p[RP_CONTRACT_ONLY] != 0.0, voxel_phase, voxel_mat, mat_voxel,
-                                  voxel_temp, voxel_len)
+                                  p[RP_CLOCK0], p[RP_CONTRACT_ONLY] != 0.0, p[RP_MAX_LEN], voxel_phase,
+                                  voxel_mat, mat_voxel, voxel_temp, voxel_len)
             _step_robot(p, robot_range[r], features, step, voxel_mat, mat_voxel, voxel_links,
                         voxel_rest_pos, voxel_dof, voxel_ext, link_ends, link_mat, mat_link,
                         surf_ids, excl_ptr, excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang,

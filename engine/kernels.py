@@ -62,9 +62,9 @@ def fma(typingctx, a, b, c):
 
 
 @njit(**_NJ)
-def _set_temperatures(v0, v1, t, amplitude, period, base, start, origin, contraction_only, voxel_phase,
-                      voxel_mat, mat_voxel,
-                      # outputs
+def _set_temperatures(v0, v1, t, amplitude, period, base, start, origin, contraction_only, max_len,
+                      voxel_phase, voxel_mat, mat_voxel,
+                      # outputs (voxel_len is also read: the last length factor, for the cap)
                       voxel_temp, voxel_len):
     """T_v = base + A sin(2 pi ((t - origin) / P + phase_v)) from t >= `start`, T = base before it
     (section 11), and each voxel's length factor 1 + cte T (float32, as Voxelyze keeps it), which is
@@ -74,7 +74,14 @@ def _set_temperatures(v0, v1, t, amplitude, period, base, start, origin, contrac
     where a switch-on at InitCmTime lands mid-cycle, or `start` on the from-start clock.
     voxel_phase[v] holds (cos, sin) of 2 pi phase_v: the sine of the sum is expanded, so one sine and
     one cosine per call serve every voxel (and the phase is not rounded into a growing argument).
+
+    `max_len` > 0 caps the length factor as evosoro's CVXS_Voxel::EulerStep caps a voxel's scale at
+    (1 + GrowthAmplitude) x nominal (Actuation.max_length_factor; 0: no cap): a factor that would
+    rise above the cap keeps its last value (voxel_len[i] from the previous step), so a voxel already
+    over the cap may stay there and shrink, and one rising across it stops at its last value below
+    the cap, not at the cap itself.
     """
+    capped = max_len > 0.0
     on = t >= start
     sa = 0.0
     ca = 0.0
@@ -89,7 +96,10 @@ def _set_temperatures(v0, v1, t, amplitude, period, base, start, origin, contrac
         if contraction_only and temp > 0.0:
             temp = 0.0
         voxel_temp[i] = temp
-        voxel_len[i] = f32(1.0 + mat_voxel[voxel_mat[i], MV_CTE] * temp)
+        factor = 1.0 + mat_voxel[voxel_mat[i], MV_CTE] * temp
+        if capped and factor > max_len and factor > voxel_len[i]:
+            factor = voxel_len[i]  # held at its last value (exact: a float32 round trip)
+        voxel_len[i] = f32(factor)
 
 
 @njit(inline="always", **_NJ)

@@ -90,7 +90,8 @@ RP_WEIGHT = 14  # N, total weight (0 without gravity)
 RP_E_FLOOR = 15  # J, absolute slack of the energy budget (1e-9 of sum E s^3)
 RP_REBUILD_DRIFT = 16  # m, candidate lists are rebuilt after this drift (0: every step)
 RP_CLOCK0 = 17  # s, zero of the actuation clock: 0 (absolute, VoxCAD) or RP_START (from-start clock)
-RP_COLS = 18
+RP_MAX_LEN = 18  # cap on the length factor 1 + cte T (Actuation.max_length_factor; 0: no cap)
+RP_COLS = 19
 
 # Per-robot index ranges `robot_range` (n_robots, RR_COLS), half-open.
 RR_V0, RR_V1, RR_L0, RR_L1, RR_S0, RR_S1 = 0, 1, 2, 3, 4, 5  # voxels, links, surface voxels

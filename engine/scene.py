@@ -131,6 +131,12 @@ class Actuation:
       written before the clock existed run as they did; the two clocks agree when start_time is 0.
 
     `contraction_only` clamps T <= 0 (voxcraft's default without EnableExpansion).
+
+    `max_length_factor` caps the length factor 1 + cte T as evosoro's simulator caps a voxel's scale
+    at (1 + GrowthAmplitude) x nominal: a voxel whose factor would rise above the cap keeps its last
+    value (so it stops at its last size below the cap, and one already over it stays there until it
+    shrinks). None: no cap (VoxCAD, voxcraft). evosoro files get 1 + GrowthAmplitude, 1 without it,
+    so their voxels only shrink.
     """
 
     amplitude: float = 0.0  # degC
@@ -139,6 +145,7 @@ class Actuation:
     start_time: float = 0.0  # s
     contraction_only: bool = False
     clock: str = "from_start"  # "absolute" (VoxCAD/evosoro) or "from_start"; see above
+    max_length_factor: float | None = None  # cap on 1 + cte T (evosoro's 1 + GrowthAmplitude); None: none
 
     @property
     def clock_origin(self) -> float:
@@ -255,6 +262,10 @@ class Scene:
         where = f"scene '{self.name}': actuation"
         for name in ("amplitude", "period", "base", "start_time"):
             _finite(where, name, getattr(act, name))
+        if act.max_length_factor is not None and not _finite(where, "max_length_factor",
+                                                             act.max_length_factor) > 0:
+            raise SceneError(f"{where}: max_length_factor = {act.max_length_factor!r} must be > 0 "
+                             "(a cap on the length factor 1 + cte T), or None for no cap")
         lo, hi = act.base - abs(act.amplitude), act.base + abs(act.amplitude)
         if act.contraction_only:
             lo, hi = min(lo, 0.0), min(hi, 0.0)

@@ -256,7 +256,10 @@ def _read_actuation(value, path: str) -> Actuation | None:
         if clock not in ACTUATION_CLOCKS:
             raise SceneError(f"{obj.key('clock')}: {clock!r} is not one of {', '.join(ACTUATION_CLOCKS)}")
         kwargs["clock"] = clock
-    obj.done({"amplitude", "period", "base", "start_time", "contraction_only", "clock"})
+    if obj.has("max_length_factor") and obj.get("max_length_factor") is not None:
+        # evosoro's cap on the length factor 1 + cte T (1 + GrowthAmplitude); absent or null: no cap
+        kwargs["max_length_factor"] = _number(obj.get("max_length_factor"), obj.key("max_length_factor"))
+    obj.done({"amplitude", "period", "base", "start_time", "contraction_only", "clock", "max_length_factor"})
     return Actuation(**kwargs)
 
 
@@ -345,7 +348,8 @@ def scene_to_dict(scene: Scene) -> dict:
     data["environment"] = {"gravity": float(scene.gravity), "floor": bool(scene.floor),
                            "collisions": bool(scene.collisions)}
     if scene.actuation is not None:
-        data["actuation"] = dataclasses.asdict(scene.actuation)
+        data["actuation"] = {k: v for k, v in dataclasses.asdict(scene.actuation).items()
+                             if not (k == "max_length_factor" and v is None)}
     if scene.phase_offset is not None:
         data["phase_offset"] = np.asarray(scene.phase_offset, dtype=float).transpose(2, 1, 0).tolist()
     data["boundary_conditions"] = [_bc_dict(bc, grid.shape) for bc in scene.boundary_conditions]

@@ -684,13 +684,38 @@ def _read_thermal(ctx: _Ctx, env: _Node | None, sim: _Node) -> tuple[Actuation |
     # evosoro's InitCmTime (mid-cycle if it falls there) and 0 (nominal size) before it, as
     # evosoro's CVXS_Voxel scales a voxel only once CurTime >= InitCmTime
     start = sim.sub("StopCondition").num("InitCmTime", 0.0)
+    cap = _evosoro_size_cap(ctx, env, sim)
     if th.flag("VaryTempEnabled", False):
         act = Actuation(amplitude=amplitude, period=period, start_time=start,
-                        contraction_only=contraction_only, clock="absolute")
+                        contraction_only=contraction_only, clock="absolute", max_length_factor=cap)
     else:  # a static temperature: the voxels take the amplitude as a constant relative temperature
         act = Actuation(amplitude=0.0, period=period, base=amplitude, start_time=start,
-                        contraction_only=contraction_only, clock="absolute")
+                        contraction_only=contraction_only, clock="absolute", max_length_factor=cap)
     return act, period
+
+
+def _is_evosoro(sim: _Node) -> bool:
+    """Simulator/GA (the fitness-file settings of evosoro's CVX_SimGA) marks a file evosoro wrote or
+    reads; VoxCAD and voxcraft-sim neither write nor read it."""
+    return sim.has("GA")
+
+
+def _evosoro_size_cap(ctx: _Ctx, env: _Node | None, sim: _Node) -> float | None:
+    """evosoro's cap on a voxel's size, 1 + Environment/GrowthAmplitude (CVXS_Voxel::EulerStep holds
+    the scale at its last value once it would rise past (1 + GrowthAmplitude) x nominal; the element
+    reads as 0 when absent, so an evosoro file's voxels only shrink). For evosoro files (Simulator/GA)
+    and files that give GrowthAmplitude (only evosoro reads it; voxevo's writer puts it there for a
+    capped scene); None (no cap, as in VoxCAD and voxcraft-sim) otherwise."""
+    if ctx.dialect == "1.1":
+        return None
+    given = env is not None and env.has("GrowthAmplitude")
+    if not (given or _is_evosoro(sim)):
+        return None
+    growth = env.num("GrowthAmplitude", 0.0) if given else 0.0
+    if not 1.0 + growth > 0:
+        raise SceneError(f"{env.path}/GrowthAmplitude: {growth!r} caps the voxel size at "
+                         f"{1.0 + growth:g} x nominal; it must be > -1")
+    return 1.0 + growth
 
 
 def _read_stop(ctx: _Ctx, sim: _Node, period: float) -> tuple[float | None, int | None, MathTree | None]:
@@ -706,6 +731,16 @@ def _read_stop(ctx: _Ctx, sim: _Node, period: float) -> tuple[float | None, int 
     stop_time = stop_steps = None
     if kind == 1:
         stop_steps = int(value)
+        if _is_evosoro(sim):
+            # evosoro's loop tests CVX_Sim::StopConditionMet before each step and that stops once
+            # CurStepCount > (int)(StopConditionValue + 0.5): N + 1 steps (and not before
+            # CurTime > InitCmTime, so at least one step)
+            stop_steps = max(int(value + 0.5) + 1, 1)
+            start = sc.num("InitCmTime", 0.0)
+            if start > 0:
+                ctx.warn(f"{sc.path}/StopConditionType: 1 (steps) with InitCmTime {start:g} s: should "
+                         f"{stop_steps} steps end before it, evosoro keeps stepping until t > InitCmTime; "
+                         f"voxevo stops after {stop_steps}")
     elif kind == 2:
         stop_time = value
     elif kind == 3:
@@ -871,6 +906,7 @@ _MECHANICAL_READ = ("MatModel", "Elastic_Mod", "Plastic_Mod", "Yield_Stress", "F
                     "Fail_Strain", "Density", "Poissons_Ratio", "CTE", "MaterialTempPhase", "uStatic",
                     "uDynamic", "SSData")
 _QUIET.update(f"VXC/Palette/Material/Mechanical/{t}" for t in _MECHANICAL_READ)
+_QUIET.add("Environment/GrowthAmplitude")  # evosoro's size cap (_evosoro_size_cap)
 # Values that mean "nothing to model" for elements whose neutral value is not 0.
 _NEUTRAL = {"VXC/Voxel/Vox_Name": "BOX", "VXC/Palette/Material/Mechanical/isMeasured": 1.0}
 _NEUTRAL.update({f"VXC/Lattice/{a}_Dim_Adj": 1.0 for a in "XYZ"})
@@ -1094,6 +1130,9 @@ def _write_environment(out: _XmlOut, scene: Scene, lost: list[str]) -> None:
     g = float(scene.gravity)
     out.leaves("Gravity", {"GravEnabled": g != 0, "GravAcc": -g, "FloorEnabled": scene.floor})
     out.leaves("Thermal", _thermal_fields(scene.actuation, lost))
+    if scene.actuation is not None and scene.actuation.max_length_factor is not None:
+        # evosoro's size cap (1 + GrowthAmplitude); read back as the same cap
+        out.leaf("GrowthAmplitude", float(scene.actuation.max_length_factor) - 1.0)
     out.close("Environment")
 
 

@@ -74,7 +74,8 @@ def test_example_2_maps_materials_environment_and_legacy_temp_amp():
     assert {(m.zeta_internal, m.zeta_collision, m.zeta_global) for m in scene.materials} == {(1, 0.8, 0.001)}
     first = scene.materials[0]
     assert (first.mu_static, first.mu_kinetic, first.density) == (1, 0.5, 1e6)
-    assert scene.actuation == Actuation(amplitude=14.0, period=0.025, clock="absolute")  # TempAmp 39 - TempBase 25
+    # TempAmp 39 - TempBase 25; an evosoro file (Simulator/GA): the size capped at 1 + GrowthAmplitude (0)
+    assert scene.actuation == Actuation(amplitude=14.0, period=0.025, clock="absolute", max_length_factor=1.0)
     assert scene.gravity == pytest.approx(27.468) and scene.floor and scene.collisions
     assert scene.stop_time == 0.25 and scene.stop_steps is None
     # layer 0 row y=3 reads "1110001111": index = x + X*y

@@ -22,21 +22,24 @@ AMP, PERIOD, INIT = 14.0, 0.01, 0.0037  # degC, s, s: InitCmTime is 0.37 of a pe
 PHASES = (0.1, -0.25)  # per-voxel PhaseOffset of the two voxels, fractions of a period
 
 
-def _vxa(dt_frac=None, init=INIT, phases=PHASES, extra_integration="", bond_damping=None) -> str:
-    """A 2x1x1 bar of one actuated material (evosoro layout: legacy TempAmp, InitCmTime, PhaseOffset)."""
+def _vxa(dt_frac=None, init=INIT, phases=PHASES, extra_integration="", bond_damping=None, simulator="",
+         environment="", stop="<StopConditionType>2</StopConditionType><StopConditionValue>0.02</StopConditionValue>",
+         cte=0.01) -> str:
+    """A 2x1x1 bar of one actuated material (evosoro layout: legacy TempAmp, InitCmTime, PhaseOffset);
+    `simulator` and `environment` are extra elements of Simulator and Environment."""
     integration = "" if dt_frac is None else f"<DtFrac>{dt_frac}</DtFrac>"
     damping = "" if bond_damping is None else f"<Damping><BondDampingZ>{bond_damping}</BondDampingZ></Damping>"
-    stop = "" if init is None else f"<InitCmTime>{init}</InitCmTime>"
+    start = "" if init is None else f"<InitCmTime>{init}</InitCmTime>"
     return f"""<?xml version="1.0"?>
 <VXA Version="1.0">
 <Simulator><Integration>{integration}{extra_integration}</Integration>{damping}
- <StopCondition><StopConditionType>2</StopConditionType><StopConditionValue>0.02</StopConditionValue>{stop}
- </StopCondition></Simulator>
+ <StopCondition>{stop}{start}
+ </StopCondition>{simulator}</Simulator>
 <Environment><Thermal><TempEnabled>1</TempEnabled><TempAmp>{25 + AMP}</TempAmp><TempBase>25</TempBase>
- <VaryTempEnabled>1</VaryTempEnabled><TempPeriod>{PERIOD}</TempPeriod></Thermal></Environment>
+ <VaryTempEnabled>1</VaryTempEnabled><TempPeriod>{PERIOD}</TempPeriod></Thermal>{environment}</Environment>
 <VXC Version="0.94"><Lattice><Lattice_Dim>{L}</Lattice_Dim></Lattice>
  <Palette><Material><Name>muscle</Name><Mechanical><Elastic_Mod>{E}</Elastic_Mod><Density>{RHO}</Density>
-  <CTE>0.01</CTE></Mechanical></Material></Palette>
+  <CTE>{cte}</CTE></Mechanical></Material></Palette>
  <Structure Compression="ASCII_READABLE"><X_Voxels>2</X_Voxels><Y_Voxels>1</Y_Voxels><Z_Voxels>1</Z_Voxels>
   <Data><Layer><![CDATA[11]]></Layer></Data>
   <PhaseOffset><Layer><![CDATA[{phases[0]}, {phases[1]}, ]]></Layer></PhaseOffset></Structure>
@@ -202,6 +205,120 @@ def test_simulate_cli_prints_the_step_warning(tmp_path, capsys):
     assert "safe limit" in capsys.readouterr().err
     assert main(["simulate", str(path), "--dt-rule", "safe", "--out", str(tmp_path / "out.json")]) == 0
     assert "safe limit" not in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------------
+# evosoro's size cap (CVXS_Voxel::EulerStep, evosoro @b95ec957): currScale = (1 + CTE T) nominal, and
+# `if (currScale > lastScale && currScale > maxScale) currScale = lastScale` with maxScale =
+# (1 + GrowthAmplitude) nominal, GrowthAmplitude 0 when the file has none (CVX_Environment::ReadXML)
+
+GA = "<GA><WriteFitnessFile>1</WriteFitnessFile><FitnessFileName>fitness.xml</FitnessFileName></GA>"
+
+
+def _length_factors(scene, n: int) -> tuple[float, np.ndarray, np.ndarray]:
+    """Steps n times; returns dt, (n, 2) arrays of the temperatures and length factors each step used,
+    and the factor 1 + CTE T of those temperatures (the CTE as the engine holds it)."""
+    from engine.layout import MV_CTE
+
+    sim = Simulation(scene)
+    temps, lens = [], []
+    for _ in range(n):
+        sim.step(1)
+        temps.append(sim.state.voxel_temp.copy())
+        lens.append(sim.state.voxel_len.copy())
+    temps = np.array(temps)
+    return sim.dt, temps, np.array(lens), np.float32(1.0 + sim.model.mat_voxel[0, MV_CTE] * temps)
+
+
+def _steps(periods: float) -> int:
+    return int(periods * PERIOD / Simulation(parse_vxa(_vxa())).dt)
+
+
+def test_an_evosoro_file_caps_the_length_factor_at_nominal_holding_its_last_value():
+    """With Simulator/GA and no GrowthAmplitude the cap is 1: a CTE > 0 voxel follows 1 + CTE T while
+    T < 0, and while T > 0 keeps the factor it had (so it stops at its last value below 1, within one
+    step's rise of the sine, CTE A 2 pi dt / P, not at 1 itself). Both voxels' phases and the
+    mid-cycle switch-on (T > 0 there: held at nominal) are covered."""
+    scene = parse_vxa(_vxa(simulator=GA))
+    assert scene.actuation.max_length_factor == 1.0
+    dt, temps, lens, free = _length_factors(scene, _steps(2.5))
+    assert lens.max() <= 1.0
+    below = temps < 0
+    assert below.sum() > 0.4 * below.size
+    np.testing.assert_array_equal(lens[below], free[below])
+    assert lens.min() < 1.0 - 0.99 * 0.01 * AMP  # the full contraction
+    above = temps[1:] > 0
+    np.testing.assert_array_equal(lens[1:][above], lens[:-1][above])  # held
+    first_on = math.ceil(INIT / dt - 1e-9)
+    assert np.array_equal(lens[:first_on], np.ones((first_on, 2), np.float32))  # nominal before switch-on
+    held = lens[1:][above]
+    step_rise = 0.01 * AMP * 2 * math.pi * dt / PERIOD
+    assert held.min() < 1.0 and 1.0 - held.min() < step_rise  # the last value below the cap
+
+
+def test_without_ga_the_same_file_expands():
+    scene = parse_vxa(_vxa())
+    assert scene.actuation.max_length_factor is None
+    _, _, lens, free = _length_factors(scene, _steps(1.5))
+    np.testing.assert_array_equal(lens, free)
+    assert lens.max() > 1.0 + 0.99 * 0.01 * AMP
+
+
+def test_growth_amplitude_sets_the_cap_and_a_negative_cte_shrinks_on_the_other_half():
+    dt, _, lens, _ = _length_factors(parse_vxa(_vxa(environment="<GrowthAmplitude>0.05</GrowthAmplitude>")),
+                                     _steps(1.5))
+    assert lens.max() <= 1.05 and lens.max() > 1.05 - 0.01 * AMP * 2 * math.pi * dt / PERIOD
+    scene = parse_vxa(_vxa(simulator=GA, cte=-0.01))
+    _, temps, lens, free = _length_factors(scene, _steps(1.5))
+    assert lens.max() <= 1.0
+    hot = temps > 0
+    np.testing.assert_array_equal(lens[hot], free[hot])
+    assert lens.min() < 1.0 - 0.99 * 0.01 * AMP
+    with pytest.raises(SceneError, match="GrowthAmplitude: -1.0 caps the voxel size at 0 x nominal"):
+        parse_vxa(_vxa(simulator=GA, environment="<GrowthAmplitude>-1</GrowthAmplitude>"))
+
+
+def test_the_cap_survives_vxa_and_scene_files_and_runs_alike_in_a_batch():
+    from engine.batch import simulate_batch
+
+    capped = parse_vxa(_vxa(simulator=GA))
+    text = scene_to_vxa(capped)
+    assert "<GrowthAmplitude>0.0</GrowthAmplitude>" in text
+    assert parse_vxa(text).actuation == capped.actuation
+    wider = parse_vxa(_vxa(environment="<GrowthAmplitude>0.25</GrowthAmplitude>"))
+    assert parse_vxa(scene_to_vxa(wider)).actuation.max_length_factor == 1.25
+    free = parse_vxa(_vxa())
+    assert "GrowthAmplitude" not in scene_to_vxa(free) and parse_vxa(scene_to_vxa(free)).actuation == free.actuation
+    data = scene_to_dict(capped)["actuation"]
+    assert data["max_length_factor"] == 1.0 and "max_length_factor" not in scene_to_dict(free)["actuation"]
+    yaml_scene = """
+materials: {m: {youngs_modulus: 1e6, density: 1000, cte: 0.01}}
+grid: {legend: {m: m}, layers: [["mm"]]}
+actuation: {amplitude: 14, period: 0.25, max_length_factor: CAP}
+"""
+    assert parse_scene_text(yaml_scene.replace("CAP", "1.1")).actuation.max_length_factor == 1.1
+    assert parse_scene_text(yaml_scene.replace("CAP", "null")).actuation.max_length_factor is None
+    with pytest.raises(SceneError, match="max_length_factor = 0.0 must be > 0"):
+        parse_scene_text(yaml_scene.replace("CAP", "0"))
+    with pytest.raises(SceneError, match="max_length_factor = nan is not a finite number"):
+        parse_scene_text(yaml_scene.replace("CAP", ".nan"))
+    batch = simulate_batch([capped, free], steps=2000)
+    for scene, res in zip([capped, free], batch, strict=True):
+        assert np.array_equal(res.final_positions, simulate(scene, steps=2000).final_positions)
+    assert not np.array_equal(batch[0].final_positions, batch[1].final_positions)
+
+
+def test_a_step_count_stop_runs_one_step_more_in_evosoro_files():
+    """evosoro's voxelyzeMain tests StopConditionMet before each step, and that is
+    CurStepCount > (int)(StopConditionValue + 0.5): N + 1 steps. VoxCAD files keep N."""
+    stop = "<StopConditionType>1</StopConditionType><StopConditionValue>VALUE</StopConditionValue>"
+    evosoro = parse_vxa(_vxa(simulator=GA, init=None, stop=stop.replace("VALUE", "200")))
+    assert evosoro.stop_steps == 201 and not [w for w in evosoro.warnings if "InitCmTime" in w]
+    assert parse_vxa(_vxa(simulator=GA, init=None, stop=stop.replace("VALUE", "199.6"))).stop_steps == 201
+    assert parse_vxa(_vxa(init=None, stop=stop.replace("VALUE", "200"))).stop_steps == 200
+    late = parse_vxa(_vxa(simulator=GA, stop=stop.replace("VALUE", "200")))
+    assert any("keeps stepping until t > InitCmTime" in w for w in late.warnings)
+    assert simulate(evosoro).steps == 201
 
 
 # ---------------------------------------------------------------------------------------------------

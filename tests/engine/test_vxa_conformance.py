@@ -144,6 +144,8 @@ def test_evosoro_walker_reads_evosoro_fields():
     assert scene.phase_offset[0, 0, 0] == 0 and np.ptp(scene.phase_offset[3], axis=0).max() == 0  # per cell
     assert [m.cte for m in scene.materials] == [0.0, 0.01]
     assert any("GA/FitnessFileName" in w for w in scene.warnings)
+    # Simulator/GA marks an evosoro file: its size cap, 1 + GrowthAmplitude (0 when absent)
+    assert act.max_length_factor == 1.0 and not act.contraction_only
 
 
 def test_evosoro_walker_settles_in_place_then_walks_straight():
@@ -155,6 +157,9 @@ def test_evosoro_walker_settles_in_place_then_walks_straight():
       y mirror symmetry its sideways drift stays a small fraction of the travel.
     - Stride: 5 cycles from InitCmTime to the stop; a cycle's stride cannot exceed the stroke of the body,
       6 voxels x CTE 0.01 x 14 degC = 0.84 voxel.
+    - Under evosoro's size cap (voxels only shrink) it barely moves: evosoro's voxelyzeMain gives a
+      FinalDist of 0.00575 voxel (EVOSORO_FINAL_DIST; along +x); ours goes 0.0090 voxel along -x (the
+      direction hangs on the floor friction rule, test_evosoro_crawlers_stay_put_under_its_size_cap).
     """
     scene = _load(FIXTURES / "evosoro_walker.vxa")
     sim, c0, settled, end = _run(scene)
@@ -165,8 +170,8 @@ def test_evosoro_walker_settles_in_place_then_walks_straight():
     cycles = (1.2 - 0.2) / 0.2
     assert abs(travel[0]) / cycles < 6 * 0.01 * 14
     assert abs(travel[1]) < 0.05 * abs(travel[0])
-    # pinned: moves against +x (the direction its phase wave travels), 0.43 voxel in 5 cycles
-    assert travel[0] == pytest.approx(-0.43, rel=0.05)
+    # pinned: -0.00901 voxel in 5 cycles (0.43 without the cap, as VoxCAD would run it)
+    assert travel[0] == pytest.approx(-0.00901, rel=0.05)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -284,21 +289,22 @@ def test_evosoro_passive_body_stays_put():
 @needs_shared
 def test_evosoro_example_1_walks_a_sensible_distance():
     """Example_1: 1 s at TempPeriod 0.025 s (40 cycles) of a 10-voxel-long body with CTE 0.01 and
-    14 degC: a cycle's stride cannot exceed the body's stroke, 10 x 0.14 = 1.4 voxels."""
+    14 degC: a cycle's stride cannot exceed the body's stroke, 10 x 0.14 = 1.4 voxels. Under evosoro's
+    size cap (GrowthAmplitude 0: voxels only shrink) it barely moves: evosoro's voxelyzeMain 0.0796
+    voxel (EVOSORO_FINAL_DIST), ours 0.0289 (0.676 without the cap)."""
     scene = _load(SHARED / "evosoro" / "Example_1.vxa")
+    assert scene.actuation.max_length_factor == 1.0
     _, c0, _, end = _run(scene)
     travel = np.hypot(*(end[:2] - c0[:2])) / scene.voxel_size
     assert travel / 40 < 1.4
-    assert travel == pytest.approx(0.676, rel=0.05)  # pinned (voxels)
+    assert travel == pytest.approx(0.0289, rel=0.05)  # pinned (voxels)
 
 
 @needs_shared
 @pytest.mark.parametrize(("name", "stop"), [("Example_2", 0.25), ("Example_withPhaseOffset", 3.24009463502)])
 def test_evosoro_actuated_examples_run_to_their_stop_condition(name, stop):
-    """Run to StopConditionValue without diverging. Their travel is not pinned: measured with this
-    engine it exceeds the stroke bound used above (Example_2 ~76 voxels in 10 cycles of a 10-voxel
-    body, Example_withPhaseOffset ~60 voxels in ~20 cycles of a 5-voxel body), which needs explaining
-    (hopping, or an engine or reader difference) before a number can be called expected."""
+    """Run to StopConditionValue without diverging. Their travel is compared with voxelyzeMain's below
+    (test_evosoro_walkers_travel_as_voxelyzemain_under_its_size_cap)."""
     scene = _load(SHARED / "evosoro" / f"{name}.vxa")
     sim, _, _, _ = _run(scene)
     assert sim.time == pytest.approx(stop, abs=sim.dt)
@@ -320,22 +326,6 @@ EVOSORO_FINAL_DIST = {"Example_1": 0.0795605, "Example_2": 23.2315, "Example_wit
 def _evosoro_path(name: str) -> Path:
     return FIXTURES / f"{name}.vxa" if name in ("evosoro_walker", "voxcad_cantilever") else (
         SHARED / "evosoro" / f"{name}.vxa")
-
-
-def _evosoro_size_cap(scene):
-    """The scene under evosoro's actuation law. evosoro sizes a voxel 1 + CTE A sin(2 pi (t / P + phase))
-    but never above (1 + GrowthAmplitude) x nominal (CVXS_Voxel::EulerStep, maxScale), and GrowthAmplitude
-    is 0 unless the file sets it: every voxel only shrinks, a CTE < 0 one on the sine's positive half.
-    The engine's contraction_only clamps T <= 0 (voxcraft's rule), a size cap for CTE > 0 only, so a
-    CTE < 0 material gets the opposite CTE and half a period more phase: the same size, min(1, 1 - |CTE| A
-    sin(...)). Under a size cap that swap changes nothing, so this stays right once the engine caps the
-    size itself; the reader does not apply the cap yet (docs/vxa-dialects.md)."""
-    import dataclasses
-
-    mats = [dataclasses.replace(m, cte=-m.cte, temp_phase=m.temp_phase + 0.5) if m.cte < 0 else m
-            for m in scene.materials]
-    return dataclasses.replace(scene, materials=mats,
-                               actuation=dataclasses.replace(scene.actuation, contraction_only=True))
 
 
 def _final_dist(scene) -> tuple[Simulation, float]:
@@ -362,38 +352,46 @@ def test_evosoro_files_run_voxelyzemains_step_count(name):
 @needs_shared
 @pytest.mark.parametrize("name", ["Example_2", "Example_withPhaseOffset"])
 def test_evosoro_walkers_travel_as_voxelyzemain_under_its_size_cap(name):
-    """Under evosoro's size cap the two walkers travel what voxelyzeMain reports; without it (as the
-    reader has them) they travel 76 and 60 voxels, which is what voxelyzeMain gives with the cap lifted
-    (GrowthAmplitude 1 in the file: 54.6 and 56.1).
+    """As read (the reader gives evosoro files evosoro's size cap: CVXS_Voxel::EulerStep holds a voxel's
+    scale at its last value once it would rise past (1 + GrowthAmplitude) x nominal, GrowthAmplitude 0
+    when absent), the two walkers travel what voxelyzeMain reports; without the cap they travel 76 and
+    60 voxels, what voxelyzeMain gives with the cap lifted (GrowthAmplitude 1 in the file: 54.6 and 56.1).
 
     - Example_2 (a hopper, 2.3 voxels a cycle) is not smooth in dt: over DtFrac 0.85-0.95 voxelyzeMain
-      gives 23.2-24.9 voxels and this engine 20.0-23.1, so 15%.
+      gives 23.2-24.9 voxels, this engine 23.4-25.4; at the file's 0.9, 25.37 against 23.23: 15%.
     - Example_withPhaseOffset: evosoro's angular global damping is 10 x SlowDampingZ (EulerStep's
       AngMomFact), Voxelyze 0.9's and ours 1 x; voxelyzeMain rebuilt with 1 x travels 12.475792 voxels.
-      The travel lies between the two reference figures.
+      The travel (ours 11.41) lies between the two reference figures.
     """
-    _, dist = _final_dist(_evosoro_size_cap(_load(_evosoro_path(name))))
+    scene = _load(_evosoro_path(name))
+    assert scene.actuation.max_length_factor == 1.0
+    _, dist = _final_dist(scene)
     if name == "Example_2":
         assert dist == pytest.approx(EVOSORO_FINAL_DIST[name], rel=0.15)
     else:
         assert EVOSORO_FINAL_DIST[name] <= dist <= 12.475792
 
 
-@pytest.mark.parametrize(("name", "cycles", "stroke"), [
-    pytest.param("evosoro_walker", 5, 6 * 0.14, id="evosoro_walker"),
-    pytest.param("Example_1", 40, 10 * 0.14, id="Example_1", marks=needs_shared),
+@pytest.mark.parametrize(("name", "cycles", "stroke", "ours"), [
+    pytest.param("evosoro_walker", 5, 6 * 0.14, 0.00901, id="evosoro_walker"),
+    pytest.param("Example_1", 40, 10 * 0.14, 0.0289, id="Example_1", marks=needs_shared),
 ])
-def test_evosoro_crawlers_stay_put_under_its_size_cap(name, cycles, stroke):
+def test_evosoro_crawlers_stay_put_under_its_size_cap(name, cycles, stroke, ours):
     """Contracting only, these two barely move in voxelyzeMain: 0.14% of the stroke bound (a stride per
-    cycle no longer than the body's stroke, 6 or 10 voxels x CTE 0.01 x 14 degC) over their cycles.
-    Ours stays under 0.2% too. The direction and the exact figure hang on model details in which
-    evosoro's VoxCAD-era simulator and Voxelyze 0.9 differ (docs/vxa-dialects.md): with its floor
-    friction rule replaced by Voxelyze 0.9's, voxelyzeMain's walker turns round (+0.0059 -> -0.0035
-    voxel; ours -0.0034)."""
+    cycle no longer than the body's stroke, 6 or 10 voxels x CTE 0.01 x 14 degC) over their cycles;
+    without the cap ours go 0.43 and 0.676 voxel (51% and 1.2% of the bound). Ours, capped as read,
+    stay under 0.25%: walker 0.0090 (evosoro 0.0058), Example_1 0.029 (evosoro 0.080), pinned. The
+    direction and the exact figure hang on model details in which evosoro's VoxCAD-era simulator and
+    Voxelyze 0.9 differ (docs/vxa-dialects.md): with its floor friction rule replaced by Voxelyze 0.9's,
+    voxelyzeMain's walker turns round (+0.0059 -> -0.0035 voxel). The cap is a hold, not a clamp: a
+    voxel rising to nominal keeps its last size below it, up to one step's rise of the sine (0.0044 of
+    its size here) short, for the half cycle; clamped at nominal instead (contraction_only) the walker
+    goes 0.0033 and Example_1 0.026."""
     ref = EVOSORO_FINAL_DIST[name]
     assert ref < 0.0015 * cycles * stroke
-    _, dist = _final_dist(_evosoro_size_cap(_load(_evosoro_path(name))))
-    assert dist < 0.002 * cycles * stroke
+    _, dist = _final_dist(_load(_evosoro_path(name)))
+    assert dist < 0.0025 * cycles * stroke
+    assert dist == pytest.approx(ours, rel=0.05)
 
 
 def test_a_10_file_without_a_damping_element_gets_evosoros_constructor_damping():
