@@ -44,7 +44,12 @@ def qrot_inv(w, x, y, z, vx, vy, vz):
 @njit(**_NJ)
 def to_rotvec(w, x, y, z):
     """Quaternion -> rotation vector (Voxelyze's ToRotationVector: no hemisphere fix)."""
-    if w >= 1.0 or w <= -1.0:
+    if w >= 1.0:
+        # |angle| below about 2.1e-8 rad rounds w to 1; f tends to 2 there. Voxelyze returns 0, a dead zone
+        # that makes the coupled shear-bending stiffness of a link non-symmetric and feeds lattice modes
+        # of a body at rest (tests/engine/test_settle.py).
+        return 2.0 * x, 2.0 * y, 2.0 * z
+    if w <= -1.0:
         return 0.0, 0.0, 0.0
     sq = 1.0 - w * w
     if sq < 2.4e-3:

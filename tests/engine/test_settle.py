@@ -71,3 +71,18 @@ def test_checkerboard_floor_voxels_stick():
     floor_ke = 0.5 * (m * (v[:, 0] ** 2 + v[:, 1] ** 2)).sum()
     assert floor_ke < 1e-3 * rattle, (floor_ke, rattle)  # before the fix: 0.8 x rattle
     assert ke[-1] < 0.1 * rattle, (ke[-1], rattle, peak)
+
+
+def test_checkerboard_comes_to_rest():
+    """The issue's case in full: KE after 2 s is a tiny fraction of the settling peak and does not grow
+    over the last second. Besides the friction rattle, this needs the rotation vector of a tiny link
+    rotation (w rounded to 1) to be 2 (x, y, z), not 0: Voxelyze's dead zone below about 2e-8 rad made
+    the coupled shear-bending stiffness non-symmetric, and with friction off KE grew from 6e-13 to
+    1.5e-11 J over 2 s."""
+    i, j, k = np.indices((6, 6, 6))
+    sim, peak, t, ke = _settle(_scene((i + j + k) % 2 + 1, [1e6, 1e9]), 2.0)
+    last = t > t[-1] - 1.0
+    assert ke[last].max() < 1e-9 * peak, (ke[last].max(), peak)
+    # not growing: the last quarter second holds no more than the quarter before it
+    q4, q3 = ke[t > t[-1] - 0.25], ke[(t > t[-1] - 0.5) & (t <= t[-1] - 0.25)]
+    assert q4.max() <= max(q3.max(), 1e-20), (q4.max(), q3.max())
