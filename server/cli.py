@@ -158,7 +158,7 @@ def _status(args: argparse.Namespace) -> int:
         run = _client(args).run(args.run)
     except ServiceError as exc:
         raise CliError(str(exc)) from None
-    from voxevo.fitness import fitness_text, run_unit
+    from evolution.tasks import fitness_text, run_unit
 
     print(
         f"run {run['id']} {run['name']!r}: {run['status']}" + (f" ({run['error']})" if run["error"] else "")
@@ -186,7 +186,7 @@ def _best(args: argparse.Namespace) -> int:
     from voxevo.cli import CliError
     from worker.client import ServiceError
 
-    from voxevo.fitness import run_unit
+    from evolution.tasks import run_unit
 
     client = _client(args)
     try:

@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from evolution.tasks import fitness_text, run_unit
+
 FINISHED = ("done", "failed", "cancelled")
 QUICKSTART = "quickstart.yaml"
 BAR_WIDTH = 24
@@ -109,7 +111,7 @@ def progress_line(run: dict[str, Any]) -> str:
     p = run["progress"]
     total = max(p["evaluations_total"], 1)
     filled = int(BAR_WIDTH * min(p["evaluations_done"] / total, 1.0))
-    best = "-" if p["best_fitness"] is None else f"{p['best_fitness']:.4g}"
+    best = fitness_text(p["best_fitness"], run_unit(run.get("config")))
     failed = f"  failed {p['failed']}" if p.get("failed") else ""
     return (
         f"[{'#' * filled}{'.' * (BAR_WIDTH - filled)}] generation {p['generation']}/{p['generations']}  "
@@ -129,8 +131,9 @@ def _voxels(individual: dict[str, Any]) -> str:
     return str(sum(1 for plane in grid for row in plane for cell in row if cell))
 
 
-def best_table(client: Any, run_id: int, k: int) -> str:
-    """The k best individuals: rank, id, fitness, voxels, generation born, fitness at half dt."""
+def best_table(client: Any, run_id: int, k: int, unit: str | None = None) -> str:
+    """The k best individuals: rank, id, fitness, voxels, generation born, fitness at half dt; the
+    fitness columns in `unit` (the run's task unit, named under the table)."""
     rows = ["rank  id      fitness      voxels  born  fitness_half  fragile"]
     for rank, ind in enumerate(client.best(run_id, k), start=1):
         detail = client.individual(ind["id"])
@@ -142,6 +145,8 @@ def best_table(client: Any, run_id: int, k: int) -> str:
         )
     if len(rows) == 1:
         rows.append("(no evaluated individual)")
+    elif unit:
+        rows.append(f"(fitness in {unit})")
     return "\n".join(rows)
 
 
@@ -431,5 +436,5 @@ def _summary(client: Any, run: dict[str, Any], db: Path, k: int) -> None:
     print(f"run {run_id}: {run['status']}" + (f" ({run['error']})" if run["error"] else ""))
     if run.get("warning"):
         print(f"warning: {run['warning']}")
-    print(best_table(client, run_id, k))
+    print(best_table(client, run_id, k, run_unit(run.get("config"))))
     print(f"stored in {db.resolve()}", flush=True)

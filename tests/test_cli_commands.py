@@ -69,7 +69,7 @@ def test_replay_with_run_alone_replays_the_champion(monkeypatch, tmp_path):
 
 def test_fitness_is_printed_with_its_task_unit():
     from evolution.tasks import FITNESS, FITNESS_UNIT
-    from voxevo.fitness import fitness_text, run_unit
+    from evolution.tasks import fitness_text, run_unit
 
     assert set(FITNESS_UNIT) == set(FITNESS)  # every task says what its fitness is measured in
     assert fitness_text(3.14159, "voxel lengths") == "3.142 voxel lengths"

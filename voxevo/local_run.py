@@ -168,6 +168,7 @@ def run_evolve(config: dict[str, Any], db: Path | None, k: int = 5) -> int:
     """
     import sys
 
+    from evolution.tasks import run_unit
     from server.local import SERVE_URL, best_table, closing_lines, progress_line
     from voxevo.cli import CliError
 
@@ -207,7 +208,7 @@ def run_evolve(config: dict[str, Any], db: Path | None, k: int = 5) -> int:
         print(f"warning: {run['warning']}")
     store = open_store(path)
     try:
-        print(best_table(StoreReader(store), outcome.run_id, k))
+        print(best_table(StoreReader(store), outcome.run_id, k, run_unit(run.get("config"))))
     finally:
         store.close()
     for line in closing_lines(outcome.run_id, path, run["progress"]["best_individual_id"]):
