@@ -190,7 +190,14 @@ def run_evolve(config: dict[str, Any], db: Path | None, k: int = 5) -> int:
             print(f"run {run['id']} ({config.get('name') or 'unnamed'}) in this process; db {path}", flush=True)
         show(run)
 
+    from server.local import WarmUp
+
     try:
+        warm = WarmUp(config)  # compile (or load) the evaluation kernels first, saying so on a first run
+        try:
+            warm.wait_batch()
+        finally:
+            warm.stop()
         outcome = evolve_stored(config, path, progress=remember)
     except LocalRunError as exc:
         raise CliError(str(exc)) from None
