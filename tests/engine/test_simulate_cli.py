@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 
 from voxevo.cli import main
+from tests.engine.conftest import SHARED
 
-SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "vxa"
 KEYS = {"status", "reason", "steps", "time", "dt", "voxels", "final_positions", "final_orientations", "trace",
         "wall_seconds"}
 

@@ -6,7 +6,6 @@ import dataclasses
 import locale
 import pickle
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,8 +17,8 @@ from engine.mathtree import MathTree, first_stop_time, parse_math_tree, stop_aft
 from engine.scene import Actuation, BoundaryCondition, Box, FractionBox, Scene
 from engine.scenefile import parse_scene_text, scene_to_dict, write_scene_file
 from engine.vxa import parse_number, parse_vxa, parse_vxa_info, read_vxa_info, scene_to_vxa
+from tests.engine.conftest import SHARED
 
-SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "vxa"
 needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason="shared VXA files are absent")
 
 

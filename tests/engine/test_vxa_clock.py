@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +13,8 @@ from engine.errors import SceneError
 from engine.scenefile import parse_scene_text, scene_to_dict
 from engine.simulation import Simulation, simulate
 from engine.vxa import parse_vxa, scene_to_vxa
+from tests.engine.conftest import SHARED
 
-SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "vxa"
 
 E, RHO, L = 1e6, 1000.0, 0.001  # Pa, kg/m^3, m: the materials of the files below
 AMP, PERIOD, INIT = 14.0, 0.01, 0.0037  # degC, s, s: InitCmTime is 0.37 of a period, mid-cycle

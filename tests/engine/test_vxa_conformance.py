@@ -18,9 +18,9 @@ import pytest
 
 from engine import Simulation, read_vxa
 from engine.simulation import scene_steps, time_steps
+from tests.engine.conftest import SHARED
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "vxa"
-SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "vxa"
 needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason="../shared/vxa is not beside this checkout")
 
 # (id, file, VXD overlays); the shared ones only when the folder exists
