@@ -261,6 +261,28 @@ class Trajectory:
 
 
 @dataclass(frozen=True)
+class RenderKind:
+    """What tells one render artefact kind from the other. Its named queries are `find_<kind>`,
+    `insert_<kind>`, `requeue_<kind>`, `get_<kind>`, `<kind>_of_job`, `<kind>_ready` and `<kind>_failed`,
+    over a table of the kind's name whose rows are told apart by the individual and `key`."""
+
+    row: type[Video | Trajectory]
+    key: tuple[str, ...]  # the columns besides individual_id that tell one rendering from another
+    id: str  # the name of an artefact's id in its queries
+    not_this: str  # ends "job N is a <kind> job..." when a job renders no artefact of this kind
+
+    def params(self, individual_id: int, key: dict[str, Any]) -> dict[str, Any]:
+        """The find/insert query parameters: the individual and the key columns (KeyError if one is missing)."""
+        return {"individual_id": individual_id, **{name: key[name] for name in self.key}}
+
+
+RENDER_KINDS = {
+    "video": RenderKind(Video, ("width", "height", "fps", "duration"), "video_id", ", not a render job"),
+    "trajectory": RenderKind(Trajectory, ("fps", "duration"), "trajectory_id", " that records no trajectory"),
+}
+
+
+@dataclass(frozen=True)
 class ClaimedJob:
     """A leased job with what a worker needs to evaluate it (or, for a render job, to render it)."""
 
@@ -967,47 +989,39 @@ class Store:
                     ended.add(job.run_id)
         return sorted(ended)
 
-    # -- videos ---------------------------------------------------------------------------------------
+    # -- render artefacts (videos, and trajectories for the dashboard's 3D replay) -------------------
 
-    def request_video(
-        self,
-        individual_id: int,
-        size: tuple[int, int],
-        fps: float,
-        duration: float,
-        max_attempts: int,
-        retry: bool = False,
-    ) -> Video:
-        """Return an individual's video at this size, fps and duration, queueing its render job if new.
+    def request_render(
+        self, kind: str, individual_id: int, key: dict[str, Any], max_attempts: int, retry: bool = False
+    ) -> Video | Trajectory:
+        """Return an individual's artefact of this kind and key, queueing its render job if new.
+
+        The job is a render job (priority, claimable in finished runs, never holding a run open); what
+        it renders is the artefact row that points at it.
 
         Args:
+            kind: "video" or "trajectory" (RENDER_KINDS).
             individual_id: the individual.
-            size: (width, height) in pixels.
-            fps: frames per second.
-            duration: simulated seconds.
+            key: the kind's key columns (a video's width, height, fps, duration; a trajectory's fps,
+                duration).
             max_attempts: attempts of the render job before it fails for good.
             retry: queue a new render job unless one is pending (after a failure, or a lost file).
 
         Raises:
             NotFound: no such individual.
         """
+        spec = RENDER_KINDS[kind]
         self.get_individual(individual_id)
         now = time.time()
-        key = {
-            "individual_id": individual_id,
-            "width": size[0],
-            "height": size[1],
-            "fps": fps,
-            "duration": duration,
-        }
+        params = spec.params(individual_id, key)
         with transaction(self.conn):
-            row = self._one("find_video", **key)
+            row = self._one(f"find_{kind}", **params)
             if row is None:
-                video_id = self._scalar("insert_video", **key, now=now)
+                artefact_id = self._scalar(f"insert_{kind}", **params, now=now)
             elif retry and row["status"] != "pending":
-                video_id = row["id"]
+                artefact_id = row["id"]
             else:
-                return Video.from_row(row)
+                return spec.row.from_row(row)
             job_id = self._scalar(
                 "insert_render_job",
                 individual_id=individual_id,
@@ -1015,57 +1029,64 @@ class Store:
                 max_attempts=max_attempts,
                 now=now,
             )
-            self.conn.execute(self._q["requeue_video"], {"video_id": video_id, "job_id": job_id, "now": now})
-            return Video.from_row(self._one("get_video", video_id=video_id))
+            self.conn.execute(self._q[f"requeue_{kind}"], {spec.id: artefact_id, "job_id": job_id, "now": now})
+            return spec.row.from_row(self._one(f"get_{kind}", **{spec.id: artefact_id}))
 
-    def find_video(self, individual_id: int, size: tuple[int, int], fps: float, duration: float) -> Video | None:
-        """Return an individual's video at this size, fps and duration if it was requested; writes nothing."""
-        key = {"individual_id": individual_id, "width": size[0], "height": size[1], "fps": fps}
-        row = self._one("find_video", **key, duration=duration)
-        return None if row is None else Video.from_row(row)
+    def find_render(self, kind: str, individual_id: int, key: dict[str, Any]) -> Video | Trajectory | None:
+        """Return an individual's artefact of this kind and key if it was requested; writes nothing."""
+        spec = RENDER_KINDS[kind]
+        row = self._one(f"find_{kind}", **spec.params(individual_id, key))
+        return None if row is None else spec.row.from_row(row)
 
-    def get_video(self, video_id: int) -> Video:
-        """Return one video; raise NotFound when there is none."""
-        row = self._one("get_video", video_id=video_id)
+    def get_render(self, kind: str, artefact_id: int) -> Video | Trajectory:
+        """Return one artefact of this kind; raise NotFound when there is none."""
+        spec = RENDER_KINDS[kind]
+        row = self._one(f"get_{kind}", **{spec.id: artefact_id})
         if row is None:
-            raise NotFound(f"video {video_id} not found")
-        return Video.from_row(row)
+            raise NotFound(f"{kind} {artefact_id} not found")
+        return spec.row.from_row(row)
 
     def finish_render(
         self,
+        kind: str,
         job_id: int,
         worker_id: str,
         token: str,
-        place: Callable[[Video], Path],
+        place: Callable[[Any], tuple[Path, dict[str, Any]]],
         fitness: float | None,
-    ) -> Video:
-        """Record an uploaded video, if the worker still holds the render job's lease.
+    ) -> Video | Trajectory:
+        """Record an uploaded artefact, if the worker still holds the render job's lease.
 
         Args:
+            kind: "video" or "trajectory" (RENDER_KINDS).
             job_id: the render job.
             worker_id: the uploading worker.
             token: its lease token.
-            place: moves the uploaded file into the cache for this video and returns its path; it is
-                called inside the transaction, after the lease check.
+            place: checks the upload, writes it into the cache for this artefact and returns its path
+                and the kind's extra columns (a trajectory's frames); called inside the transaction,
+                after the lease check, so whatever it raises (a bad upload) writes nothing.
             fitness: the fitness the worker's replay gave, or None.
 
         Raises:
-            LeaseLost: the lease moved on (or the job is no render job); nothing was written.
+            LeaseLost: the lease moved on (or the job renders no artefact of this kind); nothing was
+                written.
             NotFound: no such job.
         """
+        spec = RENDER_KINDS[kind]
         now = time.time()
         with transaction(self.conn):
             job = self._held(job_id, worker_id, token)
-            row = self._one("video_of_job", job_id=job_id)
+            row = self._one(f"{kind}_of_job", job_id=job_id)
             if job.kind != "render" or row is None:
-                raise LeaseLost(f"job {job_id} is a {job.kind} job, not a render job")
-            path = place(Video.from_row(row))
+                raise LeaseLost(f"job {job_id} is a {job.kind} job{spec.not_this}")
+            path, extra = place(spec.row.from_row(row))
             self.conn.execute(
-                self._q["video_ready"],
+                self._q[f"{kind}_ready"],
                 {
-                    "video_id": row["id"],
+                    spec.id: row["id"],
                     "path": str(path),
                     "bytes": path.stat().st_size,
+                    **extra,
                     "fitness": fitness,
                     "now": now,
                 },
@@ -1073,108 +1094,7 @@ class Store:
             self.conn.execute(
                 self._q["finish_job"], {"job_id": job_id, "status": "done", "error": None, "now": now}
             )
-        return self.get_video(row["id"])
-
-    # -- trajectories (the dashboard's 3D replay) -----------------------------------------------------
-
-    def request_trajectory(
-        self, individual_id: int, fps: float, duration: float, max_attempts: int, retry: bool = False
-    ) -> Trajectory:
-        """Return an individual's replay trajectory at this fps and duration, queueing its job if new.
-
-        The job is a render job (priority, claimable in finished runs, never holding a run open) whose
-        payload says to record a trajectory instead of a video.
-
-        Args:
-            individual_id: the individual.
-            fps: frames per second.
-            duration: simulated seconds.
-            max_attempts: attempts of the job before it fails for good.
-            retry: queue a new job unless one is pending (after a failure, or a lost file).
-
-        Raises:
-            NotFound: no such individual.
-        """
-        self.get_individual(individual_id)
-        now = time.time()
-        key = {"individual_id": individual_id, "fps": fps, "duration": duration}
-        with transaction(self.conn):
-            row = self._one("find_trajectory", **key)
-            if row is None:
-                trajectory_id = self._scalar("insert_trajectory", **key, now=now)
-            elif retry and row["status"] != "pending":
-                trajectory_id = row["id"]
-            else:
-                return Trajectory.from_row(row)
-            job_id = self._scalar(
-                "insert_render_job",
-                individual_id=individual_id,
-                priority=RENDER_PRIORITY,
-                max_attempts=max_attempts,
-                now=now,
-            )
-            self.conn.execute(
-                self._q["requeue_trajectory"], {"trajectory_id": trajectory_id, "job_id": job_id, "now": now}
-            )
-            return Trajectory.from_row(self._one("get_trajectory", trajectory_id=trajectory_id))
-
-    def find_trajectory(self, individual_id: int, fps: float, duration: float) -> Trajectory | None:
-        """Return an individual's trajectory at this fps and duration if it was requested; writes nothing."""
-        row = self._one("find_trajectory", individual_id=individual_id, fps=fps, duration=duration)
-        return None if row is None else Trajectory.from_row(row)
-
-    def get_trajectory(self, trajectory_id: int) -> Trajectory:
-        """Return one trajectory; raise NotFound when there is none."""
-        row = self._one("get_trajectory", trajectory_id=trajectory_id)
-        if row is None:
-            raise NotFound(f"trajectory {trajectory_id} not found")
-        return Trajectory.from_row(row)
-
-    def finish_trajectory(
-        self,
-        job_id: int,
-        worker_id: str,
-        token: str,
-        place: Callable[[Trajectory], tuple[Path, int]],
-        fitness: float | None,
-    ) -> Trajectory:
-        """Record an uploaded trajectory, if the worker still holds the job's lease.
-
-        Args:
-            job_id: the render job that records it.
-            worker_id: the uploading worker.
-            token: its lease token.
-            place: checks the upload, writes it into the cache for this trajectory and returns its path
-                and frame count; called inside the transaction, after the lease check, so whatever it
-                raises (a bad upload) writes nothing.
-            fitness: the fitness the worker's replay gave, or None.
-
-        Raises:
-            LeaseLost: the lease moved on (or the job records no trajectory); nothing was written.
-            NotFound: no such job.
-        """
-        now = time.time()
-        with transaction(self.conn):
-            job = self._held(job_id, worker_id, token)
-            row = self._one("trajectory_of_job", job_id=job_id)
-            if job.kind != "render" or row is None:
-                raise LeaseLost(f"job {job_id} is a {job.kind} job that records no trajectory")
-            path, frames = place(Trajectory.from_row(row))
-            self.conn.execute(
-                self._q["trajectory_ready"],
-                {
-                    "trajectory_id": row["id"],
-                    "path": str(path),
-                    "bytes": path.stat().st_size,
-                    "frames": frames,
-                    "fitness": fitness,
-                    "now": now,
-                },
-            )
-            self.conn.execute(
-                self._q["finish_job"], {"job_id": job_id, "status": "done", "error": None, "now": now}
-            )
-        return self.get_trajectory(row["id"])
+        return self.get_render(kind, row["id"])
 
     def children(self, individual_id: int, limit: int = 1000) -> list[Individual]:
         """Return the individuals bred from this one (it is one of their parents), oldest first.

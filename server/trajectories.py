@@ -15,14 +15,15 @@ The server never builds one (that takes the engine); it checks what a worker sen
 from __future__ import annotations
 
 import json
-import os
 import struct
-import tempfile
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from server import cache
+from server.cache import BadUpload
 from server.store import Trajectory
 
 MAGIC = b"VXTR"
@@ -31,7 +32,7 @@ MAX_HEADER_BYTES = 8 * 1024 * 1024  # 32,768 voxels' indices and materials take 
 FLOATS_PER_VOXEL = 7  # position (3) and orientation (4) per frame
 
 
-class BadTrajectory(ValueError):
+class BadTrajectory(BadUpload):
     """An upload that is not a trajectory in the wire format; the message says what is wrong."""
 
 
@@ -91,28 +92,14 @@ def trajectory_file(folder: Path, trajectory: Trajectory) -> Path:
 
 
 def placer(folder: Path, data: bytes):
-    """Returns a function that checks `data` (read_header), writes it as a trajectory's cached file,
-    atomically, and returns its path and frame count.
-
-    The store calls it after the lease check, so a stranger's upload is refused for its lease (409)
-    before its bytes are looked at, and a refused upload leaves nothing behind.
+    """Returns the store's `place` for an uploaded trajectory: checks `data` (read_header), writes it as
+    the trajectory's cached file atomically (server.cache.placer) and gives its frame count.
 
     Raises (from the function):
         BadTrajectory: `data` is not a trajectory in the wire format.
     """
 
-    def place(trajectory: Trajectory) -> tuple[Path, int]:
-        header = read_header(data)
-        folder.mkdir(parents=True, exist_ok=True)
-        target = trajectory_file(folder, trajectory)
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".upload-", suffix=".vxtr")
-        try:
-            with os.fdopen(fd, "wb") as out:
-                out.write(data)
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return target, int(header["frames"])
+    def check(data: bytes) -> dict[str, Any]:
+        return {"frames": int(read_header(data)["frames"])}
 
-    return place
+    return cache.placer(data, check, partial(trajectory_file, folder))

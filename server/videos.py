@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
+from functools import partial
 from pathlib import Path
 
+from server import cache
+from server.cache import BadUpload
 from server.store import Video
 
 MP4_BRAND_AT = slice(4, 8)  # an MP4 file opens with a box whose type is "ftyp"
@@ -21,23 +22,14 @@ def video_file(folder: Path, video: Video) -> Path:
     return folder / f"individual-{video.individual_id}-video-{video.id}.mp4"
 
 
+def check_mp4(data: bytes) -> dict:
+    """No extra columns; raises BadUpload when `data` does not start like an MP4 file."""
+    if not looks_like_mp4(data):
+        raise BadUpload("body: not an MP4 file")
+    return {}
+
+
 def placer(folder: Path, data: bytes):
-    """Returns a function that writes `data` as a video's cached file, atomically, and returns its path.
-
-    The store calls it after the lease check, so a refused upload leaves nothing behind.
-    """
-
-    def place(video: Video) -> Path:
-        folder.mkdir(parents=True, exist_ok=True)
-        target = video_file(folder, video)
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".upload-", suffix=".mp4")
-        try:
-            with os.fdopen(fd, "wb") as out:
-                out.write(data)
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return target
-
-    return place
+    """Returns the store's `place` for an uploaded video: checks it is an MP4, writes it as the video's
+    cached file atomically (server.cache.placer)."""
+    return cache.placer(data, check_mp4, partial(video_file, folder))

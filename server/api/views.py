@@ -15,9 +15,8 @@ from server.schemas import (
     LineageNode,
     RunProgress,
     RunPublic,
-    VideoPublic,
 )
-from server.store import ClaimedJob, Individual, Run, Store, Video
+from server.store import ClaimedJob, Individual, Run, Store
 
 
 def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
@@ -167,19 +166,4 @@ def job_public(claimed: ClaimedJob, token: str, config: dict) -> JobPublic:
         payload=JobPayload(
             config=config, genome=claimed.genome, dt_scale=job.dt_scale, kind=job.kind, render=claimed.render
         ),
-    )
-
-
-def video_public(video: Video) -> VideoPublic:
-    """A video's state (without its file)."""
-    return VideoPublic(
-        id=video.id,
-        individual_id=video.individual_id,
-        status=video.status,
-        width=video.width,
-        height=video.height,
-        fps=video.fps,
-        duration=video.duration,
-        job_id=video.job_id,
-        error=video.error,
     )

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import importlib
-from pathlib import Path
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Response
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse
 
 from server.api.deps import (
     IndividualId,
@@ -18,11 +17,12 @@ from server.api.deps import (
     TokenDep,
     bounded_path_ids,
 )
-from server.api.views import individual_public, lineage_node, video_public
+from server.api.renders import RenderRoutes
+from server.api.views import individual_public, lineage_node
 from server.errors import responses
 from server.schemas import ErrorOut, IndividualPublic, IndividualsPublic, LineagePublic, VideoPublic
 from server.settings import ServerSettings
-from server.store import Individual, Store, Video
+from server.store import Individual, Store
 
 router = APIRouter(
     prefix="/individuals",
@@ -137,6 +137,24 @@ class VideoQuery:
 VideoQueryDep = Annotated[VideoQuery, Depends()]
 
 
+VIDEO = RenderRoutes(
+    "video",
+    "rendered",
+    "rendering",
+    VideoPublic,
+    lambda video: FileResponse(
+        video.path,
+        media_type="video/mp4",
+        filename=f"individual-{video.individual_id}.mp4",
+        content_disposition_type="inline",
+    ),
+)
+
+
+def _video_key(size: tuple[int, int], fps: float, duration: float) -> dict:
+    return {"width": size[0], "height": size[1], "fps": fps, "duration": duration}
+
+
 @router.get("/{individual_id}/video", response_class=FileResponse, responses=_GET_VIDEO_DOC)
 def get_video(
     individual_id: IndividualId, query: VideoQueryDep, store: StoreDep, settings: SettingsDep
@@ -148,19 +166,11 @@ def get_video(
     """
     ind = store.get_individual(individual_id)
     size, fps, duration = query.checked(store, ind, settings)
-    video = store.find_video(individual_id, size, fps, duration)
     url = (
         f"/individuals/{individual_id}/video?width={size[0]}&height={size[1]}&fps={fps:g}"
         f"&duration={duration:g}"
     )
-    if video is None or (video.status == "ready" and not (video.path and Path(video.path).is_file())):
-        gone = "its cached file is gone" if video is not None else "it was not requested"
-        raise HTTPException(404, f"video: not rendered ({gone}); request it with POST {url} (with the token)")
-    if video.status == "failed":
-        raise HTTPException(
-            409, f"video: rendering failed for good: {video.error}; POST {url} to try again"
-        )
-    return _video_answer(video, settings)
+    return VIDEO.read(store, settings, individual_id, _video_key(size, fps, duration), url)
 
 
 @router.post("/{individual_id}/video", dependencies=[TokenDep], responses=_POST_VIDEO_DOC)
@@ -172,13 +182,7 @@ def request_video(
     is pending, 200 when it is ready: then GET the same URL."""
     ind = store.get_individual(individual_id)
     size, fps, duration = query.checked(store, ind, settings)
-    found = store.find_video(individual_id, size, fps, duration)
-    lost = found is not None and found.status == "ready" and not (found.path and Path(found.path).is_file())
-    retry = found is not None and (found.status == "failed" or lost)
-    video = store.request_video(individual_id, size, fps, duration, settings.max_attempts, retry)
-    if video.status == "ready":
-        return JSONResponse(video_public(video).model_dump(), 200)
-    return _video_answer(video, settings)
+    return VIDEO.request(store, settings, individual_id, _video_key(size, fps, duration))
 
 
 def _video_duration(store: Store, run_id: int, duration: float | None, settings: ServerSettings) -> float:
@@ -188,16 +192,3 @@ def _video_duration(store: Store, run_id: int, duration: float | None, settings:
     if duration > settings.max_video_s:
         raise HTTPException(422, f"duration: {duration:g} s is over the limit {settings.max_video_s:g} s")
     return duration
-
-
-def _video_answer(video: Video, settings: ServerSettings) -> Response:
-    """200 with the file when it is ready, else 202 with the video's state and Retry-After."""
-    if video.status == "ready" and video.path and Path(video.path).is_file():
-        name = f"individual-{video.individual_id}.mp4"
-        return FileResponse(
-            video.path, media_type="video/mp4", filename=name, content_disposition_type="inline"
-        )
-    body = video_public(video)
-    retry_after = settings.video_retry_after_s
-    body.retry_after_s = retry_after
-    return JSONResponse(body.model_dump(), 202, headers={"Retry-After": str(max(1, round(retry_after)))})

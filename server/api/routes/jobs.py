@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from fastapi import APIRouter, Depends, Query
 
 from server.api.deps import (
     JobId,
@@ -16,6 +16,8 @@ from server.api.deps import (
     TokenDep,
     bounded_path_ids,
 )
+from server.api.renders import UploadBody
+from server.api.routes.individuals import VIDEO
 from server.api.views import job_public
 from server.errors import responses
 from server.schemas import (
@@ -35,7 +37,7 @@ from server.schemas import (
     VideoAck,
 )
 from server.store import LeaseRef, Outcome
-from server.videos import looks_like_mp4, placer
+from server.videos import placer
 
 router = APIRouter(
     prefix="/jobs",
@@ -117,28 +119,13 @@ def _report(r: JobReport) -> Outcome | str:
     return Outcome(r.status, r.fitness, r.objectives, r.metrics, r.reason, r.wall_s)
 
 
-async def read_video_body(request: Request, settings: SettingsDep) -> bytes:
-    """Read an uploaded video's bytes.
-
-    Raises:
-        HTTPException: 413 when it is too large, 422 when it is not an MP4 file.
-    """
-    data = await request.body()
-    if len(data) > settings.max_video_bytes:
-        raise HTTPException(413, f"body: {len(data)} bytes is over the limit {settings.max_video_bytes}")
-    if not looks_like_mp4(data):
-        raise HTTPException(422, "body: not an MP4 file")
-    return data
-
-
-VideoBody = Annotated[bytes, Depends(read_video_body)]
 _UPLOAD_DOC = {"content": {"video/mp4": {"schema": {"type": "string", "format": "binary"}}}, "required": True}
 
 
 @router.post("/{job_id}/video", responses=_LOST, openapi_extra={"requestBody": _UPLOAD_DOC})
 def upload_video(
     job_id: JobId,
-    data: VideoBody,
+    data: UploadBody,
     store: StoreDep,
     settings: SettingsDep,
     worker_id: Annotated[str, Query(min_length=1, max_length=200)],
@@ -147,6 +134,7 @@ def upload_video(
         float | None, Query(allow_inf_nan=False, description="the fitness the replay gave")
     ] = None,
 ) -> VideoAck:
-    """Complete a render job with its MP4 (the raw body); 409 when the worker's lease has moved on."""
-    video = store.finish_render(job_id, worker_id, lease_token, placer(settings.videos_path(), data), fitness)
+    """Complete a render job with its MP4 (the raw body): 409 when the worker no longer holds the lease,
+    then 422 when the body is no MP4 file."""
+    video = VIDEO.finish(store, job_id, worker_id, lease_token, placer(settings.videos_path(), data), fitness)
     return VideoAck(video_id=video.id, job_id=job_id, bytes=video.bytes or 0, status=video.status)

@@ -5,11 +5,10 @@ database, and reading writes nothing."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi import APIRouter, Depends, HTTPException, Query, Response
+from fastapi.responses import FileResponse
 
 from server.api.deps import (
     IndividualId,
@@ -20,11 +19,12 @@ from server.api.deps import (
     TokenDep,
     bounded_path_ids,
 )
+from server.api.renders import RenderRoutes, UploadBody
 from server.errors import responses
 from server.schemas import ErrorOut, TrajectoryAck, TrajectoryPublic
 from server.settings import ServerSettings
-from server.store import Individual, Store, Trajectory
-from server.trajectories import BadTrajectory, estimated_bytes, placer
+from server.store import Individual, Store
+from server.trajectories import estimated_bytes, placer
 
 individuals = APIRouter(
     prefix="/individuals",
@@ -100,8 +100,16 @@ def _url(individual_id: int, fps: float, duration: float) -> str:
     return f"/individuals/{individual_id}/trajectory?fps={fps:g}&duration={duration:g}"
 
 
-def _cached(trajectory: Trajectory | None) -> bool:
-    return trajectory is not None and bool(trajectory.path) and Path(trajectory.path).is_file()
+TRAJECTORY = RenderRoutes(
+    "trajectory",
+    "recorded",
+    "recording",
+    TrajectoryPublic,
+    # The file for one (individual, fps, duration) never changes once written: browsers may keep it.
+    lambda trajectory: FileResponse(
+        trajectory.path, media_type=MEDIA_TYPE, headers={"Cache-Control": "private, max-age=3600"}
+    ),
+)
 
 
 @individuals.get(
@@ -118,18 +126,8 @@ def get_trajectory(
     """
     ind = store.get_individual(individual_id)
     fps, duration = query.checked(store, ind, settings)
-    found = store.find_trajectory(individual_id, fps, duration)
-    url = _url(individual_id, fps, duration)
-    if found is None or (found.status == "ready" and not _cached(found)):
-        gone = "its cached file is gone" if found is not None else "it was not requested"
-        raise HTTPException(
-            404, f"trajectory: not recorded ({gone}); request it with POST {url} (with the token)"
-        )
-    if found.status == "failed":
-        raise HTTPException(
-            409, f"trajectory: recording failed for good: {found.error}; POST {url} to try again"
-        )
-    return _answer(found, settings)
+    key = {"fps": fps, "duration": duration}
+    return TRAJECTORY.read(store, settings, individual_id, key, _url(individual_id, fps, duration))
 
 
 @individuals.post("/{individual_id}/trajectory", dependencies=[TokenDep], responses=_POST_DOC)
@@ -141,57 +139,9 @@ def request_trajectory(
     202 with Retry-After while it is pending, 200 when it is ready: then GET the same URL."""
     ind = store.get_individual(individual_id)
     fps, duration = query.checked(store, ind, settings)
-    found = store.find_trajectory(individual_id, fps, duration)
-    lost = found is not None and found.status == "ready" and not _cached(found)
-    retry = found is not None and (found.status == "failed" or lost)
-    trajectory = store.request_trajectory(individual_id, fps, duration, settings.max_attempts, retry)
-    if trajectory.status == "ready":
-        return JSONResponse(trajectory_public(trajectory).model_dump(), 200)
-    return _answer(trajectory, settings)
+    return TRAJECTORY.request(store, settings, individual_id, {"fps": fps, "duration": duration})
 
 
-def trajectory_public(trajectory: Trajectory) -> TrajectoryPublic:
-    """A trajectory's state (without its data)."""
-    return TrajectoryPublic(
-        id=trajectory.id,
-        individual_id=trajectory.individual_id,
-        status=trajectory.status,
-        fps=trajectory.fps,
-        duration=trajectory.duration,
-        frames=trajectory.frames,
-        bytes=trajectory.bytes,
-        fitness=trajectory.fitness,
-        job_id=trajectory.job_id,
-        error=trajectory.error,
-    )
-
-
-def _answer(trajectory: Trajectory, settings: ServerSettings) -> Response:
-    """200 with the file when it is ready, else 202 with the state and Retry-After."""
-    if trajectory.status == "ready" and _cached(trajectory):
-        # The file for one (individual, fps, duration) never changes once written: browsers may keep it.
-        return FileResponse(
-            trajectory.path, media_type=MEDIA_TYPE, headers={"Cache-Control": "private, max-age=3600"}
-        )
-    body = trajectory_public(trajectory)
-    body.retry_after_s = settings.video_retry_after_s
-    retry_after = str(max(1, round(settings.video_retry_after_s)))
-    return JSONResponse(body.model_dump(), 202, headers={"Retry-After": retry_after})
-
-
-async def read_trajectory_body(request: Request, settings: SettingsDep) -> bytes:
-    """Read an uploaded trajectory's bytes.
-
-    Raises:
-        HTTPException: 413 when it is too large, 422 when it is not a trajectory.
-    """
-    data = await request.body()
-    if len(data) > settings.max_video_bytes:
-        raise HTTPException(413, f"body: {len(data)} bytes is over the limit {settings.max_video_bytes}")
-    return data
-
-
-TrajectoryBody = Annotated[bytes, Depends(read_trajectory_body)]
 _UPLOAD_DOC = {
     "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
     "required": True,
@@ -204,7 +154,7 @@ _LOST = responses(404) | {
 @jobs.post("/{job_id}/trajectory", responses=_LOST, openapi_extra={"requestBody": _UPLOAD_DOC})
 def upload_trajectory(
     job_id: JobId,
-    data: TrajectoryBody,
+    data: UploadBody,
     store: StoreDep,
     settings: SettingsDep,
     worker_id: Annotated[str, Query(min_length=1, max_length=200)],
@@ -216,10 +166,7 @@ def upload_trajectory(
     """Complete a render job with its recorded trajectory (the raw body, b'VXTR' + JSON header + float32
     arrays): 409 when the worker no longer holds the lease, then 422 when the body is no trajectory."""
     place = placer(settings.videos_path(), data)
-    try:
-        trajectory = store.finish_trajectory(job_id, worker_id, lease_token, place, fitness)
-    except BadTrajectory as exc:
-        raise HTTPException(422, str(exc)) from None
+    trajectory = TRAJECTORY.finish(store, job_id, worker_id, lease_token, place, fitness)
     return TrajectoryAck(
         trajectory_id=trajectory.id,
         job_id=job_id,
