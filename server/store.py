@@ -272,7 +272,7 @@ class RenderKind:
     not_this: str  # ends "job N is a <kind> job..." when a job renders no artefact of this kind
 
     def params(self, individual_id: int, key: dict[str, Any]) -> dict[str, Any]:
-        """The find/insert query parameters: the individual and the key columns (KeyError if one is missing)."""
+        """Find/insert parameters: the individual and the key columns (KeyError if one is missing)."""
         return {"individual_id": individual_id, **{name: key[name] for name in self.key}}
 
 
@@ -1029,7 +1029,8 @@ class Store:
                 max_attempts=max_attempts,
                 now=now,
             )
-            self.conn.execute(self._q[f"requeue_{kind}"], {spec.id: artefact_id, "job_id": job_id, "now": now})
+            requeue = {spec.id: artefact_id, "job_id": job_id, "now": now}
+            self.conn.execute(self._q[f"requeue_{kind}"], requeue)
             return spec.row.from_row(self._one(f"get_{kind}", **{spec.id: artefact_id}))
 
     def find_render(self, kind: str, individual_id: int, key: dict[str, Any]) -> Video | Trajectory | None:

@@ -13,6 +13,7 @@ import httpx
 log = logging.getLogger("voxevo.worker")
 
 RETRY_STATUSES = (502, 503, 504)
+UPLOAD_TYPES = {"video": "video/mp4", "trajectory": "application/octet-stream"}  # POST /jobs/N/<kind>
 
 
 class ServiceError(Exception):
@@ -106,28 +107,17 @@ class ServiceClient:
         body = {"worker_id": worker_id, "leases": list(leases)}
         return self.request("POST", "/jobs/release", 5.0, json=body).json()["released"]
 
-    def upload_video(
-        self, job_id: int, worker_id: str, lease_token: str, data: bytes, fitness: float | None
+    def upload_render(
+        self, kind: str, job_id: int, worker_id: str, lease_token: str, data: bytes, fitness: float | None
     ) -> dict[str, Any]:
-        """Complete a render job with its MP4; returns the server's VideoAck."""
+        """Complete a render job with its artefact: kind "video" (an MP4; returns the server's VideoAck)
+        or "trajectory" (a recorded replay; returns its TrajectoryAck)."""
         params: dict[str, Any] = {"worker_id": worker_id, "lease_token": lease_token}
         if fitness is not None:
             params["fitness"] = repr(fitness)
-        headers = {"Content-Type": "video/mp4"}
+        headers = {"Content-Type": UPLOAD_TYPES[kind]}
         return self.request(
-            "POST", f"/jobs/{job_id}/video", 30.0, params=params, content=data, headers=headers
-        ).json()
-
-    def upload_trajectory(
-        self, job_id: int, worker_id: str, lease_token: str, data: bytes, fitness: float | None
-    ) -> dict[str, Any]:
-        """Complete a render job with its recorded trajectory; returns the server's TrajectoryAck."""
-        params: dict[str, Any] = {"worker_id": worker_id, "lease_token": lease_token}
-        if fitness is not None:
-            params["fitness"] = repr(fitness)
-        headers = {"Content-Type": "application/octet-stream"}
-        return self.request(
-            "POST", f"/jobs/{job_id}/trajectory", 30.0, params=params, content=data, headers=headers
+            "POST", f"/jobs/{job_id}/{kind}", 30.0, params=params, content=data, headers=headers
         ).json()
 
     # -- user calls -----------------------------------------------------------------------------------

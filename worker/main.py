@@ -292,44 +292,19 @@ class WorkerLoop:
         self.rendered += len(tasks)
 
     def _render_one(self, task: Task) -> Report | None:
-        """Renders and uploads one video; returns the failure report when it could not."""
-        if (task.render or {}).get("format") == "trajectory":
-            return self._record_one(task)
+        """Renders (a video) or records (a replay trajectory) one render job's artefact and uploads it;
+        returns the failure report when it could not."""
         try:
-            with tempfile.TemporaryDirectory(prefix="voxevo-render-") as tmp:
-                out = Path(tmp) / "video.mp4"
-                info = render_job(task.config, task.genome, task.render or {}, out)
-                if not info["matches"]:
-                    log.warning(
-                        "job %s: replayed fitness %r differs from the stored one",
-                        task.job_id,
-                        info["fitness"],
-                    )
-                self.client.upload_video(
-                    task.job_id, self.worker_id, task.lease_token, out.read_bytes(), info["fitness"]
-                )
-        except ServiceError as exc:
-            log.error("job %s: upload refused: %s", task.job_id, exc)
-        except Exception:  # noqa: BLE001 - whatever broke the render, the server must hear of it
-            return Report(
-                task.job_id, task.lease_token, "failed", reason=traceback.format_exc()[-REASON_LIMIT:]
-            )
-        return None
-
-    def _record_one(self, task: Task) -> Report | None:
-        """Records and uploads one replay trajectory; returns the failure report when it could not."""
-        try:
-            info = trajectory_job(task.config, task.genome, task.render or {})
+            kind, data, info = _render_artefact(task)
             if not info["matches"]:
                 log.warning(
                     "job %s: replayed fitness %r differs from the stored one", task.job_id, info["fitness"]
                 )
-            self.client.upload_trajectory(
-                task.job_id, self.worker_id, task.lease_token, info["data"], info["fitness"]
-            )
+            lease = (task.job_id, self.worker_id, task.lease_token)
+            self.client.upload_render(kind, *lease, data, info["fitness"])
         except ServiceError as exc:
             log.error("job %s: upload refused: %s", task.job_id, exc)
-        except Exception:  # noqa: BLE001 - whatever broke the recording, the server must hear of it
+        except Exception:  # noqa: BLE001 - whatever broke the render, the server must hear of it
             return Report(
                 task.job_id, task.lease_token, "failed", reason=traceback.format_exc()[-REASON_LIMIT:]
             )
@@ -341,6 +316,19 @@ class WorkerLoop:
             self.client.release(self.worker_id, leases)
         except ServiceError as exc:
             log.warning("could not release jobs (their leases will expire): %s", exc)
+
+
+def _render_artefact(task: Task) -> tuple[str, bytes, dict[str, Any]]:
+    """(kind, bytes, info) of a render job: a replay trajectory when its payload says so, else an MP4;
+    info holds the replayed fitness and whether it matches the stored one."""
+    spec = task.render or {}
+    if spec.get("format") == "trajectory":
+        info = trajectory_job(task.config, task.genome, spec)
+        return "trajectory", info["data"], info
+    with tempfile.TemporaryDirectory(prefix="voxevo-render-") as tmp:
+        out = Path(tmp) / "video.mp4"
+        info = render_job(task.config, task.genome, spec, out)
+        return "video", out.read_bytes(), info
 
 
 def _install_stop_handlers(stop: threading.Event) -> None:
