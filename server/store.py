@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 from server.db import connect, migrate, transaction
 
@@ -212,52 +212,44 @@ class Job:
 
 
 @dataclass(frozen=True)
-class Video:
-    """A video row: one rendering of an individual, pending until a worker uploads it."""
+class RenderArtefact:
+    """What every render artefact row holds: an individual's rendering, pending until a worker uploads
+    it (a `video` or `trajectory` row; see RenderKind)."""
 
     id: int
     individual_id: int
-    width: int
-    height: int
-    fps: float
-    duration: float
     job_id: int | None
     status: str
     path: str | None
     bytes: int | None
-    fitness: float | None
+    fitness: float | None  # the fitness the worker's replay gave
     error: str | None
     created_at: float
     updated_at: float
 
     @classmethod
-    def from_row(cls, row: sqlite3.Row) -> Video:
-        """Map a `video` row."""
+    def from_row(cls, row: sqlite3.Row) -> Self:
+        """Map a row of the artefact's table."""
         return cls(**{k: row[k] for k in cls.__dataclass_fields__})
 
 
 @dataclass(frozen=True)
-class Trajectory:
-    """A trajectory row: one recorded replay of an individual for the 3D viewer, pending until uploaded."""
+class Video(RenderArtefact):
+    """A video row: one rendering of an individual as MP4."""
 
-    id: int
-    individual_id: int
+    width: int
+    height: int
     fps: float
     duration: float
-    job_id: int | None
-    status: str
-    path: str | None
-    bytes: int | None
-    frames: int | None
-    fitness: float | None
-    error: str | None
-    created_at: float
-    updated_at: float
 
-    @classmethod
-    def from_row(cls, row: sqlite3.Row) -> Trajectory:
-        """Map a `trajectory` row."""
-        return cls(**{k: row[k] for k in cls.__dataclass_fields__})
+
+@dataclass(frozen=True)
+class Trajectory(RenderArtefact):
+    """A trajectory row: one recorded replay of an individual for the 3D viewer."""
+
+    fps: float
+    duration: float
+    frames: int | None
 
 
 @dataclass(frozen=True)
@@ -266,7 +258,7 @@ class RenderKind:
     `insert_<kind>`, `requeue_<kind>`, `get_<kind>`, `<kind>_of_job`, `<kind>_ready` and `<kind>_failed`,
     over a table of the kind's name whose rows are told apart by the individual and `key`."""
 
-    row: type[Video | Trajectory]
+    row: type[RenderArtefact]
     key: tuple[str, ...]  # the columns besides individual_id that tell one rendering from another
     id: str  # the name of an artefact's id in its queries
     not_this: str  # ends "job N is a <kind> job..." when a job renders no artefact of this kind
@@ -993,7 +985,7 @@ class Store:
 
     def request_render(
         self, kind: str, individual_id: int, key: dict[str, Any], max_attempts: int, retry: bool = False
-    ) -> Video | Trajectory:
+    ) -> RenderArtefact:
         """Return an individual's artefact of this kind and key, queueing its render job if new.
 
         The job is a render job (priority, claimable in finished runs, never holding a run open); what
@@ -1033,13 +1025,13 @@ class Store:
             self.conn.execute(self._q[f"requeue_{kind}"], requeue)
             return spec.row.from_row(self._one(f"get_{kind}", **{spec.id: artefact_id}))
 
-    def find_render(self, kind: str, individual_id: int, key: dict[str, Any]) -> Video | Trajectory | None:
+    def find_render(self, kind: str, individual_id: int, key: dict[str, Any]) -> RenderArtefact | None:
         """Return an individual's artefact of this kind and key if it was requested; writes nothing."""
         spec = RENDER_KINDS[kind]
         row = self._one(f"find_{kind}", **spec.params(individual_id, key))
         return None if row is None else spec.row.from_row(row)
 
-    def get_render(self, kind: str, artefact_id: int) -> Video | Trajectory:
+    def get_render(self, kind: str, artefact_id: int) -> RenderArtefact:
         """Return one artefact of this kind; raise NotFound when there is none."""
         spec = RENDER_KINDS[kind]
         row = self._one(f"get_{kind}", **{spec.id: artefact_id})
@@ -1053,9 +1045,9 @@ class Store:
         job_id: int,
         worker_id: str,
         token: str,
-        place: Callable[[Any], tuple[Path, dict[str, Any]]],
+        place: Callable[[RenderArtefact], tuple[Path, dict[str, Any]]],
         fitness: float | None,
-    ) -> Video | Trajectory:
+    ) -> RenderArtefact:
         """Record an uploaded artefact, if the worker still holds the render job's lease.
 
         Args:

@@ -17,10 +17,10 @@ from server.api.deps import (
     TokenDep,
     bounded_path_ids,
 )
-from server.api.renders import RenderRoutes
+from server.api.renders import Duration, Fps, RenderRoutes, render_duration
 from server.api.views import individual_public, lineage_node
 from server.errors import responses
-from server.schemas import ErrorOut, IndividualPublic, IndividualsPublic, LineagePublic, VideoPublic
+from server.schemas import IndividualPublic, IndividualsPublic, LineagePublic, VideoPublic
 from server.settings import ServerSettings
 from server.store import Individual, Store
 
@@ -92,20 +92,16 @@ def _scene_to_vxa():
     return getattr(module, "scene_to_vxa", None)
 
 
-_MP4 = {"content": {"video/mp4": {"schema": {"type": "string", "format": "binary"}}}}
-_PENDING = {"model": VideoPublic, "description": "queued or rendering; retry after Retry-After seconds"}
-_GET_VIDEO_DOC = {
-    200: _MP4 | {"description": "the rendered video"},
-    202: _PENDING,
-    404: {"model": ErrorOut, "description": "no such individual, or this video was not rendered: "
-          "POST the same URL (with the token) to request it"},
-    409: {"model": ErrorOut, "description": "nothing to render (an invalid body), or rendering failed "
-          "for good: POST the same URL to try again"},
-}
-_POST_VIDEO_DOC = {
-    200: {"model": VideoPublic, "description": "already rendered: GET the same URL"},
-    202: _PENDING,
-} | responses(401, 403, 404, 409, 422)
+VIDEO = RenderRoutes(
+    "video",
+    "rendered",
+    "rendering",
+    "render",
+    VideoPublic,
+    "video/mp4",
+    "the rendered video",
+    lambda video: {"filename": f"individual-{video.individual_id}.mp4", "content_disposition_type": "inline"},
+)
 
 
 class VideoQuery:
@@ -115,47 +111,30 @@ class VideoQuery:
         self,
         width: Annotated[int, Query(ge=16, le=3840, multiple_of=2)] = 640,
         height: Annotated[int, Query(ge=16, le=2160, multiple_of=2)] = 480,
-        fps: Annotated[float, Query(gt=0, le=120, allow_inf_nan=False)] = 30.0,
-        duration: Annotated[
-            float | None, Query(gt=0, allow_inf_nan=False, description="simulated s; default the task's")
-        ] = None,
+        fps: Fps = 30.0,
+        duration: Duration = None,
     ) -> None:
         self.width, self.height, self.fps, self.duration = width, height, fps, duration
 
     def checked(self, store: Store, ind: Individual, settings: ServerSettings) -> tuple[tuple, float, float]:
         """((width, height), fps, duration): the request within the server's limits, or a 409/422."""
-        if ind.status == "invalid":
-            raise HTTPException(409, f"individual {ind.id} is invalid: it has no body to render")
+        VIDEO.check_body(ind)
         if self.width * self.height > settings.max_video_pixels:
             raise HTTPException(
                 422, f"width, height: {self.width}x{self.height} is over {settings.max_video_pixels} pixels"
             )
-        duration = _video_duration(store, ind.run_id, self.duration, settings)
+        duration = render_duration(store.get_run(ind.run_id).config, self.duration, settings)
         return (self.width, self.height), self.fps, duration
 
 
 VideoQueryDep = Annotated[VideoQuery, Depends()]
 
 
-VIDEO = RenderRoutes(
-    "video",
-    "rendered",
-    "rendering",
-    VideoPublic,
-    lambda video: FileResponse(
-        video.path,
-        media_type="video/mp4",
-        filename=f"individual-{video.individual_id}.mp4",
-        content_disposition_type="inline",
-    ),
-)
-
-
 def _video_key(size: tuple[int, int], fps: float, duration: float) -> dict:
     return {"width": size[0], "height": size[1], "fps": fps, "duration": duration}
 
 
-@router.get("/{individual_id}/video", response_class=FileResponse, responses=_GET_VIDEO_DOC)
+@router.get("/{individual_id}/video", response_class=FileResponse, responses=VIDEO.get_doc)
 def get_video(
     individual_id: IndividualId, query: VideoQueryDep, store: StoreDep, settings: SettingsDep
 ) -> Response:
@@ -173,7 +152,7 @@ def get_video(
     return VIDEO.read(store, settings, individual_id, _video_key(size, fps, duration), url)
 
 
-@router.post("/{individual_id}/video", dependencies=[TokenDep], responses=_POST_VIDEO_DOC)
+@router.post("/{individual_id}/video", dependencies=[TokenDep], responses=VIDEO.post_doc)
 def request_video(
     individual_id: IndividualId, query: VideoQueryDep, store: StoreDep, settings: SettingsDep
 ) -> VideoPublic:
@@ -183,12 +162,3 @@ def request_video(
     ind = store.get_individual(individual_id)
     size, fps, duration = query.checked(store, ind, settings)
     return VIDEO.request(store, settings, individual_id, _video_key(size, fps, duration))
-
-
-def _video_duration(store: Store, run_id: int, duration: float | None, settings: ServerSettings) -> float:
-    """The asked duration, or the run's simulated time; refused past the server's limit."""
-    if duration is None:
-        duration = float(store.get_run(run_id).config.get("task", {}).get("sim_time", 5.0))
-    if duration > settings.max_video_s:
-        raise HTTPException(422, f"duration: {duration:g} s is over the limit {settings.max_video_s:g} s")
-    return duration

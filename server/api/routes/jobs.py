@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import json
-from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends
 
 from server.api.deps import (
     JobId,
@@ -16,7 +15,7 @@ from server.api.deps import (
     TokenDep,
     bounded_path_ids,
 )
-from server.api.renders import UploadBody
+from server.api.renders import UploadBody, UploadDep
 from server.api.routes.individuals import VIDEO
 from server.api.views import job_public
 from server.errors import responses
@@ -126,15 +125,10 @@ _UPLOAD_DOC = {"content": {"video/mp4": {"schema": {"type": "string", "format": 
 def upload_video(
     job_id: JobId,
     data: UploadBody,
+    upload: UploadDep,
     store: StoreDep,
     settings: SettingsDep,
-    worker_id: Annotated[str, Query(min_length=1, max_length=200)],
-    lease_token: Annotated[str, Query(min_length=1, max_length=64)],
-    fitness: Annotated[
-        float | None, Query(allow_inf_nan=False, description="the fitness the replay gave")
-    ] = None,
 ) -> VideoAck:
-    """Complete a render job with its MP4 (the raw body): 409 when the worker no longer holds the lease,
-    then 422 when the body is no MP4 file."""
-    video = VIDEO.finish(store, job_id, worker_id, lease_token, placer(settings.videos_path(), data), fitness)
+    """Complete a render job with its MP4 (the raw body); 409 when the worker's lease has moved on."""
+    video = VIDEO.finish(store, job_id, upload, placer(settings.videos_path(), data))
     return VideoAck(video_id=video.id, job_id=job_id, bytes=video.bytes or 0, status=video.status)

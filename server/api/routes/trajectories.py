@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Response
+from fastapi import APIRouter, Depends, HTTPException, Response
 from fastapi.responses import FileResponse
 
 from server.api.deps import (
@@ -19,9 +19,9 @@ from server.api.deps import (
     TokenDep,
     bounded_path_ids,
 )
-from server.api.renders import RenderRoutes, UploadBody
+from server.api.renders import Duration, Fps, RenderRoutes, UploadBody, UploadDep, render_duration
 from server.errors import responses
-from server.schemas import ErrorOut, TrajectoryAck, TrajectoryPublic
+from server.schemas import TrajectoryAck, TrajectoryPublic
 from server.settings import ServerSettings
 from server.store import Individual, Store
 from server.trajectories import estimated_bytes, placer
@@ -42,44 +42,30 @@ jobs = APIRouter(
 )
 
 MEDIA_TYPE = "application/vnd.voxevo.trajectory"
-_BINARY = {"content": {MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}}}
-_PENDING = {"model": TrajectoryPublic, "description": "queued or recording; retry after Retry-After seconds"}
-_GET_DOC = {
-    200: _BINARY | {"description": "b'VXTR', a JSON header, float32 arrays (docs/dashboard.md)"},
-    202: _PENDING,
-    404: {"model": ErrorOut, "description": "no such individual, or this trajectory was not recorded: "
-          "POST the same URL (with the token) to request it"},
-    409: {"model": ErrorOut, "description": "nothing to replay (an invalid body), or recording failed "
-          "for good: POST the same URL to try again"},
-}
-_POST_DOC = {
-    200: {"model": TrajectoryPublic, "description": "already recorded: GET the same URL"},
-    202: _PENDING,
-} | responses(401, 403, 404, 409, 422)
+TRAJECTORY = RenderRoutes(
+    "trajectory",
+    "recorded",
+    "recording",
+    "replay",
+    TrajectoryPublic,
+    MEDIA_TYPE,
+    "b'VXTR', a JSON header, float32 arrays (docs/dashboard.md)",
+    # The file for one (individual, fps, duration) never changes once written: browsers may keep it.
+    lambda _: {"headers": {"Cache-Control": "private, max-age=3600"}},
+)
 
 
 class TrajectoryQuery:
     """The trajectory asked for: frame rate and simulated duration."""
 
-    def __init__(
-        self,
-        fps: Annotated[float, Query(gt=0, le=120, allow_inf_nan=False)] = 30.0,
-        duration: Annotated[
-            float | None, Query(gt=0, allow_inf_nan=False, description="simulated s; default the task's")
-        ] = None,
-    ) -> None:
+    def __init__(self, fps: Fps = 30.0, duration: Duration = None) -> None:
         self.fps, self.duration = fps, duration
 
     def checked(self, store: Store, ind: Individual, settings: ServerSettings) -> tuple[float, float]:
         """(fps, duration) within the server's limits, or a 409/422."""
-        if ind.status == "invalid":
-            raise HTTPException(409, f"individual {ind.id} is invalid: it has no body to replay")
+        TRAJECTORY.check_body(ind)
         config = store.get_run(ind.run_id).config
-        duration = self.duration
-        if duration is None:
-            duration = float(config.get("task", {}).get("sim_time", 5.0))
-        if duration > settings.max_video_s:
-            raise HTTPException(422, f"duration: {duration:g} s is over the limit {settings.max_video_s:g} s")
+        duration = render_duration(config, self.duration, settings)
         grid = config.get("grid", {})
         cells = int(grid.get("x", 1)) * int(grid.get("y", 1)) * int(grid.get("z", 1))
         frames = math.floor(duration * self.fps + 1e-6) + 1
@@ -100,21 +86,7 @@ def _url(individual_id: int, fps: float, duration: float) -> str:
     return f"/individuals/{individual_id}/trajectory?fps={fps:g}&duration={duration:g}"
 
 
-TRAJECTORY = RenderRoutes(
-    "trajectory",
-    "recorded",
-    "recording",
-    TrajectoryPublic,
-    # The file for one (individual, fps, duration) never changes once written: browsers may keep it.
-    lambda trajectory: FileResponse(
-        trajectory.path, media_type=MEDIA_TYPE, headers={"Cache-Control": "private, max-age=3600"}
-    ),
-)
-
-
-@individuals.get(
-    "/{individual_id}/trajectory", response_class=FileResponse, responses=_GET_DOC
-)
+@individuals.get("/{individual_id}/trajectory", response_class=FileResponse, responses=TRAJECTORY.get_doc)
 def get_trajectory(
     individual_id: IndividualId, query: TrajectoryQueryDep, store: StoreDep, settings: SettingsDep
 ) -> Response:
@@ -130,7 +102,7 @@ def get_trajectory(
     return TRAJECTORY.read(store, settings, individual_id, key, _url(individual_id, fps, duration))
 
 
-@individuals.post("/{individual_id}/trajectory", dependencies=[TokenDep], responses=_POST_DOC)
+@individuals.post("/{individual_id}/trajectory", dependencies=[TokenDep], responses=TRAJECTORY.post_doc)
 def request_trajectory(
     individual_id: IndividualId, query: TrajectoryQueryDep, store: StoreDep, settings: SettingsDep
 ) -> TrajectoryPublic:
@@ -155,18 +127,14 @@ _LOST = responses(404) | {
 def upload_trajectory(
     job_id: JobId,
     data: UploadBody,
+    upload: UploadDep,
     store: StoreDep,
     settings: SettingsDep,
-    worker_id: Annotated[str, Query(min_length=1, max_length=200)],
-    lease_token: Annotated[str, Query(min_length=1, max_length=64)],
-    fitness: Annotated[
-        float | None, Query(allow_inf_nan=False, description="the fitness the replay gave")
-    ] = None,
 ) -> TrajectoryAck:
     """Complete a render job with its recorded trajectory (the raw body, b'VXTR' + JSON header + float32
     arrays): 409 when the worker no longer holds the lease, then 422 when the body is no trajectory."""
     place = placer(settings.videos_path(), data)
-    trajectory = TRAJECTORY.finish(store, job_id, worker_id, lease_token, place, fitness)
+    trajectory = TRAJECTORY.finish(store, job_id, upload, place)
     return TrajectoryAck(
         trajectory_id=trajectory.id,
         job_id=job_id,
