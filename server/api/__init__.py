@@ -2,14 +2,13 @@
 
 from fastapi import APIRouter
 
-from server.api.routes import health, individuals, jobs, runs, trajectories
+# trajectories adds its routes to individuals.router when imported (jobs imports it too).
+from server.api.routes import health, individuals, jobs, runs, trajectories  # noqa: F401
 
 api_router = APIRouter()
 api_router.include_router(health.router)
 api_router.include_router(runs.router)
 api_router.include_router(individuals.router)
 api_router.include_router(jobs.router)
-api_router.include_router(trajectories.individuals)
-api_router.include_router(trajectories.jobs)
 
 __all__ = ["api_router"]

@@ -169,5 +169,11 @@ async def read_upload(request: Request, settings: SettingsDep) -> bytes:
     return data
 
 
+def upload_doc(media_type: str) -> dict[str, Any]:
+    """An upload route's openapi_extra: a required raw body of this media type."""
+    binary = {"schema": {"type": "string", "format": "binary"}}
+    return {"requestBody": {"content": {media_type: binary}, "required": True}}
+
+
 UploadBody = Annotated[bytes, Depends(read_upload)]
 UploadDep = Annotated[Upload, Depends()]

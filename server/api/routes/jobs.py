@@ -6,6 +6,7 @@ import json
 
 from fastapi import APIRouter, Depends
 
+from server import trajectories
 from server.api.deps import (
     JobId,
     OrchestratorDep,
@@ -15,8 +16,9 @@ from server.api.deps import (
     TokenDep,
     bounded_path_ids,
 )
-from server.api.renders import UploadBody, UploadDep
+from server.api.renders import UploadBody, UploadDep, upload_doc
 from server.api.routes.individuals import VIDEO
+from server.api.routes.trajectories import TRAJECTORY
 from server.api.views import job_public
 from server.errors import responses
 from server.schemas import (
@@ -33,6 +35,7 @@ from server.schemas import (
     JobsClaimed,
     ReleaseIn,
     ReleaseOut,
+    TrajectoryAck,
     VideoAck,
 )
 from server.store import LeaseRef, Outcome
@@ -118,10 +121,7 @@ def _report(r: JobReport) -> Outcome | str:
     return Outcome(r.status, r.fitness, r.objectives, r.metrics, r.reason, r.wall_s)
 
 
-_UPLOAD_DOC = {"content": {"video/mp4": {"schema": {"type": "string", "format": "binary"}}}, "required": True}
-
-
-@router.post("/{job_id}/video", responses=_LOST, openapi_extra={"requestBody": _UPLOAD_DOC})
+@router.post("/{job_id}/video", responses=_LOST, openapi_extra=upload_doc("video/mp4"))
 def upload_video(
     job_id: JobId,
     data: UploadBody,
@@ -132,3 +132,24 @@ def upload_video(
     """Complete a render job with its MP4 (the raw body); 409 when the worker's lease has moved on."""
     video = VIDEO.finish(store, job_id, upload, placer(settings.videos_path(), data))
     return VideoAck(video_id=video.id, job_id=job_id, bytes=video.bytes or 0, status=video.status)
+
+
+@router.post("/{job_id}/trajectory", responses=_LOST, openapi_extra=upload_doc("application/octet-stream"))
+def upload_trajectory(
+    job_id: JobId,
+    data: UploadBody,
+    upload: UploadDep,
+    store: StoreDep,
+    settings: SettingsDep,
+) -> TrajectoryAck:
+    """Complete a render job with its recorded trajectory (the raw body, b'VXTR' + JSON header + float32
+    arrays): 409 when the worker no longer holds the lease, then 422 when the body is no trajectory."""
+    place = trajectories.placer(settings.videos_path(), data)
+    trajectory = TRAJECTORY.finish(store, job_id, upload, place)
+    return TrajectoryAck(
+        trajectory_id=trajectory.id,
+        job_id=job_id,
+        bytes=trajectory.bytes or 0,
+        frames=trajectory.frames or 0,
+        status=trajectory.status,
+    )

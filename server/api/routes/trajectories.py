@@ -1,45 +1,28 @@
-"""Routes for replay trajectories (the dashboard's 3D viewer): POST requests one, GET reads it, a worker
-uploads it. They work like the video routes: a render job records it, the file is cached beside the
-database, and reading writes nothing."""
+"""Routes for replay trajectories (the dashboard's 3D viewer): POST requests one, GET reads it (a worker
+uploads it: routes/jobs.py). They work like the video routes (api/renders.py): a render job records it,
+the file is cached beside the database, and reading writes nothing. They are routes of the individuals
+router, added when this module is imported (server/api/__init__.py does)."""
 
 from __future__ import annotations
 
 import math
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Response
+from fastapi import Depends, HTTPException, Response
 from fastapi.responses import FileResponse
 
 from server.api.deps import (
     IndividualId,
-    JobId,
     SettingsDep,
     StoreDep,
-    StrictJsonRoute,
     TokenDep,
-    bounded_path_ids,
 )
-from server.api.renders import Duration, Fps, RenderRoutes, UploadBody, UploadDep, render_duration
-from server.errors import responses
-from server.schemas import TrajectoryAck, TrajectoryPublic
+from server.api.renders import Duration, Fps, RenderRoutes, render_duration
+from server.api.routes.individuals import router
+from server.schemas import TrajectoryPublic
 from server.settings import ServerSettings
 from server.store import Individual, Store
-from server.trajectories import estimated_bytes, placer
-
-individuals = APIRouter(
-    prefix="/individuals",
-    tags=["individuals"],
-    route_class=StrictJsonRoute,
-    dependencies=[Depends(bounded_path_ids)],
-    responses=responses(404, 422),
-)
-jobs = APIRouter(
-    prefix="/jobs",
-    tags=["jobs"],
-    route_class=StrictJsonRoute,
-    dependencies=[TokenDep, Depends(bounded_path_ids)],
-    responses=responses(401, 403, 413, 422),
-)
+from server.trajectories import estimated_bytes
 
 MEDIA_TYPE = "application/vnd.voxevo.trajectory"
 TRAJECTORY = RenderRoutes(
@@ -86,7 +69,7 @@ def _url(individual_id: int, fps: float, duration: float) -> str:
     return f"/individuals/{individual_id}/trajectory?fps={fps:g}&duration={duration:g}"
 
 
-@individuals.get("/{individual_id}/trajectory", response_class=FileResponse, responses=TRAJECTORY.get_doc)
+@router.get("/{individual_id}/trajectory", response_class=FileResponse, responses=TRAJECTORY.get_doc)
 def get_trajectory(
     individual_id: IndividualId, query: TrajectoryQueryDep, store: StoreDep, settings: SettingsDep
 ) -> Response:
@@ -102,7 +85,7 @@ def get_trajectory(
     return TRAJECTORY.read(store, settings, individual_id, key, _url(individual_id, fps, duration))
 
 
-@individuals.post("/{individual_id}/trajectory", dependencies=[TokenDep], responses=TRAJECTORY.post_doc)
+@router.post("/{individual_id}/trajectory", dependencies=[TokenDep], responses=TRAJECTORY.post_doc)
 def request_trajectory(
     individual_id: IndividualId, query: TrajectoryQueryDep, store: StoreDep, settings: SettingsDep
 ) -> TrajectoryPublic:
@@ -112,33 +95,3 @@ def request_trajectory(
     ind = store.get_individual(individual_id)
     fps, duration = query.checked(store, ind, settings)
     return TRAJECTORY.request(store, settings, individual_id, {"fps": fps, "duration": duration})
-
-
-_UPLOAD_DOC = {
-    "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
-    "required": True,
-}
-_LOST = responses(404) | {
-    409: responses(409)[409] | {"description": "the worker no longer holds this lease; nothing was written"}
-}
-
-
-@jobs.post("/{job_id}/trajectory", responses=_LOST, openapi_extra={"requestBody": _UPLOAD_DOC})
-def upload_trajectory(
-    job_id: JobId,
-    data: UploadBody,
-    upload: UploadDep,
-    store: StoreDep,
-    settings: SettingsDep,
-) -> TrajectoryAck:
-    """Complete a render job with its recorded trajectory (the raw body, b'VXTR' + JSON header + float32
-    arrays): 409 when the worker no longer holds the lease, then 422 when the body is no trajectory."""
-    place = placer(settings.videos_path(), data)
-    trajectory = TRAJECTORY.finish(store, job_id, upload, place)
-    return TrajectoryAck(
-        trajectory_id=trajectory.id,
-        job_id=job_id,
-        bytes=trajectory.bytes or 0,
-        frames=trajectory.frames or 0,
-        status=trajectory.status,
-    )
