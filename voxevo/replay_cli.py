@@ -171,7 +171,7 @@ def _replay_individual(args: argparse.Namespace, spec: Any) -> int:
     from engine.replay import replay_scene
     from evolution.config import load_run_config
     from evolution.tasks import fitness_unit
-    from voxevo.fitness import fitness_text
+    from evolution.tasks import fitness_text
     from worker.render import individual_scene, rescore
 
     ind, run = _fetch(args)
