@@ -16,7 +16,7 @@ import numpy as np
 from engine.builder import Model, build_model, initial_state, wide_link_state
 from engine.drivers import OK, _run_batch, literal_entry
 from engine.errors import SceneError
-from engine.layout import F_MULTI, F_WIDE_LINKS
+from engine.layout import F_MULTI, F_POISSON, F_WIDE_LINKS
 from engine.scene import Scene
 from engine.simulation import (
     CHECK_EVERY, REASONS, STRAIN_LIMIT_DEFAULT, SimResult, Trace, _note_step, failure_report, scene_steps,
@@ -111,7 +111,7 @@ def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | 
     features = F_MULTI  # each robot has its own material rows in the shared tables
     for m in models:
         features |= m.features
-    args = (features, n_steps, every, params, ranges, CHECK_EVERY, STRAIN_LIMIT_DEFAULT,
+    args = (features, 1 if features & F_POISSON else None, n_steps, every, params, ranges, CHECK_EVERY, STRAIN_LIMIT_DEFAULT,
             tables["voxel_mat"], tables["mat_voxel"], tables["voxel_links"], tables["voxel_rest_pos"],
             tables["voxel_dof"], tables["voxel_ext"], tables["voxel_phase"], tables["link_ends"],
             tables["link_mat"], tables["mat_link"], tables["surf_ids"], tables["excl_ptr"], tables["excl_ids"],

@@ -12,7 +12,7 @@ from numba import literally, njit, prange, types
 from engine.collision import _NJ as _NJ_PLAIN  # diagnostics: no contraction, the same sums as NumPy's
 from engine.collision import _needs_rebuild, _rebuild_candidates
 from engine.kernels import _contact_force, _link_forces, _link_transverse, _set_temperatures, _voxel_step
-from engine.layout import F_POISSON, LF_FAILED
+from engine.layout import LF_FAILED
 from engine.layout import (
     F_COLLIDE, F_THERMAL, LS_STRAIN, MV_INV_INERTIA, MV_INV_MASS, MV_MASS, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
     RP_CLOCK0, RP_CONTRACT_ONLY, RP_DT, RP_E_FLOOR, RP_ENERGY_CHECK, RP_FLOOR, RP_GRAVITY, RP_KE0, RP_PERIOD, RP_START,
@@ -148,7 +148,7 @@ def _voxels_pass(features, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_li
 
 
 @njit(**_NJ)
-def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_every, strain_limit,
+def _advance(f_links, f_contacts, f_voxels, poisson, n_steps, step0, robot_param, check_every, strain_limit,
              voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext,
              voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
              # outputs (state)
@@ -157,7 +157,10 @@ def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_e
     """Advances one scene (robot 0 of the tables) by up to n_steps; each pass runs in parallel.
 
     f_links, f_contacts, f_voxels: the scene's feature bits that each pass reads (layout.F_*),
-    passed as literals so that each pass is compiled for them. Returns (steps taken, code, voxel).
+    passed as literals so that each pass is compiled for them. poisson: None for a scene without
+    volume effects, so that Numba prunes the transverse pass at typing time (it prunes `is None` tests
+    of arguments, not bit tests of literals: compiling that parallel pass into every variant made each
+    new feature set take about 5x as long to compile), else 1. Returns (steps taken, code, voxel).
     """
     literally(f_links)
     literally(f_contacts)
@@ -179,7 +182,7 @@ def _advance(f_links, f_contacts, f_voxels, n_steps, step0, robot_param, check_e
                               mat_voxel, voxel_temp, voxel_len)
         _links_pass(f_links, s, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends,
                     link_mat, mat_link, link_state, link_flags, link_out)
-        if f_links & F_POISSON:  # transverse info for the next link pass, from this pass's strains
+        if poisson is not None:  # transverse info for the next link pass, from this pass's strains
             _transverse_pass(f_voxels, s, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel,
                              voxel_dof, voxel_ext, link_state)
         if f_voxels & F_COLLIDE:
@@ -221,10 +224,6 @@ def _step_robot(p, rng, features, step, voxel_mat, mat_voxel, voxel_links, voxel
     for k in range(l0, l1):
         _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends, link_mat,
                      mat_link, s, link_state, link_flags, link_out)
-    if features & F_POISSON:
-        for k in range(l0, l1):
-            _link_transverse(k, features, s, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel,
-                             voxel_dof, voxel_ext, link_state)
     if (features & F_COLLIDE) and p[RP_COLLISIONS] != 0.0 and s1 > s0:
         if _needs_rebuild(s0, s1, surf_ids, surf_watch, voxel_pos, p[RP_REBUILD_DRIFT]):
             _rebuild_candidates(s0, s1, surf_ids, voxel_pos, excl_ptr, excl_ids, 2.5 * s,
@@ -243,7 +242,7 @@ def _step_robot(p, rng, features, step, voxel_mat, mat_voxel, voxel_links, voxel
 
 
 @njit(**_NJ)
-def _run_batch(features, robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
+def _run_batch(features, poisson, robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
                voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase,
                link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
                voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col,
@@ -253,11 +252,12 @@ def _run_batch(features, robot_steps, robot_sample_every, robot_param, robot_ran
     """Runs every robot to its own step count, robots in parallel; samples COM and KE.
 
     features: the union of the robots' feature bits, made a literal here so that the robot loop is
-    compiled for it; each robot's own switches still apply within it.
+    compiled for it; each robot's own switches still apply within it. poisson: None when no robot has
+    volume effects, so that Numba prunes the transverse loop at typing time (as _advance), else 1.
     robot_status[r] = (steps taken, divergence code, voxel).
     """
     literally(features)
-    _batch_robots(features, robot_steps, robot_sample_every, robot_param, robot_range, check_every,
+    _batch_robots(features, poisson, robot_steps, robot_sample_every, robot_param, robot_range, check_every,
                   strain_limit, voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext,
                   voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids, voxel_pos,
                   voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col, link_state,
@@ -266,7 +266,7 @@ def _run_batch(features, robot_steps, robot_sample_every, robot_param, robot_ran
 
 
 @njit(parallel=True, **_NJ)
-def _batch_robots(features, robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
+def _batch_robots(features, poisson, robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
                voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase,
                link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
                voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col,
@@ -300,6 +300,10 @@ def _batch_robots(features, robot_steps, robot_sample_every, robot_param, robot_
                         surf_ids, excl_ptr, excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang,
                         voxel_static, voxel_len, voxel_col, link_state, link_flags, link_out,
                         surf_watch, col_nbr, col_count)
+            if poisson is not None:  # transverse info for the next step; reads only this step's strains
+                for k in range(l0, l1):
+                    _link_transverse(k, features, p[RP_VOXEL_SIZE], voxel_links, link_ends, link_mat, mat_link,
+                                     voxel_mat, mat_voxel, voxel_dof, voxel_ext, link_state)
             done = step + 1
             if done % check_every == 0 or done == n_steps:
                 code, bad = _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel,

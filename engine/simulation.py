@@ -17,7 +17,7 @@ from engine.layout import (
     F_ALL, F_COLLIDE, F_CONTACT_PASS, F_FIXED, F_LINK_PASS, F_LOADS, F_THERMAL, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS,
     MV_MASS, RP_ENERGY_CHECK, RP_KE0, RP_Z0, VE_COLS,
 )
-from engine.layout import F_WIDE_LINKS, LF_FAILED, LS_COLS_FULL
+from engine.layout import F_POISSON, F_WIDE_LINKS, LF_FAILED, LS_COLS_FULL
 from engine.scene import Scene
 from engine.timestep import step_warning
 
@@ -262,6 +262,7 @@ class Simulation:
             numba.set_num_threads(1)
         try:
             done, code, bad = self._driver(args := (
+                1 if self.features & F_POISSON else None,
                 int(n), self.steps, m.robot_param, CHECK_EVERY, self.strain_limit,
                 m.voxel_mat, m.mat_voxel, m.voxel_links, m.voxel_rest_pos, m.voxel_dof, m.voxel_ext,
                 m.voxel_phase, m.link_ends, m.link_mat, m.mat_link, m.surf_ids, m.excl_ptr, m.excl_ids,
