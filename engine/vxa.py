@@ -381,16 +381,19 @@ def _read_palette(ctx: _Ctx, vxc: _Node, sim: _Node, has_sim: bool) -> list[Mate
     """Reads the palette in order (material index = position; the ID attribute is ignored)."""
     zeta_int, zeta_col, zeta_glob = _read_damping(ctx, sim, has_sim)
     volume = sim.sub("Features").flag("VolumeEffectsEnabled", False)
+    # voxevo's own exports of a scene with nu but no volume effects: nu stays in the beams' shear
+    # modulus, as in the scene (other tools read such a file with nu = 0)
+    keep_nu = volume or sim.sub("Features").flag("VoxevoPoissonInShear", False)
     materials, nus = [], []
     for node in vxc.sub("Palette").children("Material"):
         fields = _read_material(ctx, node)
         nus.append(fields["poissons_ratio"])
-        if not volume:
+        if not keep_nu:
             fields["poissons_ratio"] = 0.0
         materials.append(Material(zeta_internal=zeta_int, zeta_collision=zeta_col, zeta_global=zeta_glob,
                                   **fields))
     ctx.info.poissons_ratio = tuple(nus)
-    if not volume and any(nu != 0 for nu in nus):
+    if not keep_nu and any(nu != 0 for nu in nus):
         ctx.warn(f"{sim.path}/Features/VolumeEffectsEnabled: off, so Poissons_Ratio "
                  f"{sorted(set(nus))} is read as 0 (VoxCAD and voxcraft-sim ignore it without "
                  "volume effects)")
@@ -885,6 +888,7 @@ def _round_region_mask(prim: int, pos, size, radius: float, shape) -> np.ndarray
 # Element paths (indices dropped) that voxevo reads or deliberately ignores without a warning.
 _QUIET = {
     "Simulator/Integration/DtFrac", "Simulator/Integration/VoxevoDtRule", "Simulator/Integration/VoxevoDtFrac",
+    "Simulator/Features/VoxevoPoissonInShear",
     "Simulator/Damping", "Simulator/Collisions/SelfColEnabled",
     "Simulator/Collisions/ColSystem", "Simulator/Collisions/CollisionHorizon",
     "Simulator/Features/VolumeEffectsEnabled", "Simulator/Features/FluidDampEnabled",
@@ -1088,7 +1092,10 @@ def _write_simulator(out: _XmlOut, scene: Scene, lost: list[str]) -> None:
                                    map(float, damping), strict=True)))
     out.leaves("Collisions", {"SelfColEnabled": scene.collisions, "ColSystem": 3, "CollisionHorizon": 2.0})
     volume = bool(scene.volume_effects)  # without it the tools (and our reader) keep nu out of the stress
-    out.leaves("Features", {"VolumeEffectsEnabled": volume, "MaxVelLimitEnabled": 0, "BlendingEnabled": 0})
+    features = {"VolumeEffectsEnabled": volume, "MaxVelLimitEnabled": 0, "BlendingEnabled": 0}
+    if not volume and any(m.poissons_ratio != 0 for m in scene.materials):
+        features["VoxevoPoissonInShear"] = 1  # read back with nu (shear modulus) and no volume effects
+    out.leaves("Features", features)
     _write_stop(out, scene, lost)
     if scene.actuation is not None:
         out.leaf("EnableExpansion", not scene.actuation.contraction_only)

@@ -601,11 +601,15 @@ def test_importing_the_vxa_modules_does_not_import_numba():
 
 
 def test_volume_effects_round_trip_as_the_scene_says():
-    """VolumeEffectsEnabled is written from the scene, not from nu: nu without volume effects reads
-    back inert (0, with a warning), as VoxCAD reads it; with them, nu is kept."""
+    """VolumeEffectsEnabled is written from the scene, not from nu. Without volume effects nu still
+    sets the beams' shear modulus: our export marks that (VoxevoPoissonInShear) so it reads back with
+    nu, while a tool's file with VolumeEffectsEnabled = 0 reads with nu = 0, as VoxCAD reads it."""
     mat = Material(poissons_ratio=0.3)
     for volume in (False, True):
         scene = Scene(grid=np.ones((2, 1, 1), dtype=int), materials=[mat], volume_effects=volume)
-        back = parse_vxa(scene_to_vxa(scene))
-        assert back.volume_effects is volume
-        assert back.materials[0].poissons_ratio == (0.3 if volume else 0.0)
+        text = scene_to_vxa(scene)
+        back = parse_vxa(text)
+        assert back.volume_effects is volume and back.materials[0].poissons_ratio == 0.3
+        assert not [w for w in back.warnings if "VoxevoPoissonInShear" in w]
+        foreign = parse_vxa(text.replace("<VoxevoPoissonInShear>1</VoxevoPoissonInShear>", ""))
+        assert foreign.materials[0].poissons_ratio == (0.3 if volume else 0.0)
