@@ -26,17 +26,6 @@ CONFIG = {"population": 6, "generations": 3, "grid": {"x": 4, "y": 4, "z": 4}, "
 LEASE_S = 1.0
 
 
-@pytest.fixture
-def cleanup():
-    procs: list = []
-    yield procs
-    for p in procs:
-        if isinstance(p, Server):
-            p.stop()
-        else:
-            stop_process(p)
-
-
 def _clean_lineage(tmp_path, cleanup, config: dict) -> list[tuple]:
     server = Server(tmp_path / "clean.sqlite", lease_s=30).start()
     cleanup.append(server)

@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 
-import pytest
 from service_helpers import (
     ROOT,
     TINY,
@@ -20,17 +19,6 @@ from service_helpers import (
     stop_process,
     wait_until,
 )
-
-
-@pytest.fixture
-def cleanup():
-    procs: list = []
-    yield procs
-    for p in procs:
-        if isinstance(p, Server):
-            p.stop()
-        else:
-            stop_process(p)
 
 
 def test_two_workers_carry_a_three_generation_run(tmp_path, cleanup):
