@@ -11,9 +11,10 @@ from evolution.decode import Phenotype, decode, decode_genome, phenotype_key
 from evolution.genome import CppnGenome, Edge, Node
 from evolution.loop import Breeding, LocalRun, initial_population, next_generation, run_local
 from evolution.population import Evaluated, Individual
+from evolution.status import STATUSES, EvalStatus
 
 __all__ = [
-    "Breeding", "ConfigError", "CppnGenome", "Edge", "Evaluated", "Individual", "LocalRun", "Node",
+    "STATUSES", "Breeding", "ConfigError", "CppnGenome", "Edge", "EvalStatus", "Evaluated", "Individual", "LocalRun", "Node",
     "Phenotype", "RunConfig", "decode", "decode_genome", "initial_population", "load_run_config",
     "next_generation", "phenotype_key", "run_local",
 ]

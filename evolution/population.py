@@ -6,8 +6,9 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from evolution.config import OBJECTIVE_MAXIMISE
+from evolution.status import STATUSES, EvalStatus
 
-STATUSES = ("ok", "diverged", "invalid", "failed")
+__all__ = ["STATUSES", "EvalStatus", "Evaluated", "Individual"]
 
 
 @dataclass(frozen=True)
