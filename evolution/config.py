@@ -27,6 +27,7 @@ ActivationName = Literal[
 # Objective names and whether each is maximised.
 OBJECTIVE_MAXIMISE = {"fitness": True, "age": False, "num_voxels": False, "energy": False, "fragility": False}
 ObjectiveName = Literal["fitness", "age", "num_voxels", "energy", "fragility"]
+FRAGILITY_THRESHOLD = 0.2  # relative fitness change at half the time step that flags a design as fragile
 INT64_MAX = 2**63 - 1  # what SQLite (and the service) can store
 
 
@@ -277,7 +278,7 @@ class RunConfig(_Frozen):
     task: TaskConfig = Field(TaskConfig(), description="the task that scores a robot")
     sim: SimConfig = Field(SimConfig(), description="engine settings")
     fragility_threshold: PositiveFloat = Field(
-        0.2, le=1e6,
+        FRAGILITY_THRESHOLD, le=1e6,
         description="a re-evaluated design whose fitness changes by more than this at half the time step is "
                     "fragile [relative change]")
     reevaluate_best: bool = Field(True, description="re-evaluate each new best at half the time step")

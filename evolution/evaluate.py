@@ -4,31 +4,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Any
 
-from evolution.config import RunConfig
+from evolution.config import FRAGILITY_THRESHOLD, RunConfig
 from evolution.decode import Phenotype, decode
+from evolution.result import EvalResult
+from evolution.status import EvalStatus
 
-
-@dataclass(frozen=True)
-class EvalResult:
-    """The outcome of evaluating one genome.
-
-    Attributes:
-        status: "ok", "diverged", "invalid" (never simulated) or "failed" (the scene was refused).
-        fitness: task fitness, None unless ok (worst).
-        objectives: objective values from evaluation: fitness, num_voxels, energy (muscle voxels), and
-            fragility when selected against.
-        metrics: fitness, n_voxels, n_muscle, sim_time (s), wall_s, dt (s), steps, status, phenotype.
-        reason: why it is not ok, or None.
-    """
-
-    status: str
-    fitness: float | None
-    objectives: dict[str, float] = field(default_factory=dict)
-    metrics: dict[str, Any] = field(default_factory=dict)
-    reason: str | None = None
+__all__ = ["EvalResult", "evaluate_batch", "is_fragile", "relative_change", "robustness_checks"]
 
 
 def relative_change(f_full: float | None, f_half: float | None) -> float:
@@ -41,7 +25,8 @@ def relative_change(f_full: float | None, f_half: float | None) -> float:
     return diff / abs(f_full) if f_full != 0.0 else float("inf")
 
 
-def is_fragile(f_full: float | None, f_half: float | None, threshold: float = 0.2) -> bool:
+def is_fragile(f_full: float | None, f_half: float | None,
+               threshold: float = FRAGILITY_THRESHOLD) -> bool:
     """True when fitness at half the time step moves by more than `threshold` of the full-step fitness
     (or one of the two runs has no fitness). Pass cfg.fragility_threshold as the threshold."""
     return relative_change(f_full, f_half) > threshold
@@ -50,7 +35,7 @@ def is_fragile(f_full: float | None, f_half: float | None, threshold: float = 0.
 def robustness_checks(generation: int, candidates: Sequence[Any], prior_best: float | None) -> list[int]:
     """The one rule for which individuals get a re-evaluation at half the time step.
 
-    At the boundary of `generation`, every candidate born in that generation with status "ok" that
+    At the boundary of `generation`, every candidate born in that generation with status OK that
     raised the best-so-far fitness is checked, scanning the candidates in id order (so the choice does
     not depend on the order in which evaluations finished). The server's orchestrator and the local
     loop both call this, so a config and seed give the same checks either way.
@@ -67,7 +52,7 @@ def robustness_checks(generation: int, candidates: Sequence[Any], prior_best: fl
     best = prior_best
     found = []
     for e in sorted(candidates, key=lambda c: c.individual.id):
-        if e.individual.born != generation or e.status != "ok" or e.fitness is None:
+        if e.individual.born != generation or e.status != EvalStatus.OK or e.fitness is None:
             continue
         if best is None or e.fitness > best:
             best = e.fitness
@@ -89,8 +74,8 @@ def _body_metrics(pheno: Phenotype) -> dict[str, Any]:
     return {"n_voxels": pheno.n_voxels, "n_muscle": pheno.n_muscle, "phenotype": pheno.key()}
 
 
-def _invalid(pheno: Phenotype, status: str, reason: str) -> EvalResult:
-    metrics = {**_body_metrics(pheno), "status": status, "fitness": None, "reason": reason}
+def _invalid(pheno: Phenotype, status: EvalStatus, reason: str) -> EvalResult:
+    metrics = {**_body_metrics(pheno), "status": status.value, "fitness": None, "reason": reason}
     return EvalResult(status, None, {}, metrics, reason)
 
 
@@ -101,13 +86,15 @@ def _from_sim(cfg: RunConfig, pheno: Phenotype, res: Any) -> EvalResult:
     metrics = {**_body_metrics(pheno), "sim_time": float(res.time),
                "wall_s": float(getattr(res, "wall_seconds", float("nan"))),
                "dt": float(res.dt), "steps": int(getattr(res, "steps", 0))}
-    if res.status != "ok":
-        reason = res.reason or res.status
-        return EvalResult(res.status, None, {}, {**metrics, "status": res.status, "fitness": None,
-                                                 "reason": reason}, reason)
+    status = EvalStatus(res.status)  # the engine's "ok" or "diverged"
+    if status != EvalStatus.OK:
+        reason = res.reason or status.value
+        return EvalResult(status, None, {}, {**metrics, "status": status.value, "fitness": None,
+                                             "reason": reason}, reason)
     fitness = task_fitness(cfg, res.trace)
     objectives = {"fitness": fitness, "num_voxels": float(pheno.n_voxels), "energy": float(pheno.n_muscle)}
-    return EvalResult("ok", fitness, objectives, {**metrics, "status": "ok", "fitness": fitness})
+    return EvalResult(EvalStatus.OK, fitness, objectives,
+                      {**metrics, "status": EvalStatus.OK.value, "fitness": fitness})
 
 
 def _default_simulate_batch() -> Callable[..., list[Any]]:
@@ -126,13 +113,13 @@ def _simulate(cfg: RunConfig, phenos: Sequence[Phenotype], dt_scale: float,
     scenes, where = [], []
     for k, p in enumerate(phenos):
         if not p.valid:
-            results[k] = _invalid(p, "invalid", p.reason or "invalid body")
+            results[k] = _invalid(p, EvalStatus.INVALID, p.reason or "invalid body")
             continue
         try:
             scenes.append(build_scene(cfg, p.grid, p.phase, dt_scale=dt_scale).validate())
             where.append(k)
         except SceneError as exc:
-            results[k] = _invalid(p, "failed", str(exc))
+            results[k] = _invalid(p, EvalStatus.FAILED, str(exc))
     if scenes:
         t0 = time.perf_counter()
         sims = simulate_batch(scenes, **sim_settings(cfg))
@@ -145,7 +132,7 @@ def _simulate(cfg: RunConfig, phenos: Sequence[Phenotype], dt_scale: float,
 
 def _combine_robust(cfg: RunConfig, full: EvalResult, half: EvalResult) -> EvalResult:
     """Merges full- and half-step evaluations when selecting against fragility."""
-    if full.status != "ok":
+    if full.status != EvalStatus.OK:
         return full
     change = relative_change(full.fitness, half.fitness)
     metrics = {**full.metrics, "fitness_half": half.fitness, "fragile": is_fragile(
@@ -157,9 +144,10 @@ def _combine_robust(cfg: RunConfig, full: EvalResult, half: EvalResult) -> EvalR
     elif cfg.fragility_selection == "min_fitness":
         fitness = None if half.fitness is None else min(full.fitness, half.fitness)  # type: ignore[type-var]
     if fitness is None:
-        return EvalResult("diverged", None, {}, {**metrics, "status": "diverged"}, "diverged at half dt")
+        return EvalResult(EvalStatus.DIVERGED, None, {}, {**metrics, "status": EvalStatus.DIVERGED.value},
+                          "diverged at half dt")
     objectives["fitness"] = fitness
-    return EvalResult("ok", fitness, objectives, {**metrics, "fitness": fitness})
+    return EvalResult(EvalStatus.OK, fitness, objectives, {**metrics, "fitness": fitness})
 
 
 def evaluate_batch(cfg: RunConfig, genomes: Sequence[dict[str, Any]], dt_scale: float = 1.0,

@@ -14,6 +14,7 @@ from evolution.genome import CppnGenome
 from evolution.operators import mutate, random_genome
 from evolution.population import Evaluated, Individual
 from evolution.selection import best_of, choose_parents, select_survivors
+from evolution.status import EvalStatus
 
 # RNG streams derived from (seed, generation, stream), so each use has its own independent sequence.
 STREAM_INITIAL, STREAM_BREEDING = 0, 1
@@ -154,7 +155,7 @@ class _Evaluator:
         self.fresh += len(todo)
         for k, r in zip(todo, results, strict=True):
             self.cache[k] = r
-            self.simulations += r.status != "invalid"
+            self.simulations += r.status != EvalStatus.INVALID
         self.evaluations += len(individuals)
         return [_as_evaluated(ind, self.cache[k]) for ind, k in zip(individuals, keys, strict=True)]
 
@@ -174,7 +175,7 @@ def _check_robustness(run: LocalRun, generation: int, candidates: Sequence[Evalu
     from evolution.evaluate import is_fragile, robustness_checks
 
     earlier = [e.fitness for e in run.individuals.values()
-               if e.individual.born < generation and e.status == "ok" and e.fitness is not None]
+               if e.individual.born < generation and e.status == EvalStatus.OK and e.fitness is not None]
     ids = robustness_checks(generation, candidates, max(earlier) if earlier else None)
     if not ids:
         return
@@ -182,7 +183,7 @@ def _check_robustness(run: LocalRun, generation: int, candidates: Sequence[Evalu
     halves = evaluate(run.config, [by_id[i].individual.genome for i in ids], dt_scale=0.5)
     for i, r in zip(ids, halves, strict=True):
         full = by_id[i].fitness
-        half = r.fitness if r.status == "ok" else None
+        half = r.fitness if r.status == EvalStatus.OK else None
         fragile = is_fragile(full, half, run.config.fragility_threshold)
         run.robustness[i] = {"fitness": full, "fitness_half": half, "fragile": fragile}
 
@@ -198,7 +199,7 @@ def _stats(run: LocalRun, generation: int, population: Sequence[Evaluated], eval
         generation=generation, evaluations=evaluator.evaluations, simulations=evaluator.simulations,
         best_fitness=None if best is None else best.fitness, best_id=None if best is None else best.id,
         best_so_far=so_far, mean_fitness=float(np.mean(fits)) if fits else None,
-        n_invalid=sum(e.status == "invalid" for e in population), n_fragile=run.n_fragile,
+        n_invalid=sum(e.status == EvalStatus.INVALID for e in population), n_fragile=run.n_fragile,
         wall_s=time.perf_counter() - t0,
     )
 

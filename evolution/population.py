@@ -53,7 +53,7 @@ class Evaluated:
 
     Attributes:
         individual: who was evaluated.
-        status: "ok", "diverged", "invalid" or "failed"; only "ok" has a fitness.
+        status: an EvalStatus (or its string); only OK has a fitness.
         fitness: the task's fitness (higher is better), None when not ok (worst).
         objectives: objective values from evaluation, e.g. {"fitness", "num_voxels", "energy"};
             "age" is always taken from the individual.
@@ -74,7 +74,7 @@ class Evaluated:
     @property
     def is_worst(self) -> bool:
         """True when there is no fitness (not ok): the worst for selection."""
-        return self.status != "ok" or self.fitness is None
+        return self.status != EvalStatus.OK or self.fitness is None
 
     def with_individual(self, individual: Individual) -> Evaluated:
         """Returns the same evaluation attached to an updated individual (e.g. aged)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from enum import StrEnum
+from typing import Literal, get_args
 
 
 class EvalStatus(StrEnum):
@@ -18,3 +19,9 @@ class EvalStatus(StrEnum):
 
 
 STATUSES: tuple[str, ...] = tuple(s.value for s in EvalStatus)
+
+# The same values as static types, for schemas (pydantic's messages then quote plain strings); the
+# assertion keeps them equal to EvalStatus.
+StatusName = Literal["ok", "diverged", "invalid", "failed"]
+ResultStatusName = Literal["ok", "diverged", "invalid"]  # what a result may report; FAILED is a failed attempt
+assert get_args(StatusName) == STATUSES and set(get_args(ResultStatusName)) == set(STATUSES) - {"failed"}

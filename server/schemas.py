@@ -9,6 +9,8 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from evolution import yamlsafe
+from evolution.result import EvalResult
+from evolution.status import EvalStatus, ResultStatusName, StatusName
 
 WorkerId = Field(min_length=1, max_length=200, pattern=r"^[\w.:@/-]+$")
 Token = Field(min_length=1, max_length=64)
@@ -221,7 +223,7 @@ class IndividualPublic(BaseModel):
     age: int
     parent_ids: list[int] = Field(description="stored ids of the parents")
     variation: str
-    status: Literal["pending", "ok", "diverged", "invalid", "failed"]
+    status: Literal["pending", StatusName]  # pending: not evaluated yet
     fitness: float | None
     fitness_half: float | None = Field(description="fitness re-evaluated at half the time step, if any")
     fragile: bool | None
@@ -373,7 +375,7 @@ _OK_HAS_FITNESS = {
 class _OutcomeFields(_In):
     model_config = ConfigDict(json_schema_extra=_OK_HAS_FITNESS)
 
-    status: Literal["ok", "diverged", "invalid"]
+    status: ResultStatusName
     fitness: float | None = Field(None, allow_inf_nan=False, strict=True)  # strict: false is no 0.0
     objectives: dict[str, Annotated[float, Field(strict=True)]] = Field(default_factory=dict, max_length=64)
     metrics: dict[str, Any] = Field(default_factory=dict, max_length=256)
@@ -382,9 +384,14 @@ class _OutcomeFields(_In):
 
     @model_validator(mode="after")
     def _ok_has_fitness(self) -> _OutcomeFields:
-        if self.status == "ok" and self.fitness is None:
+        if self.status == EvalStatus.OK and self.fitness is None:
             raise ValueError("fitness: required when status is 'ok'")
         return self
+
+    def result(self) -> EvalResult:
+        """The evaluation result this entry carries (the store records it as it is)."""
+        return EvalResult(EvalStatus(self.status), self.fitness, dict(self.objectives), dict(self.metrics),
+                          self.reason, self.wall_s)
 
 
 class JobResultIn(_OutcomeFields):
@@ -407,7 +414,7 @@ class JobReport(_OutcomeFields):
 
     job_id: Id
     lease_token: str = Token
-    status: Literal["ok", "diverged", "invalid", "failed"]  # type: ignore[assignment]
+    status: StatusName  # type: ignore[assignment]
 
 
 class JobReportsIn(_In):

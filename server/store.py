@@ -8,12 +8,13 @@ import secrets
 import sqlite3
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import StrEnum
 from functools import cache
 from pathlib import Path
 from typing import Any, Self
 
+from evolution.result import EvalResult
 from server.db import connect, migrate, transaction
 
 
@@ -323,16 +324,8 @@ class NewIndividual:
     phenotype_key: str | None = None
 
 
-@dataclass(frozen=True)
-class Outcome:
-    """What a worker reported for one job."""
-
-    status: str
-    fitness: float | None
-    objectives: dict = field(default_factory=dict)
-    metrics: dict = field(default_factory=dict)
-    reason: str | None = None
-    wall_s: float | None = None
+# What a worker reported for one job: evaluation's own result type (one shape from evaluator to store).
+Outcome = EvalResult
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from typing import Any
 
 from worker.client import ServiceClient, ServiceError
 from worker.render import render_job, trajectory_job
-from worker.runner import REASON_LIMIT, Evaluator, Report, Task, choose_evaluator, run_batch
+from worker.runner import Evaluator, Report, Task, choose_evaluator, failed_report, run_batch
 
 log = logging.getLogger("voxevo.worker")
 
@@ -305,9 +305,7 @@ class WorkerLoop:
         except ServiceError as exc:
             log.error("job %s: upload refused: %s", task.job_id, exc)
         except Exception:  # noqa: BLE001 - whatever broke the render, the server must hear of it
-            return Report(
-                task.job_id, task.lease_token, "failed", reason=traceback.format_exc()[-REASON_LIMIT:]
-            )
+            return failed_report(task, traceback.format_exc())
         return None
 
     def _release(self, tasks: list[Task]) -> None:

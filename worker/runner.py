@@ -9,8 +9,11 @@ import os
 import time
 import traceback
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from typing import Any
+
+from evolution.result import EvalResult
+from evolution.status import EvalStatus
 
 FAKE_EVAL_ENV = "VOXEVO_FAKE_EVAL"  # seconds per job; selects the physics-free evaluator
 REASON_LIMIT = 3900  # the server accepts 4000 characters
@@ -45,24 +48,27 @@ class Task:
 
 @dataclass(frozen=True)
 class Report:
-    """What to tell the server about one job: a result, or status "failed" with the reason."""
+    """What to tell the server about one job: its result; status FAILED is a failed attempt (`reason`)."""
 
     job_id: int
     lease_token: str
-    status: str
-    fitness: float | None = None
-    objectives: dict[str, float] = field(default_factory=dict)
-    metrics: dict[str, Any] = field(default_factory=dict)
-    reason: str | None = None
-    wall_s: float | None = None
+    result: EvalResult
+
+    @property
+    def failed(self) -> bool:
+        """True when the job could not be evaluated (the server counts it as a failed attempt)."""
+        return self.result.status == EvalStatus.FAILED
 
     def to_json(self) -> dict[str, Any]:
-        """The report as the server's JobReport."""
-        return asdict(self)
+        """The report as the server's JobReport (the result's fields beside the job and lease)."""
+        r = self.result
+        return {"job_id": self.job_id, "lease_token": self.lease_token, "status": r.status.value,
+                "fitness": r.fitness, "objectives": r.objectives, "metrics": r.metrics, "reason": r.reason,
+                "wall_s": r.wall_s}
 
 
-# (config, genomes, dt_scale) -> one result per genome, each with status/fitness/objectives/metrics/reason.
-Evaluator = Callable[[dict[str, Any], list[dict[str, Any]], float], list[Any]]
+# (config, genomes, dt_scale) -> one EvalResult per genome.
+Evaluator = Callable[[dict[str, Any], list[dict[str, Any]], float], Sequence[EvalResult]]
 
 
 def run_batch(tasks: Sequence[Task], evaluator: Evaluator) -> list[Report]:
@@ -95,40 +101,35 @@ def _run_group(group: list[Task], evaluator: Evaluator) -> dict[int, Report]:
             raise RuntimeError(f"evaluator returned {len(results)} results for {len(group)} genomes")
     except Exception:
         if len(group) == 1:
-            return {group[0].job_id: _failed(group[0], traceback.format_exc())}
+            return {group[0].job_id: failed_report(group[0], traceback.format_exc())}
         return {k: v for t in group for k, v in _run_group([t], evaluator).items()}
     wall = (time.perf_counter() - start) / len(group)
     return {t.job_id: _report(t, r, wall) for t, r in zip(group, results, strict=True)}
 
 
-def _failed(task: Task, reason: str) -> Report:
-    return Report(task.job_id, task.lease_token, "failed", reason=reason[-REASON_LIMIT:])
+def failed_report(task: Task, reason: str) -> Report:
+    """A failed attempt at `task`, with the end of `reason` (a traceback's last lines)."""
+    return Report(task.job_id, task.lease_token, EvalResult(EvalStatus.FAILED, None, reason=reason[-REASON_LIMIT:]))
 
 
-def _report(task: Task, result: Any, wall_s: float) -> Report:
-    """Turn an EvalResult-like object into a JSON-safe report; a non-finite fitness counts as diverged."""
-    status = str(_field(result, "status"))
-    fitness = _number(_field(result, "fitness"))
-    reason = _field(result, "reason")
-    if status == "ok" and fitness is None:
-        status, reason = "diverged", reason or "fitness is not a finite number"
-    if status not in ("ok", "diverged", "invalid"):
-        return _failed(task, reason or f"evaluation status {status!r}")
-    objectives = {str(k): v for k, v in _clean(_field(result, "objectives") or {}).items() if v is not None}
-    return Report(
-        task.job_id,
-        task.lease_token,
-        status,
-        fitness if status == "ok" else None,
-        objectives,
-        _clean(_field(result, "metrics") or {}),
-        None if reason is None else str(reason)[:REASON_LIMIT],
-        wall_s,
-    )
-
-
-def _field(result: Any, name: str) -> Any:
-    return result.get(name) if isinstance(result, dict) else getattr(result, name, None)
+def _report(task: Task, result: EvalResult, wall_s: float) -> Report:
+    """Make a result JSON-safe; a non-finite fitness counts as diverged, a status the server does not
+    take as a result (FAILED, or none of EvalStatus) as a failed attempt."""
+    fitness = _number(result.fitness)
+    reason = result.reason
+    try:
+        status = EvalStatus(result.status)
+    except ValueError:
+        return failed_report(task, reason or f"evaluation status {result.status!r}")
+    if status == EvalStatus.OK and fitness is None:
+        status, reason = EvalStatus.DIVERGED, reason or "fitness is not a finite number"
+    if status == EvalStatus.FAILED:
+        return failed_report(task, reason or "evaluation failed")
+    objectives = {str(k): v for k, v in _clean(result.objectives or {}).items() if v is not None}
+    clean = EvalResult(status, fitness if status == EvalStatus.OK else None, objectives,
+                       _clean(result.metrics or {}), None if reason is None else str(reason)[:REASON_LIMIT],
+                       wall_s)
+    return Report(task.job_id, task.lease_token, clean)
 
 
 def _number(value: Any) -> float | None:
@@ -164,7 +165,7 @@ def physics_evaluator() -> Evaluator:
 
     configs: dict[str, Any] = {}
 
-    def evaluate(config: dict, genomes: list[dict], dt_scale: float) -> list[Any]:
+    def evaluate(config: dict, genomes: list[dict], dt_scale: float) -> list[EvalResult]:
         key = json.dumps(config, sort_keys=True)
         if key not in configs:
             configs[key] = load_run_config(config)
@@ -176,13 +177,10 @@ def physics_evaluator() -> Evaluator:
 def fake_evaluator(seconds_per_job: float = 0.0) -> Evaluator:
     """A physics-free evaluator for queue tests: fitness is a hash of the genome (deterministic)."""
 
-    def evaluate(config: dict, genomes: list[dict], dt_scale: float) -> list[dict]:
+    def evaluate(config: dict, genomes: list[dict], dt_scale: float) -> list[EvalResult]:
         if seconds_per_job > 0:
             time.sleep(seconds_per_job * len(genomes))
-        return [
-            {"status": "ok", "fitness": fake_fitness(g), "objectives": {}, "metrics": {"fake": True}}
-            for g in genomes
-        ]
+        return [EvalResult(EvalStatus.OK, fake_fitness(g), {}, {"fake": True}) for g in genomes]
 
     return evaluate
 

@@ -6,6 +6,8 @@ import json
 
 from fastapi import APIRouter, Depends
 
+from evolution.result import EvalResult
+from evolution.status import EvalStatus
 from server import trajectories
 from server.api.deps import (
     JobId,
@@ -38,7 +40,7 @@ from server.schemas import (
     TrajectoryAck,
     VideoAck,
 )
-from server.store import LeaseRef, Outcome
+from server.store import LeaseRef
 from server.videos import placer
 
 router = APIRouter(
@@ -81,14 +83,10 @@ def release_jobs(body: ReleaseIn, store: StoreDep) -> ReleaseOut:
     return ReleaseOut(released=store.release(body.worker_id, refs))
 
 
-def _outcome(body: JobResultIn) -> Outcome:
-    return Outcome(body.status, body.fitness, body.objectives, body.metrics, body.reason, body.wall_s)
-
-
 @router.post("/{job_id}/result", responses=_LOST)
 def post_result(job_id: JobId, body: JobResultIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAck:
     """Record a job's result; 409 when the worker's lease has moved on."""
-    job = store.complete(job_id, body.worker_id, body.lease_token, _outcome(body), orchestrator.judge_fragile)
+    job = store.complete(job_id, body.worker_id, body.lease_token, body.result(), orchestrator.judge_fragile)
     orchestrator.advance(store, job.run_id)
     return JobAck(job_id=job_id, status=store.get_job(job_id).status)
 
@@ -114,11 +112,11 @@ def post_reports(body: JobReportsIn, store: StoreDep, orchestrator: Orchestrator
     return JobAnswers(data=data, count=len(data))
 
 
-def _report(r: JobReport) -> Outcome | str:
-    """A result as an Outcome, a failed attempt as its reason."""
-    if r.status == "failed":
+def _report(r: JobReport) -> EvalResult | str:
+    """A result as it is, a failed attempt as its reason."""
+    if r.status == EvalStatus.FAILED:
         return r.reason or "evaluation failed"
-    return Outcome(r.status, r.fitness, r.objectives, r.metrics, r.reason, r.wall_s)
+    return r.result()
 
 
 @router.post("/{job_id}/video", responses=_LOST, openapi_extra=upload_doc("video/mp4"))
