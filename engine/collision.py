@@ -9,10 +9,7 @@ import math
 import numpy as np
 from numba import njit
 
-# fastmath explicit: called from the contracted step drivers, these would otherwise inherit it
-# (Numba passes unset options to callees), so their numbers would depend on who compiled first.
-# The drivers' diagnostics (divergence checks, COM and KE) use the same flags.
-_NJ = {"cache": True, "error_model": "numpy", "fastmath": False}
+from engine.jit import NJ_PLAIN as _NJ  # no contraction (see engine.jit); first: registers the cache stamp
 
 BOUNDING_RADIUS = 0.75  # voxel units
 WATCH_DISTANCE = 1.0  # voxel units

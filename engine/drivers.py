@@ -9,7 +9,8 @@ import math
 import numpy as np
 from numba import literally, njit, prange, types
 
-from engine.collision import _NJ as _NJ_PLAIN  # diagnostics: no contraction, the same sums as NumPy's
+from engine.jit import NJ as _NJ  # first: registers the cache stamp of the kernel sources
+from engine.jit import NJ_PLAIN as _NJ_PLAIN  # diagnostics: no contraction, the same sums as NumPy's
 from engine.collision import _needs_rebuild, _rebuild_candidates
 from engine.kernels import _contact_force, _link_forces, _link_transverse, _set_temperatures, _voxel_step
 from engine.layout import LF_FAILED
@@ -20,7 +21,6 @@ from engine.layout import (
     RR_L1, RR_S0, RR_S1, RR_V0, RR_V1,
 )
 
-_NJ = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}  # a * b + c as one FMA
 
 # Divergence codes returned by the drivers.
 OK, NON_FINITE, STRAIN_LIMIT, RUNAWAY, ENERGY_GROWTH = 0, 1, 2, 3, 4

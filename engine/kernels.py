@@ -18,6 +18,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
+from engine.jit import NJ as _NJ  # first: registers the cache stamp of the kernel sources
 from engine.layout import (
     F_COLLIDE, F_FIXED, F_FLOOR, F_GRAVITY, F_LOADS, F_MULTI, F_THERMAL, LF_FAILED, LF_LARGE, LF_VEL_VALID, LS_ANG1, LS_ANG2, LS_MAX_STRAIN, LS_POS2, LS_STRAIN,
     ML_A1, ML_A2, ML_AREA, ML_B1, ML_B2, ML_B3, ML_E, ML_FAIL_STRAIN, ML_SA1, ML_SA2, ML_SB1,
@@ -31,7 +32,6 @@ from engine.layout import (  # volume effects and plasticity
 )
 from engine.quat import align_to_x, from_rotvec, qmul, qrot, qrot_inv, to_axis_original, to_axis_x, to_rotvec
 
-_NJ = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}  # a * b + c as one FMA
 TWO_PI = 2.0 * math.pi
 
 

@@ -1,7 +1,7 @@
 """Provides the column layouts of the engine's flat tables, shared by the builder and the kernels.
 
-The kernels freeze these constants at compile time, and Numba's cache watches only the kernels' own
-source files: after changing a layout here, delete engine/__pycache__/*.nbi and *.nbc.
+The kernels freeze these constants at compile time; their Numba caches are stamped with a hash of
+this file and the other kernel sources (engine.jit), so a change here recompiles them.
 """
 
 # Voxel-material table `mat_voxel` (n_materials, MV_COLS), float64 holding float32-rounded values

@@ -8,7 +8,7 @@ import math
 
 from numba import njit
 
-_NJ = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}  # a * b + c as one FMA
+from engine.jit import NJ as _NJ  # first: registers the cache stamp of the kernel sources
 
 
 @njit(**_NJ)

@@ -1,0 +1,87 @@
+"""Provides the engine's Numba options and the cache stamp that makes a kernel's cache follow every kernel source.
+
+Numba stamps a function's on-disk cache with the hash of the function's own file only. The engine's
+compiled code also holds what it inlines or links from the other kernel modules (drivers.py calls
+kernels.py and collision.py, which call quat.py) and the layout constants it freezes, so an edit of
+layout.py or kernels.py used to leave drivers.py's caches loading stale code. Importing this module
+(every kernel module does, before its first decorator) registers a cache locator for functions
+defined under engine/: it keeps Numba's own choice of directory and stamp and adds KERNEL_STAMP, a
+hash of all of KERNEL_SOURCES, so a change to any of them recompiles every engine kernel.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+
+from numba.core.caching import CacheImpl, _CacheLocator
+
+# The files whose contents end up in compiled engine code (beside each function's own file).
+KERNEL_SOURCES = ("collision.py", "drivers.py", "jit.py", "kernels.py", "layout.py", "quat.py")
+ENGINE_DIR = os.path.dirname(os.path.abspath(__file__))
+
+# Options of the step kernels: a * b + c as one FMA. Diagnostics and collision kernels use NJ_PLAIN.
+NJ = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}
+# fastmath explicit: called from the contracted step drivers, these would otherwise inherit it
+# (Numba passes unset options to callees), so their numbers would depend on who compiled first.
+NJ_PLAIN = {"cache": True, "error_model": "numpy", "fastmath": False}
+
+
+def sources_stamp(directory: str = ENGINE_DIR) -> str:
+    """SHA-256 (hex) over the names and contents of KERNEL_SOURCES in `directory`."""
+    h = hashlib.sha256()
+    for name in KERNEL_SOURCES:
+        with open(os.path.join(directory, name), "rb") as f:
+            data = f.read()
+        h.update(f"{name}\0{len(data)}\0".encode())
+        h.update(data)
+    return h.hexdigest()
+
+
+KERNEL_STAMP = sources_stamp()  # the sources this process compiles from (read when they are imported)
+
+
+class EngineSourcesLocator(_CacheLocator):
+    """Numba's locator for a function under engine/, with KERNEL_STAMP added to its source stamp.
+
+    A cache index whose stamp differs is treated as empty (numba.core.caching.IndexDataCacheFile),
+    recompiled and overwritten, so no stale cache is ever loaded and none has to be deleted by hand.
+    """
+
+    def __init__(self, inner: _CacheLocator):
+        self._inner = inner
+
+    def ensure_cache_path(self):
+        self._inner.ensure_cache_path()
+
+    def get_cache_path(self):
+        return self._inner.get_cache_path()
+
+    def get_source_stamp(self):
+        return self._inner.get_source_stamp(), KERNEL_STAMP
+
+    def get_disambiguator(self):
+        return self._inner.get_disambiguator()
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        path = os.path.abspath(py_file)
+        if os.path.commonpath([path, ENGINE_DIR]) != ENGINE_DIR:
+            return None
+        for other in CacheImpl._locator_classes:
+            if other is not cls:
+                inner = other.from_function(py_func, py_file)
+                if inner is not None:
+                    return cls(inner)
+        return None
+
+
+def _register() -> None:
+    classes = CacheImpl._locator_classes
+    for i in range(len(classes) - 1, -1, -1):  # a re-imported copy of this module replaces the old class
+        if classes[i].__name__ == EngineSourcesLocator.__name__ and classes[i].__module__ == __name__:
+            del classes[i]
+    classes.insert(0, EngineSourcesLocator)
+
+
+_register()
