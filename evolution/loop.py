@@ -11,7 +11,7 @@ import numpy as np
 
 from evolution.config import RunConfig
 from evolution.genome import CppnGenome
-from evolution.operators import mutate, random_genome
+from evolution.operators import mutate, mutate_known, random_genome
 from evolution.population import Evaluated, Individual
 from evolution.selection import best_of, choose_parents, select_survivors
 from evolution.status import EvalStatus
@@ -41,8 +41,8 @@ class Breeding:
 
 
 def _random_individual(cfg: RunConfig, rng: np.random.Generator, ind_id: int, born: int) -> Individual:
-    genome, _ = random_genome(cfg, rng)
-    return Individual(ind_id, genome.to_dict(), (), "random", born, 0)
+    genome, pheno = random_genome(cfg, rng)
+    return Individual(ind_id, genome.to_dict(), (), "random", born, 0, phenotype_key=pheno.key())
 
 
 def initial_population(cfg: RunConfig) -> list[Individual]:
@@ -57,8 +57,14 @@ def initial_population(cfg: RunConfig) -> list[Individual]:
 def _child(cfg: RunConfig, parent: Individual, rng: np.random.Generator, ind_id: int,
            born: int) -> Individual:
     """Mutates a parent (neutral-mutation rejection); the child inherits the parent's aged age."""
-    genome, variation, _ = mutate(cfg, CppnGenome.from_dict(parent.genome), rng)
-    return Individual(ind_id, genome.to_dict(), (parent.id,), variation, born, parent.age + 1)
+    parent_genome = CppnGenome.from_dict(parent.genome)
+    if parent.phenotype_key is None:
+        genome, variation, pheno = mutate(cfg, parent_genome, rng)
+        key = pheno.key()
+    else:  # bred here, or stored with its key: no need to decode the parent again
+        genome, variation, key = mutate_known(cfg, parent_genome, rng, parent.phenotype_key)
+    return Individual(ind_id, genome.to_dict(), (parent.id,), variation, born, parent.age + 1,
+                      phenotype_key=key)
 
 
 def next_generation(cfg: RunConfig, generation: int, candidates: Sequence[Evaluated],
@@ -146,7 +152,7 @@ class _Evaluator:
     def __call__(self, individuals: Sequence[Individual]) -> list[Evaluated]:
         from evolution.decode import phenotype_key
 
-        keys = [phenotype_key(self.cfg, ind.genome) for ind in individuals]
+        keys = [ind.phenotype_key or phenotype_key(self.cfg, ind.genome) for ind in individuals]
         todo: dict[str, dict[str, Any]] = {}
         for k, ind in zip(keys, individuals, strict=True):
             if k not in self.cache and k not in todo:

@@ -202,9 +202,26 @@ def mutate(cfg: RunConfig, genome: CppnGenome, rng: np.random.Generator,
     Returns:
         (child genome, variation detail, child phenotype).
     """
-    s = OperatorSettings.from_config(cfg)
     parent = parent or decode(cfg, genome)
-    parent_key = parent.key()
+    child, variation, pheno = _mutate(cfg, genome, rng, parent.key())
+    return child, variation, parent if pheno is None else pheno
+
+
+def mutate_known(cfg: RunConfig, genome: CppnGenome, rng: np.random.Generator,
+                 parent_key: str) -> tuple[CppnGenome, str, str]:
+    """`mutate` for a parent whose phenotype key is known (the same draws; the parent is not decoded).
+
+    Returns:
+        (child genome, variation detail, child phenotype key).
+    """
+    child, variation, pheno = _mutate(cfg, genome, rng, parent_key)
+    return child, variation, parent_key if pheno is None else pheno.key()
+
+
+def _mutate(cfg: RunConfig, genome: CppnGenome, rng: np.random.Generator,
+            parent_key: str) -> tuple[CppnGenome, str, Phenotype | None]:
+    """The attempts of `mutate`; the phenotype is None when the parent comes back unchanged."""
+    s = OperatorSettings.from_config(cfg)
     for _ in range(cfg.mutation.max_attempts):
         result = mutate_once(genome, rng, s)
         if result is None:
@@ -212,7 +229,7 @@ def mutate(cfg: RunConfig, genome: CppnGenome, rng: np.random.Generator,
         pheno = decode(cfg, result[0])
         if pheno.valid and pheno.key() != parent_key:
             return result[0], result[1], pheno
-    return genome, f"unchanged({cfg.mutation.max_attempts} neutral or invalid attempts)", parent
+    return genome, f"unchanged({cfg.mutation.max_attempts} neutral or invalid attempts)", None
 
 
 def base_genome(cfg: RunConfig) -> CppnGenome:

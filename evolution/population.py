@@ -22,6 +22,9 @@ class Individual:
         variation: what made it, e.g. "random" or "mutate_weight(3->7, 0.23)".
         born: the generation it was created for.
         age: AFPO age: generations its genetic material has been evolving (inherited by children).
+        phenotype_key: the decoded body's key (Phenotype.key()) when breeding decoded it, else None.
+            Derived data: not part of equality or of the JSON form; it spares a second decode when
+            looking for identical robots.
     """
 
     id: int
@@ -30,6 +33,7 @@ class Individual:
     variation: str
     born: int
     age: int
+    phenotype_key: str | None = field(default=None, compare=False, repr=False)
 
     def aged(self) -> Individual:
         """Returns the same individual one generation older."""
