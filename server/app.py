@@ -12,15 +12,15 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from server import package_version
 from server.api import api_router
 from server.api.deps import ConnectionPool, document_limits, token_refusal
 from server.errors import add_handlers
-from server.evo import EvolutionApi
+from server.evo import Evolution
 from server.orchestrator import Orchestrator
 from server.settings import ServerSettings
 from server.store import Store
 from server.ui import install as install_dashboard
-from voxevo import __version__
 
 log = logging.getLogger("voxevo.server")
 
@@ -147,13 +147,13 @@ class Sweeper:
                 self._pool.give_back(conn)
 
 
-def create_app(settings: ServerSettings | None = None, evolution: EvolutionApi | None = None) -> FastAPI:
+def create_app(settings: ServerSettings | None = None, evolution: Evolution | None = None) -> FastAPI:
     """Build the service.
 
     Args:
         settings: how to run; defaults to ServerSettings() (environment variables).
-        evolution: the evolution functions to breed with; defaults to the `evolution` package, imported
-            on first use.
+        evolution: what to breed with (server.evo.Evolution); default the one the settings name
+            (the `evolution` package), resolved on first use.
 
     Returns:
         The FastAPI app. The database is migrated here; starting the app (its lifespan) resumes every
@@ -180,7 +180,7 @@ def create_app(settings: ServerSettings | None = None, evolution: EvolutionApi |
 
     app = FastAPI(
         title="voxevo",
-        version=__version__,
+        version=package_version(),
         lifespan=lifespan,
         description="Evolve voxel soft robots: runs, individuals, lineage and the evaluation job queue.",
     )

@@ -9,6 +9,8 @@ from typing import Annotated
 from pydantic import Field, PositiveInt
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from server import DEFAULT_PORT
+
 LOOPBACK_NAMES = ("localhost",)
 # Durations: finite, > 0, and at most a day (a lease that long already parks a dead worker's jobs).
 Seconds = Annotated[float, Field(gt=0, le=86_400, allow_inf_nan=False)]
@@ -21,7 +23,7 @@ class ServerSettings(BaseSettings):
 
     db: Path = Path("runs/voxevo.sqlite")
     host: str = "127.0.0.1"
-    port: int = Field(8765, ge=0, le=65535)
+    port: int = Field(DEFAULT_PORT, ge=0, le=65535)
     token: str | None = None
     insecure_public: bool = False  # allow a non-loopback bind without a token
     lease_s: Seconds = 60.0  # how long a claimed job stays leased without a heartbeat

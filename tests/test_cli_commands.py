@@ -59,7 +59,7 @@ def test_an_error_does_not_repeat_the_path(tmp_path, capsys):
 
 
 def test_replay_with_run_alone_replays_the_champion(monkeypatch, tmp_path):
-    import voxevo.replay_cli as replay_cli
+    import voxevo.commands.replay as replay_cli
 
     seen = {}
     monkeypatch.setattr(replay_cli, "_replay_individual", lambda args, spec: seen.setdefault("rank", args.rank))
@@ -68,8 +68,7 @@ def test_replay_with_run_alone_replays_the_champion(monkeypatch, tmp_path):
 
 
 def test_fitness_is_printed_with_its_task_unit():
-    from evolution.tasks import FITNESS, FITNESS_UNIT
-    from evolution.tasks import fitness_text, run_unit
+    from evolution.tasks import FITNESS, FITNESS_UNIT, fitness_text, run_unit
 
     assert set(FITNESS_UNIT) == set(FITNESS)  # every task says what its fitness is measured in
     assert fitness_text(3.14159, "voxel lengths") == "3.142 voxel lengths"
@@ -115,7 +114,7 @@ def test_runs_lists_and_pause_resume_cancel_move_a_run(server, tmp_path, capsys)
 
 
 def test_runs_table_shows_best_fitness_with_unit():
-    from voxevo.service_cli import runs_table
+    from voxevo.commands.runs import runs_table
 
     run = {"id": 7, "name": "w", "status": "done", "config": {"task": {"kind": "locomotion"}},
            "progress": {"generation": 2, "generations": 2, "evaluations_done": 9, "evaluations_total": 9,
@@ -157,7 +156,7 @@ def test_simulate_says_when_retry_rescued_the_run(tmp_path, capsys):
 
 def test_the_config_reference_is_the_generated_one():
     from evolution.config import RunConfig
-    from voxevo.docs_cli import config_reference
+    from voxevo.commands.docs import config_reference
 
     committed = (ROOT / "docs" / "config-reference.md").read_text(encoding="utf-8")
     assert committed == config_reference(), "run `voxevo docs config > docs/config-reference.md`"
@@ -169,8 +168,8 @@ def test_the_config_reference_is_the_generated_one():
 
 
 def test_config_reference_reads_units_and_limits():
-    from voxevo.docs_cli import limits_text, split_unit
     from evolution.config import MaterialConfig, RunConfig
+    from voxevo.commands.docs import limits_text, split_unit
 
     assert split_unit("Young's modulus [Pa]") == ("Young's modulus", "Pa")
     assert split_unit("plain words") == ("plain words", "")
@@ -180,7 +179,7 @@ def test_config_reference_reads_units_and_limits():
 
 
 def test_scenes_report_rewrites_its_block(tmp_path):
-    from voxevo.scene_report import BEGIN, COMMAND, END, run
+    from voxevo.tools.scene_report import BEGIN, COMMAND, END, run
 
     readme = ROOT / "scenes" / "README.md"
     text = readme.read_text(encoding="utf-8")

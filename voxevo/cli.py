@@ -1,26 +1,28 @@
-"""Provides the `voxevo` console command, which dispatches to each package's subcommands.
+"""Provides the `voxevo` console command, which dispatches to every subcommand.
 
-Each package that offers commands has a `<package>/cli.py` with `add_commands(subparsers)`. Those
-modules import nothing heavy at import time (no Numba), so `voxevo --help` and the server start fast.
+The subcommands live in voxevo/commands/ (running, serving, inspecting) and voxevo/tools/ (benchmarks
+and reports). Each module there has `add_commands(subparsers)`, and COMMAND_MODULES below lists them:
+to add a command, write such a module and add it to that tuple (and its name to HELP_ORDER). They
+import nothing heavy at import time (no Numba, no server app), so `voxevo --help` starts fast.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import sys
 
-# Packages whose `cli` module registers subcommands.
-_COMMAND_MODULES = ("engine.cli", "evolution.cli", "server.cli", "worker.cli", "voxevo.service_cli",
-                    "voxevo.replay_cli", "voxevo.docs_cli")
+from voxevo.commands import docs, evolve, replay, runs, service, simulate, up, worker
+from voxevo.commands.common import CliError
+from voxevo.tools import bench, bench_queue
+
+__all__ = ["COMMAND_MODULES", "HELP_ORDER", "CliError", "build_parser", "main"]
+
+# The modules whose `add_commands(subparsers)` registers subcommands.
+COMMAND_MODULES = (simulate, evolve, service, up, worker, runs, replay, docs, bench, bench_queue)
 # The order of `voxevo --help`: the main job first, then the service, results, engine and tools.
 HELP_ORDER = ("up", "evolve", "serve", "worker", "submit", "runs", "status", "best", "pause", "resume",
               "cancel", "replay", "report", "export", "simulate", "docs", "bench", "bench-queue")
-
-
-class CliError(Exception):
-    """A user error: printed as one line on stderr, exit code 2."""
 
 
 def package_version() -> str:
@@ -66,13 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=_formatter)
     parser.add_argument("--version", action="version", version=f"voxevo {package_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in _COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:
-                continue
-            raise
+    for module in COMMAND_MODULES:
         module.add_commands(sub)
     rank = {name: k for k, name in enumerate(HELP_ORDER)}
     sub._choices_actions.sort(key=lambda action: rank.get(action.dest, len(rank)))  # stable: others last

@@ -39,7 +39,7 @@ class LocalOutcome:
 
 
 class StoreReader:
-    """The two reads `server.local.best_table` needs (best, individual), straight from a Store."""
+    """The two reads `voxevo.commands.up.best_table` needs (best, individual), straight from a Store."""
 
     def __init__(self, store: Any) -> None:
         self.store = store
@@ -110,17 +110,16 @@ def evolve_stored(
     Raises:
         LocalRunError: the database cannot be opened.
     """
-    from server.orchestrator import Orchestrator, RunRequest
+    from server.orchestrator import Orchestrator
     from server.settings import ServerSettings
-    from server.store import LeaseRef, Outcome
+    from server.store import LeaseRef
     from worker.runner import Task, physics_evaluator, run_batch
 
     t0 = time.perf_counter()
     store = open_store(db)
     try:
         orch = Orchestrator(ServerSettings(db=db))
-        request = RunRequest(config, int(config["seed"]), int(config["generations"]),
-                             name or str(config.get("name", "")))
+        request = orch.request(orch.run_config(config), name)
         run_id = orch.create_run(store, request)
         evaluate = evaluator or physics_evaluator()
         limit = batch or min(MAX_BATCH, int(config.get("population", 1)) + int(config.get("newcomers", 0)))
@@ -142,11 +141,10 @@ def evolve_stored(
                 tasks = [Task(j.job.id, token, json.loads(j.config_json), j.genome, j.job.dt_scale, j.job.kind)
                          for j in jobs]
                 reports = run_batch(tasks, evaluate)
-                items = [(LeaseRef(r.job_id, r.lease_token),
-                          (r.reason or "failed") if r.status == "failed" else
-                          Outcome(r.status, r.fitness, r.objectives, r.metrics, r.reason, r.wall_s))
+                items = [(LeaseRef(r.job_id, r.lease_token), (r.result.reason or "failed") if r.failed else r.result)
                          for r in reports]
-                store.report_many(worker_id, items, orch.judge_fragile)
+                answers = store.report_many(worker_id, items)
+                orch.after_reports(store, [job for _, _, job in answers if job is not None])
                 held = []
                 orch.advance(store, run_id)
                 if progress is not None:
@@ -169,8 +167,8 @@ def run_evolve(config: dict[str, Any], db: Path | None, k: int = 5) -> int:
     import sys
 
     from evolution.tasks import run_unit
-    from server.local import SERVE_URL, best_table, closing_lines, progress_line
-    from voxevo.cli import CliError
+    from voxevo.commands.common import DEFAULT_SERVER, CliError
+    from voxevo.commands.up import best_table, closing_lines, progress_line
 
     path = DEFAULT_DB if db is None else db
     tty = sys.stdout.isatty()
@@ -190,7 +188,7 @@ def run_evolve(config: dict[str, Any], db: Path | None, k: int = 5) -> int:
             print(f"run {run['id']} ({config.get('name') or 'unnamed'}) in this process; db {path}", flush=True)
         show(run)
 
-    from server.local import WarmUp
+    from voxevo.commands.up import WarmUp
 
     try:
         warm = WarmUp(config)  # compile (or load) the evaluation kernels first, saying so on a first run
@@ -204,7 +202,7 @@ def run_evolve(config: dict[str, Any], db: Path | None, k: int = 5) -> int:
     except KeyboardInterrupt:
         if started:
             print(f"\ninterrupted; the run is saved in {path} (run {started[0]}). To carry it on: "
-                  f"`voxevo serve --db {path}` and, beside it, `voxevo worker --server {SERVE_URL}`")
+                  f"`voxevo serve --db {path}` and, beside it, `voxevo worker --server {DEFAULT_SERVER}`")
         return 130
     if tty:
         print()

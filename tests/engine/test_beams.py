@@ -5,8 +5,8 @@ import math
 import numpy as np
 
 from engine import DOF_ALL, BoundaryCondition, Box, Material, Scene, Simulation
-from engine.speed_error import chain_frequencies, peak_frequency
 from tests.engine.conftest import bar, clamp, load
+from voxevo.tools.speed_error import chain_frequencies, peak_frequency
 
 S = 1e-3
 E = 1e6

@@ -294,7 +294,7 @@ def test_clapper_with_60_percent_actuation_and_self_contact_is_stable():
 
     Contracted links are stiffer (E s^2 / L0); the safe rule must account for it.
     """
-    from engine.speed_error import clapper_scene
+    from voxevo.tools.speed_error import clapper_scene
 
     sim = Simulation(clapper_scene(frac=1.0))
     contact = 0.0

@@ -1,7 +1,7 @@
 """Smoke test of `voxevo report speed-error --quick` and behavioural checks of its reference problems."""
 
 from engine import Simulation
-from engine import speed_error as se
+from voxevo.tools import speed_error as se
 
 
 def test_quick_report_writes_md_and_png(tmp_path):

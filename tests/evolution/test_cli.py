@@ -8,7 +8,7 @@ import pytest
 from evo_helpers import fake_evaluate
 
 import evolution.evaluate
-from evolution.cli import add_commands
+from voxevo.commands.evolve import add_commands
 
 
 def _parser() -> argparse.ArgumentParser:

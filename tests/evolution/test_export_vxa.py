@@ -16,7 +16,7 @@ from engine.vxa import parse_vxa
 from evolution.evaluate import evaluate_batch
 from evolution.loop import initial_population
 from evolution.tasks import task_fitness
-from voxevo.replay_cli import export_vxa
+from voxevo.commands.replay import export_vxa
 
 # settle_time 0.15 s is 0.6 of a 4 Hz period: the task's from-start clock and VoxCAD's absolute one
 # differ by a phase the export has to fold in

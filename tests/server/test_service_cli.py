@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from server.local import LocalServer, default_config
+from server.local import LocalServer
 from voxevo.cli import main
+from voxevo.commands.up import default_config
 
 
 def test_serve_refuses_a_public_bind_without_token(tmp_path, capsys):

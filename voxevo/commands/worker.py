@@ -6,22 +6,17 @@ import argparse
 import os
 import sys
 
+from voxevo.commands.common import CliError, server_args
+
 PROGRESS_EVERY_S = 10.0
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
     """Add `worker` to the `voxevo` parser."""
     p = subparsers.add_parser("worker", help="pull evaluation jobs from a server and simulate them")
-    p.add_argument(
-        "--server",
-        default=os.environ.get("VOXEVO_SERVER", "http://127.0.0.1:8765"),
-        help="server URL (default $VOXEVO_SERVER or http://127.0.0.1:8765)",
-    )
+    server_args(p)
     p.add_argument(
         "--processes", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)"
-    )
-    p.add_argument(
-        "--token", default=os.environ.get("VOXEVO_TOKEN"), help="bearer token (default $VOXEVO_TOKEN)"
     )
     p.add_argument("--batch", type=int, default=4, help="jobs per claim, evaluated in one batch (default 4)")
     p.add_argument(
@@ -50,7 +45,6 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _worker(args: argparse.Namespace) -> int:
-    from voxevo.cli import CliError
     from worker.main import WorkerFatal, WorkerOptions, run_workers
 
     if args.processes < 1 or args.batch < 1:

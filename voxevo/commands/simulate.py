@@ -1,4 +1,4 @@
-"""Provides the engine's subcommands: `voxevo simulate` (and `voxevo bench`, `voxevo report`)."""
+"""Provides `voxevo simulate`: simulate a scene file and write the result as JSON."""
 
 from __future__ import annotations
 
@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+from voxevo.commands.common import CliError
 
 DEFAULT_TIME = 1.0  # s, for a scene file that has no stop condition
 
@@ -28,13 +30,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--retry", action="store_true", help="on divergence, retry at 1/2 and 1/4 of the step")
     p.add_argument("--out", type=Path, default=None, help="write the JSON here (default: stdout)")
     p.set_defaults(func=cmd_simulate)
-    from engine.bench import add_bench_command; add_bench_command(sub)
 
 
 def _load(args):
     from engine.errors import SceneError
     from engine.vxa import load_scene, read_vxa
-    from voxevo.cli import CliError
 
     if not args.scene.exists():
         raise CliError(f"{args.scene}: no such file")
@@ -63,8 +63,6 @@ def _check_options(args) -> None:
     """Refuses option values the simulation cannot run with (argparse only checks their type)."""
     import math
 
-    from voxevo.cli import CliError
-
     for flag, value, positive in (("--time", args.time, False), ("--record-every", args.record_every, True),
                                   ("--dt-frac", args.dt_frac, True)):
         if value is not None and not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
@@ -84,7 +82,6 @@ def _rescued(res) -> str:
 def cmd_simulate(args) -> int:
     from engine.errors import SceneError
     from engine.simulation import Simulation, simulate
-    from voxevo.cli import CliError
 
     scene = _load(args)
     if args.time is None and args.steps is None and scene.stop_time is None and scene.stop_steps is None \

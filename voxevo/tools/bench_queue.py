@@ -11,13 +11,32 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-
-import httpx
+from typing import TYPE_CHECKING
 
 from server.local import free_port
 
+if TYPE_CHECKING:
+    import httpx  # imported where used: `voxevo --help` loads this module
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Add `bench-queue` to the `voxevo` parser."""
+    p = sub.add_parser("bench-queue", help="measure job-queue throughput with no-op evaluations")
+    p.add_argument("--jobs", type=int, default=4000, help="jobs per phase (default %(default)s)")
+    p.add_argument("--clients", type=int, default=8, help="concurrent clients (default %(default)s)")
+    p.add_argument(
+        "--batch", type=int, default=16, help="jobs per claim and per report (default %(default)s)"
+    )
+    p.set_defaults(func=_bench)
+
+
+def _bench(args: argparse.Namespace) -> int:
+    return main(["--jobs", str(args.jobs), "--clients", str(args.clients), "--batch", str(args.batch)])
+
 
 def _start_server(db: Path, jobs: int) -> tuple[subprocess.Popen, str]:
+    import httpx
+
     port = free_port()
     env = dict(
         os.environ,
@@ -40,6 +59,8 @@ def _start_server(db: Path, jobs: int) -> tuple[subprocess.Popen, str]:
 
 
 def _new_run(url: str, jobs: int) -> int:
+    import httpx
+
     body = {"config": {"population": jobs, "generations": 0, "reevaluate_best": False}}
     answer = httpx.post(url + "/runs", json=body, timeout=120.0)
     answer.raise_for_status()
@@ -47,6 +68,8 @@ def _new_run(url: str, jobs: int) -> int:
 
 
 def _parallel(clients: int, work: Callable[[int, httpx.Client], None], url: str) -> float:
+    import httpx
+
     """Run `work(i, client)` on `clients` threads at once; returns the wall time."""
     sessions = [httpx.Client(base_url=url, timeout=60.0) for _ in range(clients)]
     threads = [threading.Thread(target=work, args=(i, s)) for i, s in enumerate(sessions)]
@@ -140,8 +163,8 @@ def run_bench(jobs: int, clients: int, batch: int) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command line: `python -m server.bench [--jobs N] [--clients C] [--batch B]`."""
-    parser = argparse.ArgumentParser(prog="python -m server.bench", description=__doc__)
+    """Command line: `python -m voxevo.tools.bench_queue [--jobs N] [--clients C] [--batch B]`."""
+    parser = argparse.ArgumentParser(prog="python -m voxevo.tools.bench_queue", description=__doc__)
     parser.add_argument("--jobs", type=int, default=4000)
     parser.add_argument("--clients", type=int, default=8)
     parser.add_argument("--batch", type=int, default=16)

@@ -10,6 +10,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from voxevo.commands.common import CliError
+
 
 def add_commands(subparsers: Any) -> None:
     """Registers `evolve` on the `voxevo` dispatcher (nothing heavy is imported here)."""
@@ -31,7 +33,6 @@ def add_commands(subparsers: Any) -> None:
 
 def _evolve(args: argparse.Namespace) -> int:
     from evolution.config import ConfigError, check_limits, load_run_config
-    from voxevo.cli import CliError
     from voxevo.local_run import run_evolve  # glue: the server's Store and the worker's runner
 
     data = _read_config(Path(args.config))
@@ -56,7 +57,6 @@ def _evolve(args: argparse.Namespace) -> int:
 def _read_config(path: Path) -> dict:
     """The config file's mapping, read as UTF-8 with bounded size and nesting (evolution.yamlsafe)."""
     from evolution.yamlsafe import YamlInputError, load_yaml_file
-    from voxevo.cli import CliError
 
     try:
         data = load_yaml_file(path)

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import os
 from typing import Any
 
-DEFAULT_SERVER = "http://127.0.0.1:8765"
+from voxevo.commands.common import CliError, server_args
+
 STATUS_WIDTH = 9  # "cancelled"
 
 
@@ -28,15 +28,11 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _server_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--server", default=os.environ.get("VOXEVO_SERVER", DEFAULT_SERVER),
-                   help=f"server URL (default $VOXEVO_SERVER or {DEFAULT_SERVER})")
-    p.add_argument("--token", default=os.environ.get("VOXEVO_TOKEN"),
-                   help="bearer token, where the server has one (default $VOXEVO_TOKEN)")
+    server_args(p, token_help="bearer token, where the server has one (default $VOXEVO_TOKEN)")
 
 
 def _call(args: argparse.Namespace, method: str, path: str, **kwargs: Any) -> Any:
     """One request; a refusal or an unreachable server becomes a one-line CliError."""
-    from voxevo.cli import CliError
     from worker.client import ServiceClient, ServiceError
 
     client = ServiceClient(args.server, args.token)
@@ -71,8 +67,6 @@ def runs_table(runs: list[dict[str, Any]]) -> str:
 
 
 def _runs(args: argparse.Namespace) -> int:
-    from voxevo.cli import CliError
-
     if not 1 <= args.limit <= 1000:
         raise CliError(f"--limit {args.limit}: give 1 to 1000")
     page = _call(args, "GET", "/runs", params={"limit": args.limit})

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
-BEGIN = "<!-- BEGIN voxevo report scenes: generated, edit voxevo/scene_report.py instead -->"
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
+BEGIN = "<!-- BEGIN voxevo report scenes: generated, edit voxevo/tools/scene_report.py instead -->"
 END = "<!-- END voxevo report scenes -->"
 COMMAND = "voxevo report scenes"
 

@@ -26,7 +26,10 @@ WORKER = Path(__file__).resolve()
 
 def _build(kind: str, size: tuple[int, int, int], robots: int, seed: int, dt_rule: str):
     """Returns run(n) -> voxel-steps done, for the batch or a block scene of the importing tree."""
-    from engine.bench import batch_scenes, block_scene
+    try:
+        from voxevo.tools.bench_common import batch_scenes, block_scene
+    except ImportError:  # a checkout from before the benchmarks left engine/
+        from engine.bench import batch_scenes, block_scene
 
     if kind.startswith("batch"):
         from engine.batch import simulate_batch
@@ -88,11 +91,11 @@ def measure_against(other: Path, kind: str, size: tuple[int, int, int], robots: 
                     rounds: int, seconds: float, log) -> dict:
     """Runs this tree (A) and `other` (B) side by side for `rounds` rounds; returns their rates and the
     ratios A / B (above 1: this checkout is faster)."""
-    here = WORKER.parents[1]
+    here = WORKER.parents[2]
     trees = {"A": here, "B": other.resolve()}
     for name, tree in trees.items():
-        if not (tree / "engine" / "bench.py").is_file():
-            raise ValueError(f"{tree} is not a voxevo checkout (no engine/bench.py)")
+        if not (tree / "engine" / "__init__.py").is_file():
+            raise ValueError(f"{tree} is not a voxevo checkout (no engine/__init__.py)")
     cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [0]
     together = len(cpus) >= 2
     shape = "x".join(map(str, size))

@@ -33,8 +33,8 @@ BIT = {name: bit for bit, name in FEATURE_NAMES.items()}
 
 
 def _scene(shape, **kw):
-    from engine.bench import VOXEL_SIZE, block_material
     from engine.scene import Scene
+    from voxevo.tools.bench_common import VOXEL_SIZE, block_material
 
     kw.setdefault("grid", np.ones(shape, np.int64))
     kw.setdefault("materials", [block_material()])
@@ -50,10 +50,10 @@ def _stirred(sim, seed: int = 0):
 
 def feature_cases(shape, features=FEATURES) -> list[tuple[str, object]]:
     """(row name, simulation factory) pairs: bare, then each feature unused and used, then all unused."""
-    from engine.bench import block_material
     from engine.materials import Material
     from engine.scene import DOF_ALL, STANDARD_GRAVITY, Actuation, BoundaryCondition, Box
     from engine.simulation import Simulation
+    from voxevo.tools.bench_common import block_material
 
     x, y, z = shape
 
@@ -96,7 +96,7 @@ def feature_cases(shape, features=FEATURES) -> list[tuple[str, object]]:
 def measure_features(shape=(10, 10, 10), threads: int = 1, steps: int | None = None, seconds: float = 0.5,
                      repeats: int = 5, features=FEATURES, log=None) -> list[dict]:
     """Times every case in turns; returns one row per case with its rate and cost against bare."""
-    from engine.bench import _calibrate, set_threads
+    from voxevo.tools.bench_common import calibrate, set_threads
 
     set_threads(threads)
     sims = {}
@@ -112,7 +112,7 @@ def measure_features(shape=(10, 10, 10), threads: int = 1, steps: int | None = N
         bare.step(k)
         return bare.steps - before
 
-    n, _ = _calibrate(advance, steps, seconds)
+    n, _ = calibrate(advance, steps, seconds)
 
     def rate(sim):
         t0 = time.perf_counter()

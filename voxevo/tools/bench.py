@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import statistics
 import subprocess
@@ -14,6 +13,16 @@ import tempfile
 import time
 from pathlib import Path
 
+from voxevo.commands.common import CliError
+from voxevo.tools.bench_common import (
+    VOXEL_SIZE,
+    batch_scenes,
+    block_scene,
+    calibrate,
+    machine_info,
+    set_threads,
+)
+
 # Voxel counts of the issue's reference table and their block shapes (X, Y, Z).
 SIZES = {125: (5, 5, 5), 1000: (10, 10, 10), 4000: (20, 20, 10), 8000: (20, 20, 20), 27000: (30, 30, 30)}
 QUICK_SIZES = "2x2x2,3x3x3"
@@ -21,119 +30,6 @@ SINGLE_SCENES = ("fixed", "floor", "collide")
 BATCH_SCENES = ("batch", "batch-collide")
 ALL_SCENES = SINGLE_SCENES + BATCH_SCENES
 PRECISIONS = ("float64",)  # the engine keeps its state in float64 only
-VOXEL_SIZE = 0.01  # m
-BATCH_BOX = 8  # robots grow in an 8x8x8 box
-BATCH_VOXELS = (100, 250)
-QUICKSTART = Path(__file__).resolve().parents[1] / "configs" / "quickstart.yaml"
-
-
-# --- scenes --------------------------------------------------------------------------------------
-def block_material():
-    """The reference block's material: E = 1 MPa, density 1000, floor friction and contact damping."""
-    from engine.materials import Material
-
-    return Material(name="block", youngs_modulus=1e6, density=1e3, mu_static=1.0, mu_kinetic=0.5,
-                    zeta_collision=0.8)
-
-
-def block_scene(kind: str, shape: tuple[int, int, int], dt_rule: str = "safe"):
-    """A solid block: 'fixed' (x = 0 face clamped, no gravity), 'floor' or 'collide' (dropped on a floor)."""
-    import numpy as np
-
-    from engine.scene import DOF_ALL, STANDARD_GRAVITY, BoundaryCondition, Box, Scene
-
-    on_floor = kind != "fixed"
-    face = Box((0, 0, 0), (1, shape[1], shape[2]))
-    bcs = [] if on_floor else [BoundaryCondition(where=face, fixed=DOF_ALL)]
-    return Scene(grid=np.ones(shape, np.int64), materials=[block_material()], voxel_size=VOXEL_SIZE,
-                 gravity=STANDARD_GRAVITY if on_floor else 0.0, floor=on_floor, collisions=kind == "collide",
-                 boundary_conditions=bcs, dt_rule=dt_rule, name=f"{kind}-{'x'.join(map(str, shape))}")
-
-
-def _smooth(field, passes: int = 2):
-    """Box-blurs a 3-D field with its 3x3x3 neighbourhood, `passes` times (edges clamped)."""
-    import numpy as np
-
-    for _ in range(passes):
-        p = np.pad(field, 1, mode="edge")
-        n = field.shape
-        shifts = [(i, j, k) for i in range(3) for j in range(3) for k in range(3)]
-        field = sum(p[i:i + n[0], j:j + n[1], k:k + n[2]] for i, j, k in shifts) / 27
-    return field
-
-
-def largest_component(mask):
-    """The largest face-connected component of a boolean grid."""
-    import numpy as np
-
-    labels = np.zeros(mask.shape, np.int64)
-    best, best_size, label = 0, 0, 0
-    for seed in zip(*np.nonzero(mask), strict=True):
-        if labels[seed]:
-            continue
-        label += 1
-        size = _flood(mask, labels, seed, label)
-        if size > best_size:
-            best, best_size = label, size
-    return labels == best
-
-
-def _flood(mask, labels, seed, label: int) -> int:
-    """Labels the component of `seed`; returns its size."""
-    stack, size = [seed], 0
-    labels[seed] = label
-    while stack:
-        c = stack.pop()
-        size += 1
-        for axis in range(3):
-            for d in (-1, 1):
-                nb = list(c)
-                nb[axis] += d
-                nb = tuple(nb)
-                if 0 <= nb[axis] < mask.shape[axis] and mask[nb] and not labels[nb]:
-                    labels[nb] = label
-                    stack.append(nb)
-    return size
-
-
-def blob_grid(rng, box: int = BATCH_BOX, voxels: tuple[int, int] = BATCH_VOXELS):
-    """A CPPN-like body: thresholded smooth noise, largest component, 4 materials by a second noise field."""
-    import numpy as np
-
-    while True:
-        target = int(rng.integers(voxels[0], voxels[1] + 1))
-        shape_field = _smooth(rng.random((box,) * 3))
-        cut = np.sort(shape_field.ravel())[-min(target, box**3)]
-        body = largest_component(shape_field >= cut)
-        if voxels[0] <= body.sum() <= voxels[1]:
-            break
-    mat_field = _smooth(rng.random((box,) * 3))
-    edges = np.quantile(mat_field[body], [0.25, 0.5, 0.75])
-    return np.where(body, 1 + np.searchsorted(edges, mat_field), 0).astype(np.int64)
-
-
-def batch_config(collide: bool, dt_rule: str):
-    """The evolution task of configs/quickstart.yaml (palette, 4 Hz, 14 degC), actuated from t = 0."""
-    import yaml
-
-    from evolution.config import load_run_config
-
-    data = yaml.safe_load(QUICKSTART.read_text()) if QUICKSTART.exists() else {}
-    data.setdefault("task", {}).update(settle_time=0.0, collisions=collide)
-    if dt_rule == "reference":
-        data["sim"] = {"dt_rule": "reference", "dt_frac": 1.0}
-    return load_run_config(data)
-
-
-def batch_scenes(n: int, collide: bool, dt_rule: str = "safe", seed: int = 0) -> list:
-    """n seeded robots of 100-250 voxels in the quickstart task's environment."""
-    import numpy as np
-
-    from evolution.tasks import build_scene
-
-    cfg = batch_config(collide, dt_rule)
-    rng = np.random.default_rng(seed)
-    return [build_scene(cfg, blob_grid(rng)) for _ in range(n)]
 
 
 # --- measurement ---------------------------------------------------------------------------------
@@ -148,15 +44,6 @@ def parse_sizes(text: str) -> list[tuple[int, int, int]]:
         else:
             raise ValueError(f"size {item}: give one of {sorted(SIZES)} or XxYxZ")
     return shapes
-
-
-def set_threads(n: int) -> None:
-    """Sets Numba's thread count; ValueError beyond what the machine's Numba allows."""
-    import numba
-
-    if not 1 <= n <= numba.config.NUMBA_NUM_THREADS:
-        raise ValueError(f"threads = {n}: this machine allows 1..{numba.config.NUMBA_NUM_THREADS}")
-    numba.set_num_threads(n)
 
 
 def state_bytes(model, state) -> int:
@@ -177,22 +64,6 @@ def state_bytes(model, state) -> int:
 def peak_rss_mb() -> float:
     """The process's peak resident set so far, MiB (Linux reports KiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
-def _calibrate(run, steps: int | None, seconds: float, overhead: float = 0.0) -> tuple[int, float]:
-    """Compiles with one step, then warm-up chunks until one takes a tenth of `seconds` (less the
-    per-call `overhead`); returns (steps per measurement, warm-up rate in steps/s)."""
-    run(1)
-    n, wall = 4, 0.0
-    while True:
-        t0 = time.perf_counter()
-        done = run(n)
-        wall = time.perf_counter() - t0 - overhead
-        if steps is not None or wall > 0.1 * seconds or done < n or n >= 1 << 20:
-            break
-        n *= 4
-    rate = max(done, 1) / max(wall, 1e-9)
-    return (steps if steps is not None else max(4, int(rate * seconds))), rate
 
 
 def _row(name, voxels, links, threads, driver, dt, dt_rule, steps, walls, cpus, done, nbytes, status) -> dict:
@@ -227,7 +98,7 @@ def measure_block(kind: str, shape, threads: int, steps: int | None, seconds: fl
         sim.step(n)
         return sim.steps - before
 
-    n, _ = _calibrate(run, steps, seconds)
+    n, _ = calibrate(run, steps, seconds)
     walls, cpus, done = [], [], []
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
@@ -262,7 +133,7 @@ def measure_batch(kind: str, robots: int, threads: int, steps: int | None, secon
 
     run(1)
     setup = statistics.median(_batch_setup(scenes) for _ in range(3))
-    n, _ = _calibrate(run, steps, seconds, setup)
+    n, _ = calibrate(run, steps, seconds, setup)
     walls, cpus, done = [], [], []
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
@@ -341,7 +212,7 @@ def startup_child(what: str) -> dict:
 
 def _spawn(what: str, env: dict) -> dict:
     """Runs startup_child in a new interpreter; adds the wall time from spawn to exit."""
-    code = f"import json; from engine.bench import startup_child; print(json.dumps(startup_child({what!r})))"
+    code = f"import json; from voxevo.tools.bench import startup_child; print(json.dumps(startup_child({what!r})))"
     t0 = time.perf_counter()
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     res = json.loads(out.stdout.strip().splitlines()[-1])
@@ -351,7 +222,7 @@ def _spawn(what: str, env: dict) -> dict:
 
 def measure_startup(repeats: int, cold: bool = True) -> dict:
     """Warm-cache start-up (median of repeats, after one priming run) and cold compile (fresh cache dir)."""
-    root = str(Path(__file__).resolve().parents[1])
+    root = str(Path(__file__).resolve().parents[2])
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
     out = {}
     for what in ("scene", "batch"):
@@ -530,7 +401,7 @@ def _profile_sim(sim, steps: int | None, seconds: float) -> dict:
         sim.step(n)
         return sim.steps - before
 
-    n, _ = _calibrate(run, steps, seconds)
+    n, _ = calibrate(run, steps, seconds)
     walls = []
     for _ in range(3):
         t0 = time.perf_counter()
@@ -652,39 +523,8 @@ def format_profile(pr: dict) -> str:
     return "\n".join(lines)
 
 
-def machine_info() -> dict:
-    """CPU model, cores, Numba threads and the load average at the time of the run."""
-    import numba
-
-    model = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": model, "cores": os.cpu_count(), "numba_threads": numba.config.NUMBA_NUM_THREADS,
-            "numba": numba.__version__, "python": platform.python_version(),
-            "load_avg": list(os.getloadavg()), "engine_commit": _engine_commit()}
-
-
-def _engine_commit() -> str | None:
-    """HEAD of the checkout, with '+dirty' when engine/ has uncommitted changes; None outside git."""
-    root = Path(__file__).resolve().parents[1]
-    try:
-        def git(*cmd):
-            return subprocess.run(["git", *cmd], cwd=root, capture_output=True, text=True, check=True).stdout
-
-        head = git("rev-parse", "--short", "HEAD").strip()
-        dirty = git("status", "--porcelain", "--", "engine").strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return head + ("+dirty" if dirty else "")
-
-
 # --- command -------------------------------------------------------------------------------------
-def add_bench_command(sub: argparse._SubParsersAction) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     """Registers `voxevo bench`."""
     p = sub.add_parser("bench", help="measure engine throughput, memory, start-up and a step profile",
                        description="Benchmark the engine on issue 3's reference scenes and the batch.")
@@ -719,8 +559,6 @@ def add_bench_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _resolve(args) -> None:
-    from voxevo.cli import CliError
-
     if args.quick:
         args.sizes, args.steps, args.robots = QUICK_SIZES, args.steps or 8, 4
         args.repeats = min(args.repeats, 2)
@@ -736,7 +574,7 @@ def _resolve(args) -> None:
         for t in args.threads:
             set_threads(t)
         if args.features is not None:
-            from engine.bench_features import FEATURES
+            from voxevo.tools.bench_features import FEATURES
 
             args.features = FEATURES if args.features == "all" else tuple(
                 f for f in args.features.split(",") if f)
@@ -760,21 +598,19 @@ def cmd_bench(args) -> int:
         doc["startup"] = measure_startup(1 if args.quick else args.repeats, cold=not args.no_cold)
         print(format_startup(doc["startup"]))
     elif args.features is not None:
-        from engine.bench_features import format_features, measure_features
+        from voxevo.tools.bench_features import format_features, measure_features
 
         doc["features"] = measure_features(args.sizes[0], args.threads[0], args.steps, args.seconds, args.repeats,
                                            args.features, log)
         print(format_features(doc["features"]))
     elif args.against is not None:
-        from engine.bench_ab import format_against, measure_against
+        from voxevo.tools.bench_ab import format_against, measure_against
 
         try:
             doc["against"] = measure_against(args.against, args.scenes[0], args.sizes[0], args.robots, args.seed,
                                              args.dt_rule, args.repeats, args.seconds, log)
         except ValueError as exc:
-            from voxevo.cli import CliError
-
-            raise CliError(str(exc)) from None
+                    raise CliError(str(exc)) from None
         print(format_against(doc["against"]))
     elif args.profile:
         doc["profile"] = measure_profile(args.scenes[0], args.sizes[0], args.steps, args.seconds,

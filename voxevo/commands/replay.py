@@ -9,7 +9,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-DEFAULT_SERVER = "http://127.0.0.1:8765"
+from voxevo.commands.common import CliError, server_args
+from voxevo.commands.common import client as service_client
+
 MISMATCH_EXIT = 3  # the replayed fitness differs from the stored one
 
 
@@ -20,26 +22,6 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     _add_export(subparsers)
 
 
-def _server_args(p: argparse.ArgumentParser) -> None:
-    default = os.environ.get("VOXEVO_SERVER", DEFAULT_SERVER)
-    p.add_argument(
-        "--server", default=default, help=f"server URL (default $VOXEVO_SERVER or {DEFAULT_SERVER})"
-    )
-    p.add_argument(
-        "--token", default=os.environ.get("VOXEVO_TOKEN"), help="bearer token (default $VOXEVO_TOKEN)"
-    )
-
-
-def _cli_error(message: str) -> Exception:
-    from voxevo.cli import CliError
-
-    return CliError(message)
-
-
-def _client(args: argparse.Namespace) -> Any:
-    from worker.client import ServiceClient
-
-    return ServiceClient(args.server, args.token)
 
 
 def _service_call(what: str, call: Any, *params: Any) -> Any:
@@ -49,7 +31,7 @@ def _service_call(what: str, call: Any, *params: Any) -> Any:
     try:
         return call(*params)
     except ServiceError as exc:
-        raise _cli_error(f"{what}: {exc}") from None
+        raise CliError(f"{what}: {exc}") from None
 
 
 # -- replay ---------------------------------------------------------------------------------------------
@@ -65,7 +47,7 @@ def _add_replay(sub: argparse._SubParsersAction) -> None:
         "replays the run's champion.",
     )
     p.add_argument("scene", nargs="?", type=Path, help="scene file (.vxa, .vxc, .yaml, .json)")
-    _server_args(p)
+    server_args(p)
     p.add_argument("--run", type=int, help="run id: its champion, or its --rank K-th best")
     who = p.add_mutually_exclusive_group()
     who.add_argument("--rank", type=int, help="the run's K-th best individual (default 1, the champion)")
@@ -90,9 +72,9 @@ def _video_spec(args: argparse.Namespace) -> Any:
     from worker.render import VideoSpec
 
     if args.width < 16 or args.height < 16 or args.fps <= 0:
-        raise _cli_error(f"--width {args.width} --height {args.height} --fps {args.fps:g}: too small")
+        raise CliError(f"--width {args.width} --height {args.height} --fps {args.fps:g}: too small")
     if args.out.suffix.lower() != ".gif" and (args.width % 2 or args.height % 2):
-        raise _cli_error(f"MP4 needs an even width and height, not {args.width}x{args.height}")
+        raise CliError(f"MP4 needs an even width and height, not {args.width}x{args.height}")
     return VideoSpec(
         args.width, args.height, args.fps, args.duration, args.azimuth, args.elevation, args.distance
     )
@@ -101,9 +83,9 @@ def _video_spec(args: argparse.Namespace) -> Any:
 def _replay(args: argparse.Namespace) -> int:
     from_service = args.id is not None or args.rank is not None or args.run is not None
     if (args.scene is None) == (not from_service):
-        raise _cli_error("give a scene file, or --id ID, or --run RUN --rank K (not both)")
+        raise CliError("give a scene file, or --id ID, or --run RUN --rank K (not both)")
     if args.rank is not None and args.run is None:
-        raise _cli_error("--rank needs --run")
+        raise CliError("--rank needs --run")
     if from_service and args.id is None and args.rank is None:
         args.rank = 1  # --run RUN alone: the champion
     spec = _video_spec(args)
@@ -121,7 +103,7 @@ def _replay_scene_file(args: argparse.Namespace, spec: Any) -> int:
         scene = load_scene(args.scene)
     except (SceneError, OSError) as exc:
         msg = str(exc)  # the reader's messages already start with the file name
-        raise _cli_error(msg if msg.startswith(str(args.scene)) else f"{args.scene}: {msg}") from None
+        raise CliError(msg if msg.startswith(str(args.scene)) else f"{args.scene}: {msg}") from None
     info = replay_scene(
         scene,
         args.out,
@@ -149,13 +131,13 @@ def _pick_individual(client: Any, args: argparse.Namespace) -> int:
         return args.id
     best = _service_call(f"run {args.run}", client.best, args.run, args.rank)
     if args.rank < 1 or len(best) < args.rank:
-        raise _cli_error(f"run {args.run} has {len(best)} evaluated individuals; no rank {args.rank}")
+        raise CliError(f"run {args.run} has {len(best)} evaluated individuals; no rank {args.rank}")
     return int(best[args.rank - 1]["id"])
 
 
 def _fetch(args: argparse.Namespace) -> tuple[dict, dict]:
     """The individual (with genome) and its run (with the effective config), from the REST API."""
-    client = _client(args)
+    client = service_client(args)
     try:
         ind_id = _pick_individual(client, args)
         ind = _service_call(f"individual {ind_id}", client.individual, ind_id)
@@ -163,15 +145,14 @@ def _fetch(args: argparse.Namespace) -> tuple[dict, dict]:
     finally:
         client.close()
     if args.run is not None and run["id"] != args.run:
-        raise _cli_error(f"individual {ind['id']} belongs to run {run['id']}, not run {args.run}")
+        raise CliError(f"individual {ind['id']} belongs to run {run['id']}, not run {args.run}")
     return ind, run
 
 
 def _replay_individual(args: argparse.Namespace, spec: Any) -> int:
     from engine.replay import replay_scene
     from evolution.config import load_run_config
-    from evolution.tasks import fitness_unit
-    from evolution.tasks import fitness_text
+    from evolution.tasks import fitness_text, fitness_unit
     from worker.render import individual_scene, rescore
 
     ind, run = _fetch(args)
@@ -192,7 +173,7 @@ def _replay_individual(args: argparse.Namespace, spec: Any) -> int:
             gif_path=_gif_path(args),
         )
     except ValueError as exc:
-        raise _cli_error(f"individual {ind['id']}: {exc}") from None
+        raise CliError(f"individual {ind['id']}: {exc}") from None
     _report_video(info, args)
     return 0 if ok or args.allow_mismatch else MISMATCH_EXIT
 
@@ -249,7 +230,7 @@ def _add_report(sub: argparse._SubParsersAction) -> None:
         "rewrites the figures of scenes/README.md.",
     )
     p.add_argument("run", type=_report_target, help="a run id, speed-error or scenes")
-    _server_args(p)
+    server_args(p)
     p.add_argument("--out", type=Path, help="output folder (default report-run<RUN>; docs for speed-error); "
                    "for scenes, the README to rewrite (default scenes/README.md)")
     p.add_argument("--quick", action="store_true", help="speed-error, scenes: a short smoke run")
@@ -262,7 +243,7 @@ def _report_target(text: str) -> int | str:
 
 
 def _report_speed_error(args: argparse.Namespace) -> int:
-    from engine.speed_error import write_report
+    from voxevo.tools.speed_error import write_report
 
     command = "voxevo report speed-error" + (" --quick" if args.quick else "")
     if args.out is not None:
@@ -274,7 +255,7 @@ def _report_speed_error(args: argparse.Namespace) -> int:
 
 
 def _report_scenes(args: argparse.Namespace) -> int:
-    from voxevo.scene_report import run
+    from voxevo.tools.scene_report import run
 
     readme = run(args.out, quick=args.quick, log=lambda msg: print(msg, file=sys.stderr))
     print(f"wrote {readme}")
@@ -289,7 +270,7 @@ def _report(args: argparse.Namespace) -> int:
     from server.plots import ancestry_png, fitness_png
 
     out = args.out or Path(f"report-run{args.run}")
-    client = _client(args)
+    client = service_client(args)
     try:
         run = _service_call(f"run {args.run}", client.run, args.run)
         gens = _service_call(f"run {args.run}", client.generations, args.run)
@@ -370,7 +351,7 @@ def report_markdown(run: dict, gens: list[dict], lineage: list[dict], server: st
 
 def _add_export(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="export an individual as VXA (VoxCAD) or JSON (grid, palette, genome)")
-    _server_args(p)
+    server_args(p)
     p.add_argument("--id", type=int, required=True, help="the individual's id")
     p.add_argument("--format", choices=("vxa", "json"), help="default from --out's suffix")
     p.add_argument("--out", type=Path, required=True, help="output file")
@@ -382,7 +363,7 @@ def _export(args: argparse.Namespace) -> int:
 
     fmt = args.format or args.out.suffix.lower().lstrip(".")
     if fmt not in ("vxa", "json"):
-        raise _cli_error(f"--format: give vxa or json (the suffix of {args.out} says neither)")
+        raise CliError(f"--format: give vxa or json (the suffix of {args.out} says neither)")
     args.run, args.rank = None, None
     ind, run = _fetch(args)
     cfg = load_run_config(run["config"])
@@ -400,7 +381,7 @@ def export_vxa(cfg: Any, ind: dict) -> str:
     try:
         return scene_to_vxa(individual_scene(cfg, ind["genome"]))
     except ValueError as exc:
-        raise _cli_error(f"individual {ind['id']}: {exc}") from None
+        raise CliError(f"individual {ind['id']}: {exc}") from None
 
 
 def export_json(cfg: Any, ind: dict, run: dict) -> dict:

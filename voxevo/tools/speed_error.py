@@ -15,7 +15,7 @@ TIP_LOAD = 3e-5  # N
 K1 = 3.516  # first clamped-free Euler-Bernoulli eigenvalue, (1.8751)^2
 S_BIG = 0.01  # m, drop, pile, walker and clapper voxels
 SAFE, REF = "safe", "reference"
-QUADRUPED = Path(__file__).resolve().parents[1] / "scenes" / "quadruped.yaml"
+QUADRUPED = Path(__file__).resolve().parents[2] / "scenes" / "quadruped.yaml"
 CPU_NOTE = "the engine has no float32 option: its state is float64 only"
 
 
@@ -512,7 +512,7 @@ def ratio_lines(ratios) -> list[str]:
 
 def machine_line() -> str:
     """The machine, as `lscpu | grep 'Model name'` and nproc name it, with the load average."""
-    from engine.bench import machine_info
+    from voxevo.tools.bench_common import machine_info
 
     info = machine_info()
     load = ", ".join(f"{x:.2f}" for x in info["load_avg"])
@@ -533,7 +533,7 @@ def markdown(data: dict, quick: bool, command: str, seconds: float) -> str:
     text = [
         "# Speed against error", "",
         f"Written by `{command}` in {seconds:.0f} s ({'quick smoke run' if quick else 'full run'}); "
-        "every figure on this page is that command's output. Code: engine/speed_error.py.", "",
+        "every figure on this page is that command's output. Code: voxevo/tools/speed_error.py.", "",
         f"Machine: {machine_line()}.", "",
         "![error against wall time](speed-vs-error.png)", "",
         "## Reference problems", "",
