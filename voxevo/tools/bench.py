@@ -30,6 +30,8 @@ SINGLE_SCENES = ("fixed", "floor", "collide")
 BATCH_SCENES = ("batch", "batch-collide")
 ALL_SCENES = SINGLE_SCENES + BATCH_SCENES
 PRECISIONS = ("float64",)  # the engine keeps its state in float64 only
+# Modes of `voxevo bench NAME ...`: modules with `add_bench_command(bench_subparsers)` (voxevo/tools/).
+BENCH_MODULES: tuple = ()
 
 
 # --- measurement ---------------------------------------------------------------------------------
@@ -556,6 +558,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="this engine against another voxevo checkout's, side by side (one thread each on "
                         "its own core, cores swapped each round; first scene and size; --repeats rounds)")
     p.set_defaults(func=cmd_bench)
+    if BENCH_MODULES:
+        modes = p.add_subparsers(dest="bench_mode", metavar="MODE",
+                                 help="a measurement of its own, with its own options (voxevo bench MODE -h)")
+        for module in BENCH_MODULES:
+            module.add_bench_command(modes)
 
 
 def _resolve(args) -> None:
