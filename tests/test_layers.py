@@ -10,6 +10,7 @@ functions and under `if TYPE_CHECKING:` count, and so do module names given as s
 from __future__ import annotations
 
 import ast
+import itertools
 import subprocess
 import sys
 from pathlib import Path
@@ -66,7 +67,7 @@ def _string_imports(tree: ast.AST) -> list[tuple[int, str]]:
                 found.append((node.lineno, text))
         if isinstance(node, ast.List | ast.Tuple):
             items = node.elts
-            for a, b in zip(items, items[1:], strict=False):
+            for a, b in itertools.pairwise(items):
                 if isinstance(a, ast.Constant) and a.value == "-m" and isinstance(b, ast.Constant) \
                         and isinstance(b.value, str):
                     found.append((b.lineno, b.value))
@@ -159,7 +160,7 @@ def _loaded_after(code: str) -> set[str]:
     """Modules of HEAVY loaded after running `code` in a fresh interpreter."""
     probe = f"{code}\nimport sys\nprint(' '.join(m for m in {HEAVY!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True,
-                         timeout=120)
+                         timeout=120, check=False)
     assert out.returncode == 0, out.stderr
     return set(out.stdout.split())
 

@@ -189,7 +189,7 @@ def config_reference() -> str:
 
 def _palette(palette: Any) -> list[str]:
     """The palette's four materials and their defaults."""
-    fields = type(getattr(palette, "soft")).model_fields
+    fields = type(palette.soft).model_fields
     unit = {k: split_unit(fields[k].description)[1] for k in ("youngs_modulus", "cte")}
     rows = [f"| field | meaning | name | youngs_modulus ({unit['youngs_modulus']}) | cte ({unit['cte']}) "
             "| color |",

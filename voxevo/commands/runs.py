@@ -62,7 +62,7 @@ def runs_table(runs: list[dict[str, Any]]) -> str:
         best = fitness_text(run["progress"]["best_fitness"], run_unit(run.get("config")))
         rows.append((str(run["id"]), run["name"], run["status"], progress_text(run), best))
     widths = [max(len(row[k]) for row in rows) for k in range(4)]
-    return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row[:4], widths)) + "  " + row[4]
+    return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row[:4], widths, strict=True)) + "  " + row[4]
                      for row in rows)
 
 

@@ -93,7 +93,7 @@ def measure_against(other: Path, kind: str, size: tuple[int, int, int], robots: 
     ratios A / B (above 1: this checkout is faster)."""
     here = WORKER.parents[2]
     trees = {"A": here, "B": other.resolve()}
-    for name, tree in trees.items():
+    for tree in trees.values():
         if not (tree / "engine" / "__init__.py").is_file():
             raise ValueError(f"{tree} is not a voxevo checkout (no engine/__init__.py)")
     cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [0]
@@ -149,7 +149,8 @@ def format_against(res: dict) -> str:
     q = res["ratio_this_over_other"]
     split = "" if q["median_this_on_second_cpu"] is None else (
         f"  (by core assignment: {q['median_this_on_first_cpu']:.3f} / {q['median_this_on_second_cpu']:.3f})")
-    lines.append(f"  A/B (this checkout over the other) median {q['median']:.3f} [{q['min']:.3f}-{q['max']:.3f}]{split}")
+    lines.append(f"  A/B (this checkout over the other) median {q['median']:.3f} "
+                 f"[{q['min']:.3f}-{q['max']:.3f}]{split}")
     return "\n".join(lines)
 
 

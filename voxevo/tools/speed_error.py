@@ -371,7 +371,8 @@ def clapper_rate(voxels: str, drift: float, duration: float, frac: float = CLAPP
         peak = max(peak, force)
         if sim.status != "ok":
             break
-    return {"reason": sim.reason, "time": sim.time, "voxels": voxels, "drift": drift, "steps": sim.steps, "wall": wall, "rate": sim.steps / wall,
+    return {"reason": sim.reason, "time": sim.time, "voxels": voxels, "drift": drift, "steps": sim.steps,
+            "wall": wall, "rate": sim.steps / wall,
             "status": sim.status, "n": sim.model.n_voxels, "dt": sim.dt,
             "touching": touching / n_chunks, "peak_force": peak}
 
@@ -497,7 +498,8 @@ def horizon_lines(rows: list[dict]) -> list[str]:
         lines.append(f"| {r['case']} | {r['voxels']} | {r['drift']:g} | {r['steps']} | {r['wall']:.2f} | "
                      f"{r['rate']:.0f} | {r['status']} | {r['touching'] * 100:.0f}% | {r['peak_force']:.3g} |")
     rate = {r["case"]: r["rate"] for r in rows}
-    lines += ["", f"- Horizon speedup, all-pairs: {rate['all-pairs with horizon'] / rate['all-pairs every step']:.2f}x; "
+    lines += ["", "- Horizon speedup, all-pairs: "
+              f"{rate['all-pairs with horizon'] / rate['all-pairs every step']:.2f}x; "
               f"surface-pairs: {rate['surface-pairs with horizon'] / rate['surface-pairs every step']:.2f}x.",
               f"- Surface-pairs with horizon against all-pairs every step (the paper's ~6x): "
               f"{rate['surface-pairs with horizon'] / rate['all-pairs every step']:.2f}x."]
