@@ -24,7 +24,8 @@ def test_bench_quick_writes_rows(tmp_path):
 
 def test_bench_quick_profile(tmp_path):
     out = tmp_path / "profile.json"
-    args = ["bench", "--quick", "--profile", "--scenes", "collide", "--driver", "serial", "--json", str(out)]
+    args = ["bench", "--quick", "--profile", "--threads", "1", "--scenes", "collide", "--driver", "serial",
+            "--json", str(out)]
     assert main(args) == 0
     prof = json.loads(out.read_text())["profile"]
     assert prof["step_s"] > 0
@@ -50,7 +51,7 @@ def test_bench_quick_features(tmp_path):
 
 
 def test_bench_rejects_unknown_feature(capsys):
-    assert main(["bench", "--quick", "--features", "wings"]) == 2
+    assert main(["bench", "--quick", "--features", "wings", "--threads", "1"]) == 2
     assert "unknown feature" in capsys.readouterr().err
 
 
@@ -58,8 +59,8 @@ def test_bench_against_same_tree(tmp_path):
     """--against runs both engines in their own processes and reports a ratio per round."""
     out = tmp_path / "ab.json"
     root = str(Path(__file__).resolve().parents[2])
-    args = ["bench", "--quick", "--against", root, "--scenes", "floor", "--repeats", "2", "--seconds", "0.02",
-            "--json", str(out)]
+    args = ["bench", "--quick", "--against", root, "--threads", "1", "--scenes", "floor", "--repeats", "2",
+            "--seconds", "0.02", "--json", str(out)]
     assert main(args) == 0
     res = json.loads(out.read_text())["against"]
     assert len(res["A"]["rates"]) == len(res["B"]["rates"]) == 2
@@ -69,5 +70,25 @@ def test_bench_against_same_tree(tmp_path):
 
 
 def test_bench_against_rejects_non_checkout(tmp_path, capsys):
-    assert main(["bench", "--quick", "--against", str(tmp_path)]) == 2
+    assert main(["bench", "--quick", "--against", str(tmp_path), "--threads", "1"]) == 2
     assert "not a voxevo checkout" in capsys.readouterr().err
+
+
+def test_bench_modes_register_as_subcommands(monkeypatch, capsys):
+    """A module in BENCH_MODULES adds `voxevo bench NAME`; plain `voxevo bench` keeps its options."""
+    import types
+
+    import voxevo.tools.bench as bench
+
+    def add_bench_command(modes):
+        p = modes.add_parser("probe", help="a test mode")
+        p.add_argument("--n", type=int, default=1)
+        p.set_defaults(func=lambda args: print(f"probe {args.n}") or 0)
+
+    monkeypatch.setattr(bench, "BENCH_MODULES", (types.SimpleNamespace(add_bench_command=add_bench_command),))
+    assert main(["bench", "probe", "--n", "3"]) == 0
+    assert capsys.readouterr().out == "probe 3\n"
+    from voxevo.cli import build_parser
+
+    args = build_parser().parse_args(["bench", "--quick", "--threads", "1"])
+    assert args.func is bench.cmd_bench and args.bench_mode is None
