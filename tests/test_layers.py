@@ -173,3 +173,51 @@ def test_importing_the_server_app_imports_no_numba(tmp_path):
 
 def test_the_command_line_builds_without_numba():
     assert _loaded_after("from voxevo.cli import build_parser\nbuild_parser()") == set()
+
+
+def _graph(package: str) -> dict[str, set[str]]:
+    """Module -> the modules of the same package it imports (anywhere in the file)."""
+    graph: dict[str, set[str]] = {}
+    for path in sorted((ROOT / package).rglob("*.py")):
+        here = _module_name(path)
+        graph[here] = {name for _, name in imports_of(path) if name.split(".")[0] == package and name != here}
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_the_commands_and_tools_import_no_circle():
+    """voxevo's modules import one another one way too (bench, bench_ab and bench_features were a circle)."""
+    graph = {m: {t for t in targets if t != "voxevo"} for m, targets in _graph("voxevo").items()}
+    assert _cycles(graph) == []
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
