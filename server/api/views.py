@@ -7,6 +7,7 @@ import time
 from collections import defaultdict
 from collections.abc import Sequence
 
+from evolution.status import EvalStatus
 from server.schemas import (
     GenerationStats,
     IndividualPublic,
@@ -16,14 +17,14 @@ from server.schemas import (
     RunProgress,
     RunPublic,
 )
-from server.store import ClaimedJob, Individual, Run, Store
+from server.store import PENDING, ClaimedJob, JobStatus, Run, Store, StoredIndividual
 
 
 def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
     """A run with its progress counts."""
     counts = store.progress(run.id)
     made = sum(counts.individuals.values())
-    pending = counts.individuals.get("pending", 0)
+    pending = counts.individuals.get(PENDING, 0)
     per_generation = _children_per_generation(run.config) or counts.last_born
     left = 0 if run.bred_final else max(run.generations - run.generation, 0) * per_generation
     progress = RunProgress(
@@ -31,13 +32,13 @@ def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
         generations=run.generations,
         evaluations_done=made - pending,
         evaluations_total=made + left,
-        jobs_queued=counts.jobs.get("queued", 0),
-        jobs_leased=counts.jobs.get("leased", 0),
-        jobs_failed=counts.jobs.get("failed", 0),
+        jobs_queued=counts.jobs.get(JobStatus.QUEUED, 0),
+        jobs_leased=counts.jobs.get(JobStatus.LEASED, 0),
+        jobs_failed=counts.jobs.get(JobStatus.FAILED, 0),
         best_fitness=run.best_fitness,
         best_individual_id=run.best_individual_id,
         fragile=counts.fragile,
-        failed=counts.individuals.get("failed", 0),
+        failed=counts.individuals.get(EvalStatus.FAILED, 0),
     )
     return RunPublic(
         id=run.id,
@@ -76,7 +77,7 @@ def _failed_warning(failed: int) -> str | None:
 
 
 def individual_public(
-    ind: Individual, parent_ids: list[int], genome: bool = False, grid: list | None = None
+    ind: StoredIndividual, parent_ids: list[int], genome: bool = False, grid: list | None = None
 ) -> IndividualPublic:
     """One individual; the genome and decoded grid only when asked for."""
     return IndividualPublic(
@@ -102,14 +103,14 @@ def individual_public(
     )
 
 
-def lineage_node(ind: Individual, depth: int) -> LineageNode:
+def lineage_node(ind: StoredIndividual, depth: int) -> LineageNode:
     """One ancestor (parents given as run-local ids, as evolution recorded them)."""
     return LineageNode(
         id=ind.id,
         local_id=ind.local_id,
         born=ind.born,
         depth=depth,
-        parent_ids=ind.parent_ids,
+        parent_ids=list(ind.parent_ids),
         variation=ind.variation,
         status=ind.status,
         fitness=ind.fitness,
@@ -125,19 +126,19 @@ def generation_stats(rows: Sequence) -> list[GenerationStats]:
 
 
 def _one_generation(generation: int, rows: list) -> GenerationStats:
-    fits = [r["fitness"] for r in rows if r["status"] == "ok" and r["fitness"] is not None]
+    fits = [r["fitness"] for r in rows if r["status"] == EvalStatus.OK and r["fitness"] is not None]
     statuses = [r["status"] for r in rows]
     return GenerationStats(
         generation=generation,
         candidates=len(rows),
-        evaluated=sum(s != "pending" for s in statuses),
+        evaluated=sum(s != PENDING for s in statuses),
         selected=sum(bool(r["selected"]) for r in rows),
         best=max(fits) if fits else None,
         median=statistics.median(fits) if fits else None,
         mean=statistics.fmean(fits) if fits else None,
-        invalid=statuses.count("invalid"),
-        diverged=statuses.count("diverged"),
-        failed=statuses.count("failed"),
+        invalid=statuses.count(EvalStatus.INVALID),
+        diverged=statuses.count(EvalStatus.DIVERGED),
+        failed=statuses.count(EvalStatus.FAILED),
         worst=min(fits) if fits else None,
         q1=_quartiles(fits)[0] if fits else None,
         q3=_quartiles(fits)[1] if fits else None,

@@ -11,18 +11,15 @@ import pytest
 from fastapi.testclient import TestClient
 from server_helpers import settings_for
 
+from evolution.population import Individual
 from server.app import create_app
 from server.db import BUSY_TIMEOUT_S, MIGRATIONS, connect, migrate, migration_files
 from server.orchestrator import Orchestrator
 from server.store import SILENT_WORKERS_TO_FAIL, LeaseRef, NewIndividual, Outcome, Store
 
 
-def _no_fragile(config, full, half):
-    return None
-
-
 def _run_with_jobs(store: Store, n: int, max_attempts: int = 3) -> int:
-    individuals = [NewIndividual(i, {"w": [i]}, (), "random", 0, 0) for i in range(n)]
+    individuals = [NewIndividual(Individual(i, {"w": [i]}, (), "random", 0, 0)) for i in range(n)]
     return store.create_run("t", {"seed": 1}, 1, 0, individuals, max_attempts)
 
 
@@ -66,7 +63,7 @@ def test_a_suspect_job_is_claimed_alone_and_its_batch_mates_go_on_together(store
             break
         batches.append([j.job.id for j in jobs])
         for j in jobs:
-            store.complete(j.job.id, "rescuer", token, Outcome("ok", 1.0), _no_fragile)
+            store.complete(j.job.id, "rescuer", token, Outcome("ok", 1.0))
     assert batches == [[1], [2], [3], [4]]  # suspects, one at a time: a poison genome kills no mates
     _run_with_jobs(store, 3)
     token, jobs = store.claim("rescuer", 4, lease_s=60)
@@ -118,13 +115,13 @@ def test_a_repeated_report_is_accepted_once_and_a_crossing_heartbeat_is_no_loss(
     _run_with_jobs(store, 2)
     token, jobs = store.claim("w", 2, lease_s=60)
     items = [(LeaseRef(j.job.id, token), Outcome("ok", 1.5)) for j in jobs]
-    first = store.report_many("w", items, _no_fragile)
-    again = store.report_many("w", items, _no_fragile)  # the answer was lost and the worker retried
+    first = store.report_many("w", items)
+    again = store.report_many("w", items)  # the answer was lost and the worker retried
     assert [refusal for _, refusal, _ in first + again] == [None] * 4
     assert store.progress(1).individuals == {"ok": 2}
     assert store.heartbeat("w", [LeaseRef(j.job.id, token) for j in jobs], 60) == [1, 2]
     assert store.heartbeat("w", [LeaseRef(1, "other-token")], 60) == []
-    assert store.complete(1, "w", token, Outcome("ok", 9.0), _no_fragile).status == "done"
+    assert store.complete(1, "w", token, Outcome("ok", 9.0)).status == "done"
     assert store.get_individual(1).fitness == 1.5  # the retry wrote nothing
 
 
@@ -138,7 +135,7 @@ def test_breeding_does_not_block_claims_and_reports(tmp_path):
     token, jobs = store.claim("w", 4, lease_s=60)
     assert {j.job.run_id for j in jobs} == {slow_run}
     for j in jobs:
-        store.complete(j.job.id, "w", token, Outcome("ok", 0.5), _no_fragile)
+        store.complete(j.job.id, "w", token, Outcome("ok", 0.5))
     breeding = threading.Event()
     real = orch._breed
 
@@ -155,7 +152,7 @@ def test_breeding_does_not_block_claims_and_reports(tmp_path):
     start = time.monotonic()
     token, claimed = other.claim("w2", 4, lease_s=60)
     for j in claimed:
-        other.complete(j.job.id, "w2", token, Outcome("ok", 0.25), _no_fragile)
+        other.complete(j.job.id, "w2", token, Outcome("ok", 0.25))
     orch.advance(other, slow_run)  # a racing result: returns at once, the breeding thread has the run
     waited = time.monotonic() - start
     assert [j.job.run_id for j in claimed] == [other_run] * 4 and waited < 1.0, waited
@@ -173,7 +170,7 @@ def test_a_breed_that_lost_the_race_writes_nothing(tmp_path):
     run_id = orch.create_run(store, orch.validate({"population": 3, "generations": 2}))
     token, jobs = store.claim("w", 3, lease_s=60)
     for j in jobs:
-        store.complete(j.job.id, "w", token, Outcome("ok", 0.5), _no_fragile)
+        store.complete(j.job.id, "w", token, Outcome("ok", 0.5))
     winner = Store(connect(settings.db))
 
     def breed_late(inp):

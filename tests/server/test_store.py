@@ -1,28 +1,41 @@
-"""Queue and store tests on real SQLite: concurrent claims, leases, lost leases, migrations, breeding once."""
+"""Queue and store tests on real SQLite: concurrent claims, leases, lost leases, migrations, breeding once,
+the statuses against the schema, each part's named queries, re-evaluations judged after the commit."""
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 from pathlib import Path
 
 import pytest
 
+from evolution.population import Individual
+from evolution.status import EvalStatus
 from server.db import connect, migrate, migration_files, schema_sql
-from server.evo import load_evolution
+from server.evo import Evolution, load_evolution
 from server.orchestrator import Orchestrator
 from server.settings import ServerSettings
-from server.store import LeaseLost, LeaseRef, NewIndividual, Outcome, Store
+from server.store import (
+    PENDING,
+    RENDER_KINDS,
+    JobKind,
+    JobStatus,
+    LeaseLost,
+    LeaseRef,
+    NewIndividual,
+    Outcome,
+    RenderStatus,
+    RunStatus,
+    Store,
+)
+from server.store.base import PARTS, parse_queries
 
 GOLDEN = Path(__file__).parents[1] / "golden" / "schema.sql"
 
 
-def _no_fragile(config, full, half):
-    return None
-
-
 def _run_with_jobs(store: Store, n: int, max_attempts: int = 3) -> int:
-    individuals = [NewIndividual(i, {"w": [i]}, (), "random", 0, 0) for i in range(n)]
+    individuals = [NewIndividual(Individual(i, {"w": [i]}, (), "random", 0, 0)) for i in range(n)]
     return store.create_run("t", {"seed": 1}, 1, 0, individuals, max_attempts)
 
 
@@ -102,14 +115,14 @@ def test_lost_lease_cannot_complete_or_fail(store):
     store.requeue_expired()
     token_b, _ = store.claim("b", 1, lease_s=60)
     with pytest.raises(LeaseLost):
-        store.complete(job_id, "a", token_a, Outcome("ok", 1.0), _no_fragile)
+        store.complete(job_id, "a", token_a, Outcome("ok", 1.0))
     with pytest.raises(LeaseLost):
         store.fail(job_id, "a", token_a, "boom")
     with pytest.raises(LeaseLost):  # the right worker with a stale token is refused too
-        store.complete(job_id, "b", token_a, Outcome("ok", 1.0), _no_fragile)
+        store.complete(job_id, "b", token_a, Outcome("ok", 1.0))
     assert store.get_job(job_id).status == "leased"
     assert store.get_individual(store.get_job(job_id).individual_id).status == "pending"
-    store.complete(job_id, "b", token_b, Outcome("ok", 2.0), _no_fragile)
+    store.complete(job_id, "b", token_b, Outcome("ok", 2.0))
     assert store.get_individual(store.get_job(job_id).individual_id).fitness == 2.0
 
 
@@ -143,7 +156,7 @@ def test_generation_is_bred_exactly_once_when_results_race(tmp_path):
     run_id = orch.create_run(s, orch.validate({"population": 6, "generations": 3, "reevaluate_best": False}))
     token, jobs = s.claim("w", 6, lease_s=60)
     for j in jobs:
-        s.complete(j.job.id, "w", token, Outcome("ok", float(j.local_id)), _no_fragile)
+        s.complete(j.job.id, "w", token, Outcome("ok", float(j.local_id)))
     barrier = threading.Barrier(6)
 
     def advance() -> None:
@@ -171,7 +184,7 @@ def test_identical_phenotypes_reuse_one_evaluation(tmp_path):
     )
     token, jobs = s.claim("w", 10, lease_s=60)
     for j in jobs:
-        s.complete(j.job.id, "w", token, Outcome("ok", 1.0 + j.local_id), _no_fragile)
+        s.complete(j.job.id, "w", token, Outcome("ok", 1.0 + j.local_id))
     orch.advance(s, run_id)
     children = [c.individual for c in s.candidates(run_id, 1) if c.individual.born == 1]
     assert len(children) == 3
@@ -182,4 +195,65 @@ def test_identical_phenotypes_reuse_one_evaluation(tmp_path):
 
 def test_noop_evolution_resolves():
     evo = load_evolution("server.noop_evolution")
-    assert evo.phenotype_key is not None and evo.build_scene() is None
+    assert isinstance(evo, Evolution) and evo.decode(evo.load_run_config({}), {"w": [0.0]}) is None
+
+
+def _checks(schema: str) -> dict[tuple[str, str], list[str]]:
+    """{(table, column): the values its CHECK (column IN (...)) allows, in order}."""
+    found = {}
+    for table, body in re.findall(r"CREATE TABLE (\w+) \((.*?)\n\);", schema, flags=re.DOTALL):
+        for column, values in re.findall(r"CHECK \((\w+) IN \(([^)]*)\)\)", body):
+            found[(table, column)] = re.findall(r"'(\w+)'", values)
+    return found
+
+
+def test_status_enums_are_the_values_the_schema_allows(store):
+    assert _checks(schema_sql(store.conn)) == {
+        ("run", "status"): list(RunStatus),
+        ("individual", "status"): [PENDING, *EvalStatus],
+        ("job", "kind"): list(JobKind),
+        ("job", "status"): list(JobStatus),
+        ("video", "status"): list(RenderStatus),
+        ("trajectory", "status"): list(RenderStatus),
+    }
+
+
+def test_each_part_runs_only_its_own_named_queries_and_every_query_is_run():
+    folder = Path(__file__).parents[2] / "server" / "store"
+    defined = {part: set(parse_queries((folder / f"{part}.sql").read_text())) for part in PARTS}
+    runner = r'self\._(?:one|all|scalar|exec|row)\(\s*'
+    used_anywhere: set[str] = set()
+    for part in PARTS:
+        source = (folder / f"{part}.py").read_text()
+        used = set(re.findall(runner + r'"(\w+)"', source))
+        for template in re.findall(runner + r'f"([\w{}]+)"', source):  # a render kind's queries
+            used |= {template.replace("{kind}", kind) for kind in RENDER_KINDS}
+        assert used <= defined[part], f"{part}.py runs queries of another part: {used - defined[part]}"
+        used_anywhere |= used
+    assert used_anywhere == set().union(*defined.values())
+    assert sum(map(len, defined.values())) == len(set().union(*defined.values()))  # each name once
+
+
+def test_reevaluations_are_judged_after_the_commit_and_after_a_restart(tmp_path):
+    settings = ServerSettings(db=tmp_path / "j.sqlite", evolution="server.noop_evolution")
+    orch = Orchestrator(settings)
+    s = Store.open(settings.db)
+    run_id = orch.create_run(s, orch.validate({"population": 3, "generations": 1, "reevaluate_best": True}))
+    token, jobs = s.claim("w", 10, lease_s=60)
+    for j in jobs:
+        s.complete(j.job.id, "w", token, Outcome("ok", 1.0 + j.local_id))
+    orch.advance(s, run_id)
+    token, checks = s.claim("w", 10, lease_s=60)  # each of the 3 raised the best: 3 re-evaluations
+    assert [c.job.kind for c in checks] == [JobKind.ROBUSTNESS] * 3
+    first = s.complete(checks[0].job.id, "w", token, Outcome("ok", 5.0))  # 1.0 at full dt: fragile
+    stored = s.get_individual(first.individual_id)
+    assert (stored.fitness_half, stored.fragile) == (5.0, None)  # stored, not judged inside the commit
+    (check,) = s.unjudged([first.id])
+    assert (check.individual_id, check.full, check.half) == (first.individual_id, 1.0, 5.0)
+    orch.after_reports(s, [first])
+    assert s.get_individual(first.individual_id).fragile is True and s.unjudged([first.id]) == []
+    rest = [s.complete(c.job.id, "w", token, Outcome("ok", 1.0 + c.local_id)) for c in checks[1:]]
+    assert len(s.unjudged_in_run(run_id)) == 2  # the server stops before judging them
+    Orchestrator(settings).resume(Store(connect(settings.db)))
+    assert [s.get_individual(job.individual_id).fragile for job in rest] == [False, False]
+    assert s.progress(run_id).fragile == 1

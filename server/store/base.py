@@ -1,0 +1,94 @@
+"""Provides the store's shared base: one connection, the named queries of every part, JSON helpers, errors."""
+
+from __future__ import annotations
+
+import json
+import re
+import sqlite3
+from functools import cache
+from pathlib import Path
+from typing import Any, Self
+
+from server.db import connect, migrate
+
+PARTS = ("runs", "queue", "renders")  # each part's named queries are in <part>.sql beside its module
+
+
+class LeaseLost(Exception):
+    """The worker no longer holds the lease it reports on; nothing was written."""
+
+
+class NotFound(Exception):
+    """No row with that id."""
+
+
+def parse_queries(text: str) -> dict[str, str]:
+    """Parse named queries in procrastinate's format ("-- name --", a description, the statement)."""
+    parts = re.split(r"^-- (\w+) --$", text, flags=re.MULTILINE)
+    return {name: body.strip().rstrip(";") for name, body in zip(parts[1::2], parts[2::2], strict=True)}
+
+
+@cache
+def queries() -> dict[str, str]:
+    """Every part's named queries as {name: statement}.
+
+    Raises:
+        ValueError: two parts define a query of the same name.
+    """
+    found: dict[str, str] = {}
+    for part in PARTS:
+        named = parse_queries((Path(__file__).parent / f"{part}.sql").read_text(encoding="utf-8"))
+        twice = sorted(found.keys() & named.keys())
+        if twice:
+            raise ValueError(f"server/store/{part}.sql: queries also defined by another part: {twice}")
+        found |= named
+    return found
+
+
+def loads(text: str | None) -> Any:
+    """A JSON column's value, None for NULL."""
+    return None if text is None else json.loads(text)
+
+
+def dumps(value: Any) -> str:
+    """The canonical JSON text of a value (compact, sorted keys), as stored."""
+    return json.dumps(value, separators=(",", ":"), sort_keys=True)
+
+
+class StoreBase:
+    """One connection and the runners of the named queries; the parts (runs, queue, renders) build on it."""
+
+    def __init__(self, conn: sqlite3.Connection) -> None:
+        self.conn = conn
+        self._q = queries()
+
+    @classmethod
+    def open(cls, path: str | Path) -> Self:
+        """Connect to (and migrate) the database at `path`."""
+        conn = connect(path)
+        migrate(conn)
+        return cls(conn)
+
+    def close(self) -> None:
+        """Close the connection."""
+        self.conn.close()
+
+    def _exec(self, query: str, /, **params: Any) -> None:
+        self.conn.execute(self._q[query], params)
+
+    def _one(self, query: str, /, **params: Any) -> sqlite3.Row | None:
+        return self.conn.execute(self._q[query], params).fetchone()
+
+    def _all(self, query: str, /, **params: Any) -> list[sqlite3.Row]:
+        return self.conn.execute(self._q[query], params).fetchall()
+
+    def _scalar(self, query: str, /, **params: Any) -> Any:
+        row = self._one(query, **params)
+        return None if row is None else row[0]
+
+    def _row(self, query: str, /, **params: Any) -> sqlite3.Row:
+        """The one row a query must find (a row read inside the transaction that checked it exists)."""
+        row = self._one(query, **params)
+        if row is None:
+            raise NotFound(f"{query}: no row for {params}")
+        return row
