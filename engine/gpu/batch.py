@@ -7,15 +7,18 @@ chunks the host reads the statuses only to stop early once every robot has finis
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from numba import cuda
 
 from engine.drivers import OK
 from engine.gpu.device import SIMULATOR
-from engine.gpu.kernels import robots_kernel
+from engine.gpu.kernels import MAX_BLOCK, robots_kernel
 
 CHUNK_STEPS = 2000  # steps per launch: a few ms to a few s of device time, and the early-stop test
 MAX_THREADS = 128  # threads per robot (block size); a robot with more elements loops over them
+LAST_RUN: dict = {}  # timings of the last run_batch_cuda, s (for benchmarks): to_device, kernel, to_host
 
 # _run_batch's arguments after (features, poisson): inputs (never changed by the kernel), then
 # the arrays it writes, which are copied back.
@@ -68,9 +71,13 @@ def run_batch_cuda(features, poisson, *args, threads: int | None = None, chunk: 
     if n_robots == 0:
         return
     block = threads or threads_per_robot(host["robot_range"])
-    kernel = robots_kernel(int(features), poisson is not None, block)
+    if not 1 <= block <= MAX_BLOCK:
+        raise ValueError(f"threads per robot = {block}: CUDA blocks hold 1..{MAX_BLOCK} threads")
+    kernel = robots_kernel(int(features), poisson is not None)
     chunk = int(chunk or CHUNK_STEPS)
+    t0 = time.perf_counter()
     dev = {k: (_to_device(v) if isinstance(v, np.ndarray) else v) for k, v in host.items()}
+    t1 = time.perf_counter()
     n_max = int(host["robot_steps"].max())
     call = [dev[k] for k in names]
     step0 = 0
@@ -79,9 +86,14 @@ def run_batch_cuda(features, poisson, *args, threads: int | None = None, chunk: 
         step0 += chunk
         if step0 < n_max and _all_finished(dev["robot_status"].copy_to_host(), host["robot_steps"], step0):
             break
+    cuda.synchronize()
+    t2 = time.perf_counter()
     for k in ("robot_param", *_STATE):
         if isinstance(host[k], np.ndarray) and host[k].size:
             host[k][...] = dev[k].copy_to_host()
+    LAST_RUN.clear()
+    LAST_RUN.update(to_device_s=t1 - t0, kernel_s=t2 - t1, to_host_s=time.perf_counter() - t2, threads=block,
+                    launches=-(-step0 // chunk))
 
 
 def _to_device(a: np.ndarray):

@@ -61,14 +61,16 @@ check = on_device(_check)
 com_ke = on_device(_com_ke)
 
 
+MAX_BLOCK = 1024  # threads per block that CUDA allows; the drift flags' shared array has one per thread
+
+
 @cache
-def robots_kernel(features: int, poisson: bool, threads: int):
+def robots_kernel(features: int, poisson: bool):
     """The batch kernel for the union of the robots' feature bits, with or without the transverse
-    pass of the volume effects, for blocks of `threads` threads (compiled on first launch)."""
+    pass of the volume effects (compiled on first launch, for any block size up to MAX_BLOCK)."""
     feat = int(features)
     thermal = (feat & F_THERMAL) != 0
     collide_on = (feat & F_COLLIDE) != 0
-    block = int(threads)
 
     @cuda.jit
     def _advance_robots(step0, n_chunk, robot_steps, robot_sample_every, robot_param, robot_range, check_every,
@@ -82,7 +84,8 @@ def robots_kernel(features: int, poisson: bool, threads: int):
         its own step count; robot_status[r] = (steps taken, divergence code, voxel) as on the CPU."""
         r = cuda.blockIdx.x
         t = cuda.threadIdx.x
-        need = cuda.shared.array(block, np.int32)  # per thread: a surface voxel drifted
+        block = cuda.blockDim.x
+        need = cuda.shared.array(MAX_BLOCK, np.int32)  # per thread: a surface voxel drifted
         stop = cuda.shared.array(1, np.int32)
         dist2 = cuda.local.array(MAX_CANDIDATES, np.float64)
         v0, v1 = robot_range[r, RR_V0], robot_range[r, RR_V1]
