@@ -1,16 +1,16 @@
 """Provides the Store, the only code that runs SQL: runs and lineage, the job queue, render artefacts.
 
-The Store joins three parts over one connection, each with its named queries beside it: `runs`
-(runs.sql: runs, individuals, lineage, candidates, breeding), `queue` (queue.sql: jobs, leases,
-reports, expiries) and `renders` (renders.sql: videos, trajectories). Every public method is one
-transaction; none calls back into the orchestrator inside one (what the orchestrator must decide,
-such as a re-evaluation's fragility, it reads and writes back after the commit).
+The Store is three parts over one connection, each on the one below and each with its named queries
+beside it: `queue` (queue.sql: jobs, leases, reports, expiries), `runs` (runs.sql: runs, individuals,
+lineage, candidates, breeding) and `renders` (renders.sql: videos, trajectories). Every public method
+is one transaction; none calls back into the orchestrator inside one (what the orchestrator must
+decide, such as a re-evaluation's fragility, it reads and writes back after the commit).
 """
 
 from __future__ import annotations
 
 from server.store.base import LeaseLost, NotFound, StoreBase
-from server.store.queue import SILENT_WORKERS_TO_FAIL, ClaimedJob, Job, LeaseRef, Outcome, QueueStore
+from server.store.queue import SILENT_WORKERS_TO_FAIL, ClaimedJob, Job, LeaseRef, Outcome
 from server.store.renders import (
     RENDER_KINDS,
     RENDER_PRIORITY,
@@ -29,12 +29,9 @@ from server.store.runs import (
     Progress,
     RobustnessCheck,
     Run,
-    RunStore,
     StoredIndividual,
 )
 from server.store.status import (
-    EVALUATED,
-    FINISHED_RUN,
     PENDING,
     JobKind,
     JobStatus,
@@ -43,13 +40,11 @@ from server.store.status import (
 )
 
 
-class Store(RunStore, QueueStore, RenderStore):
+class Store(RenderStore):
     """Runs the named queries on one connection; each public method is one transaction."""
 
 
 __all__ = [
-    "EVALUATED",
-    "FINISHED_RUN",
     "PENDING",
     "RENDER_KINDS",
     "RENDER_PRIORITY",

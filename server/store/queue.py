@@ -8,15 +8,11 @@ import sqlite3
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from evolution.result import EvalResult
 from server.db import transaction
 from server.store.base import LeaseLost, NotFound, StoreBase
 from server.store.status import JobKind, JobStatus
-
-if TYPE_CHECKING:
-    from server.store import Store
 
 # What a worker reported for one job: evaluation's own result type (one shape from evaluator to store).
 Outcome = EvalResult
@@ -103,9 +99,17 @@ class LeaseRef:
 class QueueStore(StoreBase):
     """The queue part: each public method is one transaction.
 
-    Reports end in the other parts' tables: an evaluation in its individual (runs part), a job that
-    fails for good in its individual or render artefact (renders part); the Store joins the parts.
+    A report ends in another part's tables too: what an evaluation found is written by the runs part,
+    and what fails with a job that fails for good (its individual, its render artefact) by the runs and
+    renders parts, through the two hooks `_record_result` and `_record_failure` that they fill in.
     """
+
+    def _record_result(self, job: Job, worker_id: str, outcome: Outcome, now: float) -> None:
+        """Write what an evaluation or re-evaluation job reported (the runs part does)."""
+        raise NotImplementedError(f"no part records the result of a {job.kind} job")
+
+    def _record_failure(self, job: Job, reason: str, now: float) -> None:
+        """Fail what fails with a job that failed for good (each part above adds its own)."""
 
     def _queue(
         self,
@@ -244,7 +248,7 @@ class QueueStore(StoreBase):
 
     # -- reports --------------------------------------------------------------------------------------
 
-    def complete(self: Store, job_id: int, worker_id: str, token: str, outcome: Outcome) -> Job:
+    def complete(self, job_id: int, worker_id: str, token: str, outcome: Outcome) -> Job:
         """Record a job's result, if the worker still holds its lease.
 
         A robustness result is stored unjudged: the orchestrator judges it after the commit
@@ -260,7 +264,7 @@ class QueueStore(StoreBase):
             )
 
     def report_many(
-        self: Store, worker_id: str, items: Sequence[tuple[LeaseRef, Outcome | str]]
+        self, worker_id: str, items: Sequence[tuple[LeaseRef, Outcome | str]]
     ) -> list[tuple[int, str | None, Job | None]]:
         """Record several results (an Outcome) or failed attempts (an error text) in one transaction.
 
@@ -290,20 +294,17 @@ class QueueStore(StoreBase):
                     answers.append((ref.job_id, str(exc), None))
         return answers
 
-    def _complete(self: Store, job_id: int, worker_id: str, token: str, outcome: Outcome) -> Job:
+    def _complete(self, job_id: int, worker_id: str, token: str, outcome: Outcome) -> Job:
         now = time.time()
         job = self._held(job_id, worker_id, token)
         if job.kind == JobKind.RENDER:  # only an upload completes a render job
             self._fail_attempt(job, "a render job is completed by uploading its video", now)
             return job
-        if job.kind == JobKind.ROBUSTNESS:
-            self._store_robustness(job.individual_id, outcome)
-        else:
-            self._store_evaluation(job.individual_id, job.run_id, worker_id, outcome, now)
+        self._record_result(job, worker_id, outcome, now)
         self._finish_job(job_id, JobStatus.DONE, None, now)
         return job
 
-    def fail(self: Store, job_id: int, worker_id: str, token: str, error: str) -> Job:
+    def fail(self, job_id: int, worker_id: str, token: str, error: str) -> Job:
         """Record a failed attempt: requeue the job, or fail it (and its individual) at max_attempts
         failures that the evaluation reported (expired leases do not count).
 
@@ -323,7 +324,7 @@ class QueueStore(StoreBase):
             self._fail_attempt(job, error, now)
         return job
 
-    def _fail_attempt(self: Store, job: Job, error: str, now: float) -> bool:
+    def _fail_attempt(self, job: Job, error: str, now: float) -> bool:
         """Count a failure the evaluation reported: requeue the job, or fail it at max_attempts
         failures; returns whether it ended."""
         failures = job.failures + 1
@@ -334,16 +335,13 @@ class QueueStore(StoreBase):
         self._end_failed(job, f"failed after {failures} failed attempts: {error}", now)
         return True
 
-    def _end_failed(self: Store, job: Job, reason: str, now: float) -> None:
+    def _end_failed(self, job: Job, reason: str, now: float) -> None:
         """Close a job as failed for good; an evaluation's individual (and its waiters) fail with it,
         a render job's artefact too."""
         self._finish_job(job.id, JobStatus.FAILED, reason, now)
-        if job.kind == JobKind.EVALUATE:
-            self._fail_individual(job.individual_id, reason, now)
-        elif job.kind == JobKind.RENDER:
-            self._render_failed(job.id, reason, now)
+        self._record_failure(job, reason, now)
 
-    def requeue_expired(self: Store) -> list[int]:
+    def requeue_expired(self) -> list[int]:
         """Return expired leases to the queue.
 
         An expiry is an infrastructure fault (a worker died, the network or the server was away) and

@@ -7,14 +7,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Self
+from typing import Any, Self
 
 from server.db import transaction
-from server.store.base import LeaseLost, NotFound, StoreBase
+from server.store.base import LeaseLost, NotFound
+from server.store.queue import Job
+from server.store.runs import RunStore
 from server.store.status import JobKind, JobStatus, RenderStatus
-
-if TYPE_CHECKING:
-    from server.store import Store
 
 RENDER_PRIORITY = 2  # above evaluations (0) and robustness checks (1): a user waits for a video
 
@@ -82,11 +81,12 @@ RENDER_KINDS = {
 }
 
 
-class RenderStore(StoreBase):
-    """The renders part: each public method is one transaction (or one read)."""
+class RenderStore(RunStore):
+    """The renders part, on the runs part (an artefact is an individual's): each public method is one
+    transaction (or one read)."""
 
     def request_render(
-        self: Store,
+        self,
         kind: str,
         individual_id: int,
         key: dict[str, Any],
@@ -146,7 +146,7 @@ class RenderStore(StoreBase):
         return spec.row.from_row(row)
 
     def finish_render(
-        self: Store,
+        self,
         kind: str,
         job_id: int,
         worker_id: str,
@@ -192,7 +192,8 @@ class RenderStore(StoreBase):
             self._finish_job(job_id, JobStatus.DONE, None, now)
         return self.get_render(kind, row["id"])
 
-    def _render_failed(self, job_id: int, reason: str, now: float) -> None:
-        """A render job failed for good: so did the artefact it renders (inside the caller's transaction)."""
-        for kind in RENDER_KINDS:
-            self._exec(f"{kind}_failed", job_id=job_id, error=reason, now=now)
+    def _record_failure(self, job: Job, reason: str, now: float) -> None:
+        if job.kind == JobKind.RENDER:  # the artefact it renders failed with it
+            for kind in RENDER_KINDS:
+                self._exec(f"{kind}_failed", job_id=job.id, error=reason, now=now)
+        super()._record_failure(job, reason, now)

@@ -7,17 +7,15 @@ import sqlite3
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from evolution.population import Individual
 from evolution.result import EvalResult
 from evolution.status import EvalStatus
 from server.db import transaction
-from server.store.base import NotFound, StoreBase, dumps, loads
+from server.store.base import NotFound, dumps, loads
+from server.store.queue import Job, QueueStore
 from server.store.status import PENDING, JobKind, RunStatus
-
-if TYPE_CHECKING:
-    from server.store import Store
 
 EVALUATION_PRIORITY = 0
 ROBUSTNESS_PRIORITY = 1  # re-evaluations of new bests go before the next generation's evaluations
@@ -218,13 +216,14 @@ class RobustnessCheck:
 Breeder = Callable[[BreedInput], BreedPlan]
 
 
-class RunStore(StoreBase):
-    """The runs part: each public method is one transaction (or one read)."""
+class RunStore(QueueStore):
+    """The runs part, on the queue part (it queues its individuals' evaluations): each public method is
+    one transaction (or one read)."""
 
     # -- runs ---------------------------------------------------------------------------------------
 
     def create_run(
-        self: Store,
+        self,
         name: str,
         config: dict,
         seed: int,
@@ -270,7 +269,7 @@ class RunStore(StoreBase):
         return [row["id"] for row in self._all("unfinished_runs")]
 
     def set_run_status(
-        self: Store, run_id: int, status: str, allowed: Sequence[str], error: str | None = None
+        self, run_id: int, status: str, allowed: Sequence[str], error: str | None = None
     ) -> bool:
         """Move a run to `status` if it is in one of `allowed`; cancelling also closes queued jobs.
 
@@ -302,7 +301,7 @@ class RunStore(StoreBase):
     # -- individuals ----------------------------------------------------------------------------------
 
     def _add_individual(
-        self: Store, run_id: int, new: NewIndividual, generation: int, max_attempts: int, now: float
+        self, run_id: int, new: NewIndividual, generation: int, max_attempts: int, now: float
     ) -> None:
         """Insert a new individual, its lineage and candidacy, and queue or reuse its evaluation."""
         ind = new.individual
@@ -383,7 +382,18 @@ class RunStore(StoreBase):
         self.get_run(run_id)
         return self._all("all_candidates", run_id=run_id)
 
-    # -- results (written by the queue part inside its report transactions) ------------------------
+    # -- results (the queue part's hooks, inside its report transactions) --------------------------
+
+    def _record_result(self, job: Job, worker_id: str, outcome: EvalResult, now: float) -> None:
+        if job.kind == JobKind.ROBUSTNESS:
+            self._store_robustness(job.individual_id, outcome)
+        else:
+            self._store_evaluation(job.individual_id, job.run_id, worker_id, outcome, now)
+
+    def _record_failure(self, job: Job, reason: str, now: float) -> None:
+        if job.kind == JobKind.EVALUATE:
+            self._fail_individual(job.individual_id, reason, now)
+        super()._record_failure(job, reason, now)
 
     def _store_evaluation(
         self, individual_id: int, run_id: int, worker_id: str, outcome: EvalResult, now: float
@@ -436,7 +446,7 @@ class RunStore(StoreBase):
 
     # -- breeding -------------------------------------------------------------------------------------
 
-    def breed(self: Store, run_id: int, breeder: Breeder, max_attempts: int) -> bool:
+    def breed(self, run_id: int, breeder: Breeder, max_attempts: int) -> bool:
         """Breed a finished generation exactly once, without holding the write lock while breeding.
 
         It reads the run and the generation's candidates in one read snapshot (which blocks no
@@ -490,7 +500,7 @@ class RunStore(StoreBase):
             return not self._scalar("open_jobs", run_id=run_id)
         return not self._scalar("pending_candidates", run_id=run_id, generation=run.generation)
 
-    def _write_plan(self: Store, run: Run, plan: BreedPlan, max_attempts: int, now: float) -> None:
+    def _write_plan(self, run: Run, plan: BreedPlan, max_attempts: int, now: float) -> None:
         """Store a breeding plan (inside the caller's write transaction)."""
         g = run.generation
         for local_id in plan.population:

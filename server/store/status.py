@@ -9,8 +9,6 @@ from __future__ import annotations
 
 from enum import StrEnum
 
-from evolution.status import EvalStatus
-
 
 class RunStatus(StrEnum):
     """Where a run is in its life."""
@@ -48,5 +46,3 @@ class RenderStatus(StrEnum):
 
 
 PENDING = "pending"  # an individual's status until its evaluation ends; then an EvalStatus
-FINISHED_RUN = (RunStatus.DONE, RunStatus.CANCELLED, RunStatus.FAILED)
-EVALUATED = (EvalStatus.OK, EvalStatus.DIVERGED, EvalStatus.INVALID)  # simulated: a reusable evaluation
