@@ -1,0 +1,74 @@
+"""`voxevo bench evals`: the standard set (seeded, a full cube first) and figures that follow from the
+counted steps. Nothing here is timed; the run is 3 robots of 0.02 simulated seconds."""
+
+import json
+
+import numpy as np
+import pytest
+
+from voxevo.cli import main
+from voxevo.tools.bench_evals import standard_config, standard_genomes
+
+
+def _cfg(sim_time=None):
+    from evolution.config import load_run_config
+
+    return load_run_config(standard_config(sim_time=sim_time))
+
+
+def test_standard_set_is_seeded_and_starts_with_a_full_cube():
+    from evolution.decode import decode
+
+    cfg = _cfg()
+    a = standard_genomes(cfg, 6, seed=3)
+    assert a == standard_genomes(cfg, 6, seed=3)  # same seed, same bodies
+    assert a[1:] != standard_genomes(cfg, 6, seed=4)[1:]
+    phenos = [decode(cfg, g) for g in a]
+    assert all(p.valid for p in phenos)
+    cube = phenos[0].grid
+    assert cube.shape == (6, 6, 6) and np.count_nonzero(cube) == 216
+    assert set(np.unique(cube).tolist()) == {1, 2, 3, 4}  # soft, stiff, muscle+, muscle-
+    assert not any(np.count_nonzero(p.grid) == 216 and np.array_equal(p.grid, cube) for p in phenos[1:])
+
+
+def test_short_config_keeps_the_settling_share():
+    cfg = _cfg(sim_time=0.5)
+    assert cfg.task.sim_time == 0.5 and cfg.task.settle_time == pytest.approx(0.1)
+    assert _cfg().task.sim_time == 5.0 and _cfg().task.settle_time == 1.0  # the standard: 5 s, 1 s settling
+
+
+def test_bench_evals_figures_follow_the_counted_steps(tmp_path, capsys):
+    from engine.builder import build_model
+    from engine.simulation import time_steps
+    from evolution.decode import decode
+    from evolution.tasks import build_scene
+
+    out = tmp_path / "evals.json"
+    args = ["bench", "evals", "-n", "3", "--sim-time", "0.02", "--threads", "1", "--seed", "5",
+            "--reference-rate", "1000", "--json", str(out)]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    res = json.loads(out.read_text())["evals"]
+    cfg = _cfg(sim_time=0.02)
+    expected = []
+    for g in standard_genomes(cfg, 3, seed=5):
+        p = decode(cfg, g)
+        model = build_model(build_scene(cfg, p.grid).validate())
+        expected.append((time_steps(0.02, model.dt), p.n_voxels))
+    assert [(r["steps"], r["voxels"]) for r in res["robots"]] == expected
+    assert res["statuses"] == {"ok": 3}
+    assert res["voxel_steps"] == sum(s * v for s, v in expected)
+    assert res["steps"] == sum(s for s, _ in expected)
+    assert res["evaluations_per_hour"] == pytest.approx(3 / res["wall_s"] * 3600, rel=1e-12)
+    assert res["voxel_steps_per_s"] == pytest.approx(res["voxel_steps"] / res["wall_s"], rel=1e-12)
+    assert res["core_s_per_evaluation"] == pytest.approx(res["wall_s"] / 3, rel=1e-12)
+    assert f"evaluations/h: {res['evaluations_per_hour']:,.0f}" in printed
+    assert f"{res['voxel_steps']:,}" in printed
+    assert f"{res['evaluations_per_hour'] / 1000:.3f}x" in printed
+
+
+@pytest.mark.parametrize("extra, message", [(["-n", "0"], "at least 1"), (["--sim-time", "-1"], "positive"),
+                                            (["--reference-rate", "0"], "reference rate")])
+def test_bench_evals_rejects_bad_input(extra, message, capsys):
+    assert main(["bench", "evals", "--threads", "1", *extra]) == 2
+    assert message in capsys.readouterr().err
