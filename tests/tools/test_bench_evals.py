@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from voxevo.cli import main
-from voxevo.tools.bench_evals import standard_config, standard_genomes
+from voxevo.tools.bench_evals import flops_per_voxel_step, standard_config, standard_genomes
 
 
 def _cfg(sim_time=None):
@@ -54,11 +54,15 @@ def test_bench_evals_figures_follow_the_counted_steps(tmp_path, capsys):
     for g in standard_genomes(cfg, 3, seed=5):
         p = decode(cfg, g)
         model = build_model(build_scene(cfg, p.grid).validate())
-        expected.append((time_steps(0.02, model.dt), p.n_voxels))
-    assert [(r["steps"], r["voxels"]) for r in res["robots"]] == expected
+        expected.append((time_steps(0.02, model.dt), p.n_voxels, model.n_links))
+    assert [(r["steps"], r["voxels"], r["links"]) for r in res["robots"]] == expected
     assert res["statuses"] == {"ok": 3}
-    assert res["voxel_steps"] == sum(s * v for s, v in expected)
-    assert res["steps"] == sum(s for s, _ in expected)
+    assert res["voxel_steps"] == sum(s * v for s, v, _ in expected)
+    assert res["steps"] == sum(s for s, _, _ in expected)
+    per_voxel = sum(s * n for s, _, n in expected) / res["voxel_steps"]
+    assert res["flops_per_voxel_step"] == pytest.approx(flops_per_voxel_step(per_voxel), rel=1e-12)
+    assert res["gflops_per_thread"] == pytest.approx(
+        res["flops_per_voxel_step"] * res["voxel_steps_per_s"] / 1e9, rel=1e-12)
     assert res["evaluations_per_hour"] == pytest.approx(3 / res["wall_s"] * 3600, rel=1e-12)
     assert res["voxel_steps_per_s"] == pytest.approx(res["voxel_steps"] / res["wall_s"], rel=1e-12)
     assert res["core_s_per_evaluation"] == pytest.approx(res["wall_s"] / 3, rel=1e-12)

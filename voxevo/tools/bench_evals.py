@@ -23,6 +23,14 @@ from voxevo.commands.common import CliError
 STANDARD_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "evosoro_walker.yaml"
 DEFAULT_EVALS = 36  # the issue's side-by-side measurement
 SETTLE_SHARE = 0.2  # --sim-time keeps the standard's settling share (1 s of 5 s)
+# Floating-point operations counted from the kernels (docs/performance.md, "Roofline"): a link in
+# small- and in large-angle mode, a voxel's update (gather, floor contact at its share of the bottom
+# layer, rotation), and per voxel the temperature update and the collision drift test. Divisions and
+# square roots count one each; float32 roundings, negations, abs and comparisons none.
+FLOPS_SMALL_LINK = 249
+FLOPS_LARGE_LINK = 375
+FLOPS_VOXEL = 202
+LARGE_SHARE = 0.048  # of link-steps in the large-angle branch over the standard set (measured, docs)
 
 
 def standard_config(path: Path = STANDARD_CONFIG, sim_time: float | None = None) -> dict[str, Any]:
@@ -71,10 +79,28 @@ def standard_genomes(cfg, n: int, seed: int) -> list[dict[str, Any]]:
     return [g.to_dict() for g in genomes]
 
 
+def links_of(grid) -> int:
+    """Face-adjacent pairs of filled cells: the body's links."""
+    import numpy as np
+
+    filled = np.asarray(grid) > 0
+    return int(sum(np.count_nonzero(np.logical_and(np.take(filled, range(1, n), axis=a),
+                                                   np.take(filled, range(n - 1), axis=a)))
+                   for a, n in enumerate(filled.shape)))
+
+
+def flops_per_voxel_step(links_per_voxel: float) -> float:
+    """The counted floating-point operations of one voxel-step at this many links per voxel."""
+    link = (1 - LARGE_SHARE) * FLOPS_SMALL_LINK + LARGE_SHARE * FLOPS_LARGE_LINK
+    return links_per_voxel * link + FLOPS_VOXEL
+
+
 def run_evals(config: dict[str, Any], genomes: list[dict[str, Any]], threads: int) -> dict[str, Any]:
     """Runs the genomes through the workers' batch path on `threads` Numba threads; returns the figures."""
     import numba
 
+    from evolution.config import load_run_config
+    from evolution.decode import decode
     from worker.runner import Task, physics_evaluator, run_batch
 
     if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
@@ -98,12 +124,19 @@ def run_evals(config: dict[str, Any], genomes: list[dict[str, Any]], threads: in
         robots.append({"status": r["status"], "fitness": r["fitness"], "steps": int(m.get("steps", 0)),
                        "voxels": int(m.get("n_voxels", 0)), "dt": m.get("dt")})
     voxel_steps = sum(r["steps"] * r["voxels"] for r in robots)
+    cfg = load_run_config(config)
+    for r, g in zip(robots, genomes, strict=True):
+        r["links"] = links_of(decode(cfg, g).grid)
+    link_steps = sum(r["steps"] * r["links"] for r in robots)
+    flops = flops_per_voxel_step(link_steps / max(voxel_steps, 1))
     return {
         "evaluations": len(reports), "threads": threads, "wall_s": wall, "cpu_s": cpu, "warmup_s": warm_s,
         "evaluations_per_hour": len(reports) / wall * 3600.0,
         "steps": sum(r["steps"] for r in robots), "voxel_steps": voxel_steps,
         "voxel_steps_per_s": voxel_steps / wall,
         "core_s_per_evaluation": wall * threads / len(reports),
+        "links_per_voxel": link_steps / max(voxel_steps, 1), "flops_per_voxel_step": flops,
+        "gflops_per_thread": flops * voxel_steps / wall / threads / 1e9,
         "statuses": {s: sum(r["status"] == s for r in robots) for s in sorted({r["status"] for r in robots})},
         "robots": robots,
     }
@@ -123,6 +156,8 @@ def format_evals(res: dict[str, Any], reference: float | None) -> str:
         f"({res['voxel_steps_per_s'] / 1e6 / res['threads']:.2f} M per thread)",
         f"per robot: {res['core_s_per_evaluation']:.3f} core-s on average, "
         f"{res['voxel_steps'] / res['evaluations']:,.0f} voxel-steps",
+        f"arithmetic: {res['flops_per_voxel_step']:.0f} flops per voxel-step (counted from the kernels, "
+        f"{res['links_per_voxel']:.2f} links per voxel) -> {res['gflops_per_thread']:.2f} GFLOP/s per thread",
         "statuses: " + ", ".join(f"{k} {v}" for k, v in res["statuses"].items()),
     ]
     if reference:
