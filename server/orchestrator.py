@@ -2,21 +2,35 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any
 
-from server.evo import EvolutionApi, load_evolution
+from evolution.config import ConfigError
+from evolution.evaluate import is_fragile, robustness_checks
+from evolution.population import Evaluated, Individual
+from server.evo import Evolution, RunSettings, load_evolution
 from server.schemas import BadInput, check_plain, parse_yaml
 from server.settings import ServerSettings
-from server.store import BreedInput, BreedPlan, Candidate, NewIndividual, Outcome, RunStatus, Store
+from server.store import (
+    BreedInput,
+    BreedPlan,
+    Candidate,
+    Job,
+    NewIndividual,
+    RobustnessCheck,
+    RunStatus,
+    Store,
+)
 
 log = logging.getLogger("voxevo.server")
 
-DEFAULT_FRAGILITY = 0.2  # relative fitness change at half dt that flags a fragile design
 MAX_BREEDS_PER_CALL = 1000  # generations whose evaluations were all reused can chain
+CONFIG_CACHE = 256  # validated run configs kept (each run's is validated once per server process)
 
 
 class ConfigRefused(ValueError):
@@ -25,12 +39,25 @@ class ConfigRefused(ValueError):
 
 @dataclass(frozen=True)
 class RunRequest:
-    """A validated run: its effective config (JSON form) and what the store needs of it."""
+    """A validated run: its typed config and the name it is stored under."""
 
-    config: dict
-    seed: int
-    generations: int
+    cfg: RunSettings
     name: str
+
+    @cached_property
+    def config(self) -> dict[str, Any]:
+        """The effective config, JSON form (what the store keeps and the workers get)."""
+        return self.cfg.model_dump(mode="json")
+
+    @property
+    def seed(self) -> int:
+        """The run's seed."""
+        return int(self.cfg.seed)
+
+    @property
+    def generations(self) -> int:
+        """Breeding steps after generation 0."""
+        return int(self.cfg.generations)
 
 
 @dataclass
@@ -44,16 +71,39 @@ class _RunTurn:
 class Orchestrator:
     """Turns evolution's pure functions into stored generations and queued jobs."""
 
-    def __init__(self, settings: ServerSettings, evolution: EvolutionApi | None = None) -> None:
+    def __init__(self, settings: ServerSettings, evolution: Evolution | None = None) -> None:
         self.settings = settings
         self._evolution = evolution
         self._turns: dict[int, _RunTurn] = {}
         self._turns_lock = threading.Lock()
+        self._configs: dict[str, RunSettings] = {}  # canonical JSON -> validated config
 
     @cached_property
-    def evo(self) -> EvolutionApi:
-        """The evolution functions, imported on first use."""
+    def evo(self) -> Evolution:
+        """The evolution the settings name (server.evo.load_evolution), resolved on first use."""
         return self._evolution or load_evolution(self.settings.evolution)
+
+    def run_config(self, config: dict[str, Any]) -> RunSettings:
+        """The typed config of a stored run (its JSON form), validated once per server process.
+
+        Raises:
+            ConfigError: the stored config no longer validates (a changed evolution).
+        """
+        key = json.dumps(config, sort_keys=True)
+        cfg = self._configs.get(key)
+        if cfg is None:
+            cfg = self.evo.load_run_config(config)
+            self._remember(key, cfg)
+        return cfg
+
+    def config_of(self, store: Store, run_id: int) -> RunSettings:
+        """The typed config of a stored run (run_config of its stored JSON form)."""
+        return self.run_config(store.get_run(run_id).config)
+
+    def _remember(self, key: str, cfg: RunSettings) -> None:
+        if len(self._configs) >= CONFIG_CACHE:
+            self._configs.pop(next(iter(self._configs)), None)
+        self._configs[key] = cfg
 
     # -- runs -----------------------------------------------------------------------------------------
 
@@ -78,13 +128,15 @@ class Orchestrator:
             )
         try:
             cfg = self.evo.load_run_config(data)
-        except self.evo.ConfigError as exc:
+        except ConfigError as exc:
             raise ConfigRefused(f"config: {exc}") from None
-        config = cfg.model_dump(mode="json")
-        self._check_limits(config)
-        return RunRequest(
-            config, int(config["seed"]), int(config["generations"]), name or config.get("name", "")
-        )
+        request = RunRequest(cfg, name or cfg.name)
+        self._check_limits(request.config)
+        return request
+
+    def request(self, cfg: RunSettings, name: str | None = None) -> RunRequest:
+        """A run of an already validated config, without the server's limits (`voxevo evolve`)."""
+        return RunRequest(cfg, name or cfg.name)
 
     def _check_limits(self, config: dict) -> None:
         """Refuse a config over the server's limits: each field, and the cost of the run (RunLimits).
@@ -119,8 +171,9 @@ class Orchestrator:
         Returns:
             The run id.
         """
-        cfg = self.evo.load_run_config(request.config)
-        individuals = [self._new(cfg, ind) for ind in self.evo.initial_population(cfg)]
+        cfg = request.cfg
+        self._remember(json.dumps(request.config, sort_keys=True), cfg)
+        individuals = [self._new(ind) for ind in self.evo.initial_population(cfg)]
         run_id = store.create_run(
             request.name,
             request.config,
@@ -132,9 +185,10 @@ class Orchestrator:
         self.advance(store, run_id)
         return run_id
 
-    def _new(self, cfg: Any, ind: Any) -> NewIndividual:
-        key = self.evo.phenotype_key(cfg, ind.genome) if self.evo.phenotype_key else None
-        return NewIndividual(ind.id, ind.genome, tuple(ind.parent_ids), ind.variation, ind.born, ind.age, key)
+    @staticmethod
+    def _new(ind: Individual) -> NewIndividual:
+        """Breeding's individual as the store takes it, with the phenotype key breeding computed."""
+        return NewIndividual(ind, ind.phenotype_key)
 
     # -- breeding -------------------------------------------------------------------------------------
 
@@ -170,7 +224,7 @@ class Orchestrator:
             except Exception as exc:  # a breeding bug must stop this run, not the server
                 log.exception("run %s: breeding failed", run_id)
                 store.set_run_status(
-                    run_id, RunStatus.FAILED.value, ["running"], error=f"breeding failed: {exc}"
+                    run_id, RunStatus.FAILED, [RunStatus.RUNNING], error=f"breeding failed: {exc}"
                 )
                 return
             if not bred:
@@ -179,82 +233,62 @@ class Orchestrator:
 
     def _breed(self, inp: BreedInput) -> BreedPlan:
         """Call evolution's next_generation on a finished generation and translate its answer."""
-        cfg = self.evo.load_run_config(inp.run.config)
+        cfg = self.run_config(inp.run.config)
         g = inp.run.generation
-        final = g >= inp.run.generations or self._budget_spent(cfg, inp.simulations)
+        spent = cfg.max_evaluations is not None and inp.simulations >= cfg.max_evaluations
+        final = g >= inp.run.generations or spent
         candidates = [self._evaluated(c) for c in inp.candidates]
         breeding = self.evo.next_generation(cfg, g, candidates, inp.run.next_local_id)
-        robust = self._new_bests(inp) if getattr(cfg, "reevaluate_best", True) else []
+        # the new bests of this generation, decided at its boundary (not as results arrive) so the
+        # choice does not depend on the order workers finish: the local loop's rule too
+        robust = robustness_checks(g, candidates, inp.prior_best) if cfg.reevaluate_best else []
         return BreedPlan(
             population=[e.individual.id for e in breeding.population],
             carried=[(ind.id, ind.age) for ind in breeding.carried],
-            children=[] if final else [self._new(cfg, ind) for ind in breeding.children],
+            children=[] if final else [self._new(ind) for ind in breeding.children],
             robustness=robust,
             final=final,
         )
 
     @staticmethod
-    def _budget_spent(cfg: Any, simulations: int) -> bool:
-        limit = getattr(cfg, "max_evaluations", None)
-        return limit is not None and simulations >= limit
-
-    def _evaluated(self, cand: Candidate) -> Any:
+    def _evaluated(cand: Candidate) -> Evaluated:
+        """A stored candidate as evolution's Evaluated, with its age in this generation."""
         ind = cand.individual
-        individual = self.evo.Individual(
-            id=ind.local_id,
-            genome=ind.genome,
-            parent_ids=tuple(ind.parent_ids),
-            variation=ind.variation,
-            born=ind.born,
-            age=cand.age,
-        )
-        return self.evo.Evaluated(
-            individual=individual,
-            status=ind.status,
-            fitness=ind.fitness,
-            objectives=dict(ind.objectives or {}),
-            metrics=dict(ind.metrics or {}),
-        )
-
-    def _new_bests(self, inp: BreedInput) -> list[int]:
-        """The individuals of this generation that raised the best-so-far, scanned in id order.
-
-        Deciding at the generation boundary (not as results arrive) keeps the choice independent of
-        the order in which workers finish. The rule is evolution's `robustness_checks`, which the
-        local loop (`evolution.loop.run_local`) calls too.
-        """
-        from evolution.evaluate import robustness_checks  # pure: no engine at import
-
-        candidates = [self._evaluated(c) for c in inp.candidates]
-        return robustness_checks(inp.run.generation, candidates, inp.prior_best)
+        individual = replace(ind.individual, age=cand.age, phenotype_key=ind.phenotype_key)
+        return Evaluated(individual, ind.status, ind.fitness, dict(ind.objectives or {}),
+                         dict(ind.metrics or {}))
 
     # -- robustness -----------------------------------------------------------------------------------
 
-    def judge_fragile(self, run_config: dict, full: float | None, half: Outcome) -> bool | None:
+    def judge_fragile(self, run_config: dict, full: float | None, half: float | None) -> bool | None:
         """Judge a half-time-step re-evaluation against the original fitness.
 
         Args:
             run_config: the run's effective config (its `fragility_threshold` applies).
             full: the fitness at the normal time step; None when the individual has none.
-            half: what the re-evaluation at half the time step reported.
+            half: the fitness the re-evaluation at half the time step gave; None when it gave none.
 
         Returns:
             True when the design is fragile, None when there is nothing to compare.
         """
-        threshold = float(run_config.get("fragility_threshold", DEFAULT_FRAGILITY))
         if full is None:
             return None
-        if half.status != "ok" or half.fitness is None:
-            return True
-        if self.evo.is_fragile is not None:
-            return bool(self._call_is_fragile(run_config, full, half.fitness, threshold))
-        return abs(full - half.fitness) > threshold * max(abs(full), 1e-12)
+        return is_fragile(full, half, self.run_config(run_config).fragility_threshold)
 
-    def _call_is_fragile(self, run_config: dict, full: float, half: float, threshold: float) -> bool:
-        try:
-            return self.evo.is_fragile(full, half, threshold)
-        except TypeError:
-            return self.evo.is_fragile(self.evo.load_run_config(run_config), full, half)
+    def after_reports(self, store: Store, jobs: Sequence[Job]) -> None:
+        """After reports are committed: judge the re-evaluations among them, then advance their runs.
+
+        The store writes a re-evaluation unjudged and never calls back into the orchestrator inside
+        its transaction; the judgement follows here, before the run can end (advance).
+        """
+        self.judge(store, store.unjudged([job.id for job in jobs]))
+        for run_id in sorted({job.run_id for job in jobs}):
+            self.advance(store, run_id)
+
+    def judge(self, store: Store, checks: Sequence[RobustnessCheck]) -> None:
+        """Judge stored re-evaluations (judge_fragile) and write each judgement."""
+        for check in checks:
+            store.set_fragile(check.individual_id, self.judge_fragile(check.run_config, check.full, check.half))
 
     # -- housekeeping ---------------------------------------------------------------------------------
 
@@ -268,6 +302,7 @@ class Orchestrator:
         """
         self.grant_grace(store)
         for run_id in store.unfinished_runs():
+            self.judge(store, store.unjudged_in_run(run_id))  # reported, then stopped before judging
             self.advance(store, run_id)
 
     def grant_grace(self, store: Store) -> None:

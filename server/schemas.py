@@ -11,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from evolution import yamlsafe
 from evolution.result import EvalResult
 from evolution.status import EvalStatus, ResultStatusName, StatusName
+from server.store import JobStatus, RenderStatus, RunStatus
 
 WorkerId = Field(min_length=1, max_length=200, pattern=r"^[\w.:@/-]+$")
 Token = Field(min_length=1, max_length=64)
@@ -167,7 +168,7 @@ class RunPublic(BaseModel):
 
     id: int
     name: str
-    status: Literal["running", "paused", "cancelled", "done", "failed"]
+    status: RunStatus
     seed: int
     error: str | None
     created_at: float
@@ -223,7 +224,7 @@ class IndividualPublic(BaseModel):
     age: int
     parent_ids: list[int] = Field(description="stored ids of the parents")
     variation: str
-    status: Literal["pending", StatusName]  # pending: not evaluated yet
+    status: Literal["pending", StatusName]  # PENDING: not evaluated yet
     fitness: float | None
     fitness_half: float | None = Field(description="fitness re-evaluated at half the time step, if any")
     fragile: bool | None
@@ -443,7 +444,7 @@ class JobAck(BaseModel):
     """A recorded result or failure."""
 
     job_id: int
-    status: Literal["queued", "leased", "done", "failed"]
+    status: JobStatus
 
 
 class VideoPublic(BaseModel):
@@ -451,7 +452,7 @@ class VideoPublic(BaseModel):
 
     id: int
     individual_id: int
-    status: Literal["pending", "ready", "failed"]
+    status: RenderStatus
     width: int
     height: int
     fps: float
@@ -467,7 +468,7 @@ class VideoAck(BaseModel):
     video_id: int
     job_id: int
     bytes: int
-    status: Literal["pending", "ready", "failed"]
+    status: RenderStatus
 
 
 class TrajectoryPublic(BaseModel):
@@ -475,7 +476,7 @@ class TrajectoryPublic(BaseModel):
 
     id: int
     individual_id: int
-    status: Literal["pending", "ready", "failed"]
+    status: RenderStatus
     fps: float
     duration: float
     frames: int | None
@@ -493,7 +494,7 @@ class TrajectoryAck(BaseModel):
     job_id: int
     bytes: int
     frames: int
-    status: Literal["pending", "ready", "failed"]
+    status: RenderStatus
 
 
 class Health(BaseModel):

@@ -13,12 +13,14 @@ from fastapi import Depends, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse, JSONResponse
 from pydantic import BaseModel
 
+from evolution.status import EvalStatus
 from server.api.deps import SettingsDep
 from server.cache import BadUpload
 from server.errors import responses
+from server.evo import RunSettings
 from server.schemas import ErrorOut
 from server.settings import ServerSettings
-from server.store import Individual, RenderArtefact, Store
+from server.store import RenderArtefact, RenderStatus, Store, StoredIndividual
 
 Fps = Annotated[float, Query(gt=0, le=120, allow_inf_nan=False)]
 Duration = Annotated[
@@ -71,9 +73,9 @@ class RenderRoutes:
             "description": f"queued or {self.doing}; retry after Retry-After seconds",
         }
 
-    def check_body(self, ind: Individual) -> None:
+    def check_body(self, ind: StoredIndividual) -> None:
         """409 when the individual is invalid: it has no body to render."""
-        if ind.status == "invalid":
+        if ind.status == EvalStatus.INVALID:
             raise HTTPException(409, f"individual {ind.id} is invalid: it has no body to {self.verb}")
 
     def state(self, artefact: RenderArtefact) -> BaseModel:
@@ -87,12 +89,12 @@ class RenderRoutes:
         """GET: the file once ready, 202 while pending; 404 (saying how) when never requested or its
         cached file is gone, 409 when it failed for good. Writes nothing."""
         found = store.find_render(self.kind, individual_id, key)
-        if found is None or (found.status == "ready" and not cached(found)):
+        if found is None or (found.status == RenderStatus.READY and not cached(found)):
             gone = "its cached file is gone" if found is not None else "it was not requested"
             raise HTTPException(
                 404, f"{self.kind}: not {self.done} ({gone}); request it with POST {url} (with the token)"
             )
-        if found.status == "failed":
+        if found.status == RenderStatus.FAILED:
             raise HTTPException(
                 409, f"{self.kind}: {self.doing} failed for good: {found.error}; POST {url} to try again"
             )
@@ -102,16 +104,16 @@ class RenderRoutes:
         """POST: queue its render job unless one is open or it is ready (a failed one or a lost file is
         rendered again); 200 with its state when ready, else 202."""
         found = store.find_render(self.kind, individual_id, key)
-        lost = found is not None and found.status == "ready" and not cached(found)
-        retry = found is not None and (found.status == "failed" or lost)
+        lost = found is not None and found.status == RenderStatus.READY and not cached(found)
+        retry = found is not None and (found.status == RenderStatus.FAILED or lost)
         artefact = store.request_render(self.kind, individual_id, key, settings.max_attempts, retry)
-        if artefact.status == "ready":
+        if artefact.status == RenderStatus.READY:
             return JSONResponse(self.state(artefact).model_dump(), 200)
         return self.answer(artefact, settings)
 
     def answer(self, artefact: RenderArtefact, settings: ServerSettings) -> Response:
         """200 with the file when it is ready, else 202 with its state and Retry-After."""
-        if artefact.status == "ready" and cached(artefact):
+        if artefact.status == RenderStatus.READY and cached(artefact):
             return FileResponse(artefact.path, media_type=self.media_type, **self.file_headers(artefact))
         body = self.state(artefact)
         body.retry_after_s = settings.video_retry_after_s
@@ -134,10 +136,10 @@ def cached(artefact: RenderArtefact | None) -> bool:
     return artefact is not None and bool(artefact.path) and Path(artefact.path).is_file()
 
 
-def render_duration(config: dict, duration: float | None, settings: ServerSettings) -> float:
+def render_duration(cfg: RunSettings, duration: float | None, settings: ServerSettings) -> float:
     """The asked duration, or the run's simulated time; refused (422) past the server's limit."""
     if duration is None:
-        duration = float(config.get("task", {}).get("sim_time", 5.0))
+        duration = float(cfg.sim_time)
     if duration > settings.max_video_s:
         raise HTTPException(422, f"duration: {duration:g} s is over the limit {settings.max_video_s:g} s")
     return duration

@@ -256,7 +256,7 @@ def test_restart_runs_a_breed_left_pending_by_a_crash(tmp_path):
     store = Store.open(settings.db)  # results written, then the server "crashed" before breeding
     token, jobs = store.claim("w", 10, lease_s=60)
     for j in jobs:
-        store.complete(j.job.id, "w", token, Outcome("ok", 1.0), lambda *a: None)
+        store.complete(j.job.id, "w", token, Outcome("ok", 1.0))
     assert store.get_run(1).generation == 0
     with TestClient(create_app(settings)) as c:
         run = c.get("/runs/1").json()

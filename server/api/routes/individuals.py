@@ -20,9 +20,10 @@ from server.api.deps import (
 from server.api.renders import Duration, Fps, RenderRoutes, render_duration
 from server.api.views import individual_public, lineage_node
 from server.errors import responses
+from server.evo import RunSettings
 from server.schemas import IndividualPublic, IndividualsPublic, LineagePublic, VideoPublic
 from server.settings import ServerSettings
-from server.store import Individual, Store
+from server.store import StoredIndividual
 
 router = APIRouter(
     prefix="/individuals",
@@ -39,11 +40,9 @@ def get_individual(
 ) -> IndividualPublic:
     """One individual with its genome, decoded material grid, metrics and fitness."""
     ind = store.get_individual(individual_id)
-    grid = None
-    evo = orchestrator.evo
-    if evo.decode_genome is not None:
-        cfg = evo.load_run_config(store.get_run(ind.run_id).config)
-        grid = evo.decode_genome(cfg, ind.genome).tolist()
+    cfg = orchestrator.config_of(store, ind.run_id)
+    body = orchestrator.evo.decode(cfg, ind.genome)
+    grid = None if body is None else body.grid.tolist()
     return individual_public(ind, store.stored_parent_ids(ind.id), genome=True, grid=grid)
 
 
@@ -71,14 +70,12 @@ def get_children(
 def get_scene_vxa(individual_id: int, store: StoreDep, orchestrator: OrchestratorDep) -> Response:
     """The individual's scene (body in the task's environment) as a VXA document."""
     ind = store.get_individual(individual_id)
-    evo = orchestrator.evo
-    build_scene = evo.build_scene() if evo.decode is not None else None
-    to_vxa = _scene_to_vxa() if build_scene is not None else None
-    if to_vxa is None or build_scene is None or evo.decode is None:
+    cfg = orchestrator.config_of(store, ind.run_id)
+    body = orchestrator.evo.decode(cfg, ind.genome)
+    scene = None if body is None else orchestrator.evo.build_scene(cfg, body)
+    to_vxa = None if scene is None else _scene_to_vxa()
+    if scene is None or to_vxa is None:
         raise HTTPException(501, "scene.vxa: VXA export is not available in this installation")
-    cfg = evo.load_run_config(store.get_run(ind.run_id).config)
-    body = evo.decode(cfg, ind.genome)
-    scene = build_scene(cfg, body.grid, body.phase)
     headers = {"Content-Disposition": f'inline; filename="individual-{ind.id}.vxa"'}
     return Response(to_vxa(scene), media_type="application/xml", headers=headers)
 
@@ -116,14 +113,14 @@ class VideoQuery:
     ) -> None:
         self.width, self.height, self.fps, self.duration = width, height, fps, duration
 
-    def checked(self, store: Store, ind: Individual, settings: ServerSettings) -> tuple[tuple, float, float]:
+    def checked(self, cfg: RunSettings, ind: StoredIndividual, settings: ServerSettings) -> tuple[tuple, float, float]:
         """((width, height), fps, duration): the request within the server's limits, or a 409/422."""
         VIDEO.check_body(ind)
         if self.width * self.height > settings.max_video_pixels:
             raise HTTPException(
                 422, f"width, height: {self.width}x{self.height} is over {settings.max_video_pixels} pixels"
             )
-        duration = render_duration(store.get_run(ind.run_id).config, self.duration, settings)
+        duration = render_duration(cfg, self.duration, settings)
         return (self.width, self.height), self.fps, duration
 
 
@@ -136,7 +133,11 @@ def _video_key(size: tuple[int, int], fps: float, duration: float) -> dict:
 
 @router.get("/{individual_id}/video", response_class=FileResponse, responses=VIDEO.get_doc)
 def get_video(
-    individual_id: IndividualId, query: VideoQueryDep, store: StoreDep, settings: SettingsDep
+    individual_id: IndividualId,
+    query: VideoQueryDep,
+    store: StoreDep,
+    settings: SettingsDep,
+    orchestrator: OrchestratorDep,
 ) -> Response:
     """The individual's replay as MP4 once a worker has rendered it; reading writes nothing.
 
@@ -144,7 +145,7 @@ def get_video(
     or its cached file is gone: `POST` the same URL to request it.
     """
     ind = store.get_individual(individual_id)
-    size, fps, duration = query.checked(store, ind, settings)
+    size, fps, duration = query.checked(orchestrator.config_of(store, ind.run_id), ind, settings)
     url = (
         f"/individuals/{individual_id}/video?width={size[0]}&height={size[1]}&fps={fps:g}"
         f"&duration={duration:g}"
@@ -154,11 +155,15 @@ def get_video(
 
 @router.post("/{individual_id}/video", dependencies=[TokenDep], responses=VIDEO.post_doc)
 def request_video(
-    individual_id: IndividualId, query: VideoQueryDep, store: StoreDep, settings: SettingsDep
+    individual_id: IndividualId,
+    query: VideoQueryDep,
+    store: StoreDep,
+    settings: SettingsDep,
+    orchestrator: OrchestratorDep,
 ) -> VideoPublic:
     """Ask for the individual's replay as MP4: queues a render job unless one is open or the video is
     rendered (a failed render or a lost cached file is rendered again). 202 with Retry-After while it
     is pending, 200 when it is ready: then GET the same URL."""
     ind = store.get_individual(individual_id)
-    size, fps, duration = query.checked(store, ind, settings)
+    size, fps, duration = query.checked(orchestrator.config_of(store, ind.run_id), ind, settings)
     return VIDEO.request(store, settings, individual_id, _video_key(size, fps, duration))

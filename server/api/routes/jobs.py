@@ -86,8 +86,8 @@ def release_jobs(body: ReleaseIn, store: StoreDep) -> ReleaseOut:
 @router.post("/{job_id}/result", responses=_LOST)
 def post_result(job_id: JobId, body: JobResultIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAck:
     """Record a job's result; 409 when the worker's lease has moved on."""
-    job = store.complete(job_id, body.worker_id, body.lease_token, body.result(), orchestrator.judge_fragile)
-    orchestrator.advance(store, job.run_id)
+    job = store.complete(job_id, body.worker_id, body.lease_token, body.result())
+    orchestrator.after_reports(store, [job])
     return JobAck(job_id=job_id, status=store.get_job(job_id).status)
 
 
@@ -103,9 +103,8 @@ def post_failure(job_id: JobId, body: JobFailureIn, store: StoreDep, orchestrato
 def post_reports(body: JobReportsIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAnswers:
     """Record results and failures of several held jobs in one transaction; a lost lease refuses its entry."""
     items = [(LeaseRef(r.job_id, r.lease_token), _report(r)) for r in body.reports]
-    answers = store.report_many(body.worker_id, items, orchestrator.judge_fragile)
-    for run_id in sorted({job.run_id for _, _, job in answers if job is not None}):
-        orchestrator.advance(store, run_id)
+    answers = store.report_many(body.worker_id, items)
+    orchestrator.after_reports(store, [job for _, _, job in answers if job is not None])
     data = [
         JobAnswer(job_id=job_id, accepted=refusal is None, detail=refusal) for job_id, refusal, _ in answers
     ]

@@ -118,24 +118,24 @@ def get_run(run_id: RunId, store: StoreDep) -> RunPublic:
     return run_public(store, store.get_run(run_id), with_config=True)
 
 
-def _move(store: StoreDep, run_id: int, status: RunStatus, allowed: tuple[str, ...], verb: str) -> None:
+def _move(store: StoreDep, run_id: int, status: RunStatus, allowed: tuple[RunStatus, ...], verb: str) -> None:
     """Move a run between statuses, or answer 409 naming its current status."""
     run = store.get_run(run_id)
-    if not store.set_run_status(run_id, status.value, allowed):
+    if not store.set_run_status(run_id, status, allowed):
         raise HTTPException(409, f"status: run {run_id} is {run.status}; cannot {verb} it")
 
 
 @router.post("/{run_id}/pause", dependencies=[TokenDep], responses=_WRITE)
 def pause_run(run_id: RunId, store: StoreDep) -> RunPublic:
     """Stop handing out this run's jobs; leased ones may still report."""
-    _move(store, run_id, RunStatus.PAUSED, ("running",), "pause")
+    _move(store, run_id, RunStatus.PAUSED, (RunStatus.RUNNING,), "pause")
     return run_public(store, store.get_run(run_id))
 
 
 @router.post("/{run_id}/resume", dependencies=[TokenDep], responses=_WRITE)
 def resume_run(run_id: RunId, store: StoreDep, orchestrator: OrchestratorDep) -> RunPublic:
     """Hand out this run's jobs again, and breed a generation that finished while paused."""
-    _move(store, run_id, RunStatus.RUNNING, ("paused",), "resume")
+    _move(store, run_id, RunStatus.RUNNING, (RunStatus.PAUSED,), "resume")
     orchestrator.advance(store, run_id)
     return run_public(store, store.get_run(run_id))
 
@@ -143,7 +143,7 @@ def resume_run(run_id: RunId, store: StoreDep, orchestrator: OrchestratorDep) ->
 @router.post("/{run_id}/cancel", dependencies=[TokenDep], responses=_WRITE)
 def cancel_run(run_id: RunId, store: StoreDep) -> RunPublic:
     """End the run now; its queued jobs close as failed ('run cancelled')."""
-    _move(store, run_id, RunStatus.CANCELLED, ("running", "paused"), "cancel")
+    _move(store, run_id, RunStatus.CANCELLED, (RunStatus.RUNNING, RunStatus.PAUSED), "cancel")
     return run_public(store, store.get_run(run_id))
 
 

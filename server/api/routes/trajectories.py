@@ -13,15 +13,17 @@ from fastapi.responses import FileResponse
 
 from server.api.deps import (
     IndividualId,
+    OrchestratorDep,
     SettingsDep,
     StoreDep,
     TokenDep,
 )
 from server.api.renders import Duration, Fps, RenderRoutes, render_duration
 from server.api.routes.individuals import router
+from server.evo import RunSettings
 from server.schemas import TrajectoryPublic
 from server.settings import ServerSettings
-from server.store import Individual, Store
+from server.store import StoredIndividual
 from server.trajectories import estimated_bytes
 
 MEDIA_TYPE = "application/vnd.voxevo.trajectory"
@@ -44,13 +46,11 @@ class TrajectoryQuery:
     def __init__(self, fps: Fps = 30.0, duration: Duration = None) -> None:
         self.fps, self.duration = fps, duration
 
-    def checked(self, store: Store, ind: Individual, settings: ServerSettings) -> tuple[float, float]:
+    def checked(self, cfg: RunSettings, ind: StoredIndividual, settings: ServerSettings) -> tuple[float, float]:
         """(fps, duration) within the server's limits, or a 409/422."""
         TRAJECTORY.check_body(ind)
-        config = store.get_run(ind.run_id).config
-        duration = render_duration(config, self.duration, settings)
-        grid = config.get("grid", {})
-        cells = int(grid.get("x", 1)) * int(grid.get("y", 1)) * int(grid.get("z", 1))
+        duration = render_duration(cfg, self.duration, settings)
+        cells = cfg.n_cells
         frames = math.floor(duration * self.fps + 1e-6) + 1
         size = estimated_bytes(frames, cells)
         if size > settings.max_video_bytes:
@@ -71,7 +71,11 @@ def _url(individual_id: int, fps: float, duration: float) -> str:
 
 @router.get("/{individual_id}/trajectory", response_class=FileResponse, responses=TRAJECTORY.get_doc)
 def get_trajectory(
-    individual_id: IndividualId, query: TrajectoryQueryDep, store: StoreDep, settings: SettingsDep
+    individual_id: IndividualId,
+    query: TrajectoryQueryDep,
+    store: StoreDep,
+    settings: SettingsDep,
+    orchestrator: OrchestratorDep,
 ) -> Response:
     """The individual's replay trajectory (every voxel's position and orientation per frame) once a worker
     has recorded it; reading writes nothing.
@@ -80,18 +84,22 @@ def get_trajectory(
     cached file is gone: `POST` the same URL to request it.
     """
     ind = store.get_individual(individual_id)
-    fps, duration = query.checked(store, ind, settings)
+    fps, duration = query.checked(orchestrator.config_of(store, ind.run_id), ind, settings)
     key = {"fps": fps, "duration": duration}
     return TRAJECTORY.read(store, settings, individual_id, key, _url(individual_id, fps, duration))
 
 
 @router.post("/{individual_id}/trajectory", dependencies=[TokenDep], responses=TRAJECTORY.post_doc)
 def request_trajectory(
-    individual_id: IndividualId, query: TrajectoryQueryDep, store: StoreDep, settings: SettingsDep
+    individual_id: IndividualId,
+    query: TrajectoryQueryDep,
+    store: StoreDep,
+    settings: SettingsDep,
+    orchestrator: OrchestratorDep,
 ) -> TrajectoryPublic:
     """Ask for the individual's replay trajectory, for the dashboard's 3D viewer: queues a render job
     unless one is open or the trajectory is recorded (a failed one or a lost file is recorded again).
     202 with Retry-After while it is pending, 200 when it is ready: then GET the same URL."""
     ind = store.get_individual(individual_id)
-    fps, duration = query.checked(store, ind, settings)
+    fps, duration = query.checked(orchestrator.config_of(store, ind.run_id), ind, settings)
     return TRAJECTORY.request(store, settings, individual_id, {"fps": fps, "duration": duration})
