@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
 
@@ -58,7 +60,14 @@ class GridConfig(_Frozen):
 
 
 class MaterialConfig(_Frozen):
-    """One palette material, in SI units (fields as engine.Material)."""
+    """One palette material, in SI units: a subset of engine.Material's fields, name for name.
+
+    The defaults are evosoro's palette material (what every stored run was evaluated with), not
+    engine.Material's, which are Voxelyze's CVX_Material::clear (what a VXA file without the tag
+    means); each set is defined once, here and there. The bounds lie inside the engine's
+    MATERIAL_RANGES (density is stricter: 1e9 kg/m^3, evosoro's scale). tests/evolution/
+    test_evaluate_tasks.py checks both.
+    """
 
     name: str = Field(max_length=200, description="the material's name (kept in exported VXA files)")
     # the engine's range (engine.materials.MATERIAL_RANGES)
@@ -307,6 +316,16 @@ class RunConfig(_Frozen):
         """Whether each configured objective is maximised, in order."""
         return tuple(OBJECTIVE_MAXIMISE[name] for name in self.objectives)
 
+    @property
+    def sim_time(self) -> float:
+        """Simulated seconds per evaluation (task.sim_time)."""
+        return self.task.sim_time
+
+    @property
+    def n_cells(self) -> int:
+        """Cells of the design lattice."""
+        return self.grid.x * self.grid.y * self.grid.z
+
 
 class RunLimits(_Frozen):
     """What one run may cost. The service applies these to every submitted config (its settings may
@@ -484,3 +503,20 @@ def load_run_config(source: Path | str | dict[str, Any]) -> RunConfig:
         errors = _format_errors(exc)
         where = f"{name}: " if name else ""
         raise ConfigError(where + "; ".join(errors), errors=errors, source=name) from None
+
+
+def stored_run_config(config: dict[str, Any]) -> RunConfig:
+    """The RunConfig of a run's stored (JSON) config, validated once per process for each distinct config.
+
+    The service validates a config when the run is created and stores its JSON form; a worker gets that
+    form with each job, and this keeps every job and render of the run from validating it again.
+
+    Raises:
+        ConfigError: the config does not validate.
+    """
+    return _stored_run_config(json.dumps(config, sort_keys=True))
+
+
+@lru_cache(maxsize=64)
+def _stored_run_config(key: str) -> RunConfig:
+    return load_run_config(json.loads(key))

@@ -18,12 +18,8 @@ DETERMINISTIC = True
 
 
 def _material(m: MaterialConfig) -> Material:
-    return Material(
-        name=m.name, youngs_modulus=m.youngs_modulus, poissons_ratio=m.poissons_ratio, density=m.density,
-        cte=m.cte, temp_phase=m.temp_phase, mu_static=m.mu_static, mu_kinetic=m.mu_kinetic,
-        zeta_internal=m.zeta_internal, zeta_global=m.zeta_global, zeta_collision=m.zeta_collision,
-        color=m.color,
-    )
+    """The engine material of a palette entry: MaterialConfig's fields are Material's, name for name."""
+    return Material(**m.model_dump())
 
 
 def palette_materials(cfg: RunConfig) -> list[Material]:

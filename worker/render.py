@@ -200,9 +200,9 @@ def render_job(
         {"fitness" (replayed), "matches" (to the stored fitness), "identical" (batch vs lone), "video"
         (replay_scene's summary)}.
     """
-    from evolution.config import load_run_config
+    from evolution.config import stored_run_config
 
-    cfg = load_run_config(config)
+    cfg = stored_run_config(config)
     score = rescore(cfg, genome)
     spec = VideoSpec(
         width=int(render["width"]),
@@ -305,9 +305,9 @@ def trajectory_job(config: dict[str, Any], genome: dict[str, Any], spec: dict[st
     Returns:
         {"fitness" (replayed), "matches" (to the stored fitness), "frames", "data" (the encoded bytes)}.
     """
-    from evolution.config import load_run_config
+    from evolution.config import stored_run_config
 
-    cfg = load_run_config(config)
+    cfg = stored_run_config(config)
     score = rescore(cfg, genome)
     fps, duration = float(spec["fps"]), float(spec["duration"])
     scene = individual_scene(cfg, genome)

@@ -99,7 +99,7 @@ def _run_group(group: list[Task], evaluator: Evaluator) -> dict[int, Report]:
         results = evaluator(group[0].config, [t.genome for t in group], group[0].dt_scale)
         if len(results) != len(group):
             raise RuntimeError(f"evaluator returned {len(results)} results for {len(group)} genomes")
-    except Exception:
+    except Exception:  # noqa: BLE001 - whatever one genome breaks, the others are still evaluated
         if len(group) == 1:
             return {group[0].job_id: failed_report(group[0], traceback.format_exc())}
         return {k: v for t in group for k, v in _run_group([t], evaluator).items()}
@@ -159,17 +159,13 @@ def _clean(value: Any) -> Any:
 
 
 def physics_evaluator() -> Evaluator:
-    """The real evaluator: evolution's batch evaluation through the engine (imported here, lazily)."""
-    from evolution.config import load_run_config
+    """The real evaluator: evolution's batch evaluation through the engine (imported here, lazily).
+    Each distinct run config is validated once per process (evolution.config.stored_run_config)."""
+    from evolution.config import stored_run_config
     from evolution.evaluate import evaluate_batch
 
-    configs: dict[str, Any] = {}
-
     def evaluate(config: dict, genomes: list[dict], dt_scale: float) -> list[EvalResult]:
-        key = json.dumps(config, sort_keys=True)
-        if key not in configs:
-            configs[key] = load_run_config(config)
-        return evaluate_batch(configs[key], genomes, dt_scale=dt_scale)
+        return evaluate_batch(stored_run_config(config), genomes, dt_scale=dt_scale)
 
     return evaluate
 

@@ -138,3 +138,26 @@ def test_a_malformed_genome_is_reported_not_raised():
     cfg = small_config()
     (r,) = evaluate_batch(cfg, [{"format": 99}], simulate_batch=FakeBatch())
     assert r.status == "invalid" and "malformed genome" in r.reason
+
+
+def test_palette_materials_are_engine_materials_field_for_field():
+    """MaterialConfig is a subset of engine.Material's fields (one mapping, name for name); its bounds lie
+    inside the engine's MATERIAL_RANGES; its defaults are evosoro's, the engine's Voxelyze's."""
+    import dataclasses
+
+    from engine.materials import MATERIAL_RANGES, Material
+    from evolution.config import MaterialConfig, load_run_config
+    from evolution.tasks import palette_materials
+
+    engine_fields = {f.name for f in dataclasses.fields(Material)}
+    assert set(MaterialConfig.model_fields) <= engine_fields
+    for name, (lo, hi, _unit) in MATERIAL_RANGES.items():
+        metadata = MaterialConfig.model_fields[name].metadata
+        bounds = {key: getattr(m, key) for m in metadata for key in ("ge", "le") if hasattr(m, key)}
+        assert lo <= bounds["ge"] and bounds["le"] <= hi, name
+    cfg = load_run_config({"palette": {"soft": {"name": "gel", "density": 1200.0, "mu_static": 0.2}}})
+    soft = palette_materials(cfg)[0]
+    assert (soft.name, soft.density, soft.mu_static, soft.youngs_modulus) == ("gel", 1200.0, 0.2, 5e6)
+    assert soft.model == "linear" and soft.fail_stress is None  # fields the palette leaves at the engine's
+    evosoro = MaterialConfig(name="m")
+    assert (evosoro.density, evosoro.zeta_collision) == (1e6, 0.8) != (Material().density, Material().zeta_collision)
