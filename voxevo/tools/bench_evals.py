@@ -28,8 +28,8 @@ SETTLE_SHARE = 0.2  # --sim-time keeps the standard's settling share (1 s of 5 s
 # layer, rotation), and per voxel the temperature update and the collision drift test. Divisions and
 # square roots count one each; float32 roundings, negations, abs and comparisons none.
 FLOPS_SMALL_LINK = 249
-FLOPS_LARGE_LINK = 375
-FLOPS_VOXEL = 202
+FLOPS_LARGE_LINK = 376
+FLOPS_VOXEL = 199
 LARGE_SHARE = 0.048  # of link-steps in the large-angle branch over the standard set (measured, docs)
 
 
