@@ -1,20 +1,48 @@
 """voxevo's evolution: CPPN genomes, decoding to voxel bodies, breeding (AFPO, NSGA-II, mu + lambda), tasks.
 
-Importing this package loads NumPy, pydantic and DEAP only; the engine is imported lazily by
-`evolution.evaluate` and `evolution.tasks`, so the server can breed without Numba.
+The package's names load on first use (PEP 562): `import evolution.status` or `evolution.result` (what a
+worker's reports need) loads nothing else, and importing all of it loads NumPy, pydantic and DEAP only;
+the engine is imported lazily by `evolution.evaluate` and `evolution.tasks`, so the server can breed
+without Numba.
 """
 
 from __future__ import annotations
 
-from evolution.config import ConfigError, RunConfig, load_run_config
-from evolution.decode import Phenotype, decode, decode_genome, phenotype_key
-from evolution.genome import CppnGenome, Edge, Node
-from evolution.loop import Breeding, LocalRun, initial_population, next_generation, run_local
-from evolution.population import Evaluated, Individual
-from evolution.status import STATUSES, EvalStatus
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from evolution.config import ConfigError, RunConfig, load_run_config
+    from evolution.decode import Phenotype, decode, decode_genome, phenotype_key
+    from evolution.genome import CppnGenome, Edge, Node
+    from evolution.loop import Breeding, LocalRun, initial_population, next_generation, run_local
+    from evolution.population import Evaluated, Individual
+    from evolution.result import EvalResult
+    from evolution.status import STATUSES, EvalStatus
+
+_EXPORTS = {
+    "ConfigError": "evolution.config", "RunConfig": "evolution.config", "load_run_config": "evolution.config",
+    "Phenotype": "evolution.decode", "decode": "evolution.decode", "decode_genome": "evolution.decode",
+    "phenotype_key": "evolution.decode",
+    "CppnGenome": "evolution.genome", "Edge": "evolution.genome", "Node": "evolution.genome",
+    "Breeding": "evolution.loop", "LocalRun": "evolution.loop", "initial_population": "evolution.loop",
+    "next_generation": "evolution.loop", "run_local": "evolution.loop",
+    "Evaluated": "evolution.population", "Individual": "evolution.population",
+    "EvalResult": "evolution.result",
+    "STATUSES": "evolution.status", "EvalStatus": "evolution.status",
+}
 
 __all__ = [
-    "STATUSES", "Breeding", "ConfigError", "CppnGenome", "Edge", "EvalStatus", "Evaluated", "Individual", "LocalRun", "Node",
-    "Phenotype", "RunConfig", "decode", "decode_genome", "initial_population", "load_run_config",
-    "next_generation", "phenotype_key", "run_local",
+    "Breeding", "ConfigError", "CppnGenome", "Edge", "EvalResult", "EvalStatus", "Evaluated", "Individual",
+    "LocalRun", "Node", "Phenotype", "RunConfig", "STATUSES", "decode", "decode_genome",
+    "initial_population", "load_run_config", "next_generation", "phenotype_key", "run_local",
 ]
+assert set(__all__) == set(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    """Imports a public name's module on first use."""
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'evolution' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)

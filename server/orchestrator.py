@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any
 
-from evolution.config import ConfigError
+from evolution.config import ConfigError, RunLimits, limit_errors
 from evolution.evaluate import is_fragile, robustness_checks
 from evolution.population import Evaluated, Individual
 from server.evo import Evolution, RunSettings, load_evolution
@@ -144,8 +144,6 @@ class Orchestrator:
         Raises:
             ConfigRefused: naming every field over its limit.
         """
-        from evolution.config import RunLimits, limit_errors  # pure: pydantic and PyYAML only
-
         try:
             check_plain(config, "config")
         except BadInput as exc:  # e.g. a stand-in evolution's unbounded seed

@@ -11,7 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from evolution import yamlsafe
 from evolution.result import EvalResult
 from evolution.status import EvalStatus, ResultStatusName, StatusName
-from server.store import JobStatus, RenderStatus, RunStatus
+from server.store import JobKind, JobStatus, RenderStatus, RunStatus
 
 WorkerId = Field(min_length=1, max_length=200, pattern=r"^[\w.:@/-]+$")
 Token = Field(min_length=1, max_length=64)
@@ -304,7 +304,7 @@ class JobPayload(BaseModel):
     config: dict[str, Any] = Field(description="the run's effective config")
     genome: dict[str, Any]
     dt_scale: float
-    kind: Literal["evaluate", "robustness", "render"]
+    kind: JobKind
     render: RenderSpec | TrajectorySpec | None = Field(
         None, description="render jobs: the video to make, or the trajectory to record"
     )
@@ -368,7 +368,7 @@ class ReleaseOut(BaseModel):
 
 # `fitness` is required (a number) when `status` is "ok": stated in the schema too, for clients and tests.
 _OK_HAS_FITNESS = {
-    "if": {"properties": {"status": {"const": "ok"}}, "required": ["status"]},
+    "if": {"properties": {"status": {"const": EvalStatus.OK.value}}, "required": ["status"]},
     "then": {"properties": {"fitness": {"type": "number"}}, "required": ["fitness"]},
 }
 
