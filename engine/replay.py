@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.render import Camera, Renderer, Style, gif_step, write_gif, write_video
+from engine.render import Camera, Renderer, Style
+from engine.video import gif_step, write_gif, write_video
 
 DEFAULT_DURATION = 5.0  # s, when the scene has no stop_time
 CAMERA_MODES = ("auto", "fixed", "follow")
@@ -159,7 +160,7 @@ def replay_scene(scene, out_path, *, duration: float | None = None, fps: float =
         style: Colours, light and overlay.
         deform: "hex" or "cube"; see Renderer.
         camera_mode: "fixed", "follow", or "auto" (fixed for a scene with fixed voxels); see scene_camera.
-        gif_path: Also write a GIF of the same frames here (engine.render.write_gif's size caps).
+        gif_path: Also write a GIF of the same frames here (engine.video.write_gif's size caps).
 
     Returns:
         {"path", "frames", "seconds" (wall, total), "sim_seconds", "render_seconds", "status",

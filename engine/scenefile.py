@@ -5,12 +5,14 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
 
 from engine.errors import SceneError
 from engine.materials import Material
+from engine.numtext import parse_number
 from engine.scene import ACTUATION_CLOCKS, DOF_ALL, Actuation, BoundaryCondition, Box, FractionBox, Scene
 
 FORMAT_VERSION = 1
@@ -25,7 +27,8 @@ class _Obj:
     def __init__(self, value, path: str):
         if not isinstance(value, dict):
             raise SceneError(f"{path or 'top level'}: expected a mapping, got {type(value).__name__}")
-        self.value, self.path, self.used = value, path, set()
+        self.value, self.path = value, path
+        self.used: set[str] = set()
 
     def key(self, k: str) -> str:
         return f"{self.path}.{k}" if self.path else k
@@ -47,8 +50,6 @@ class _Obj:
 
 def _number(value, path: str) -> float:
     """Accepts numbers and numeric strings (YAML 1.1 reads `1e6` as a string); never the locale."""
-    from engine.vxa import parse_number
-
     if isinstance(value, bool):
         raise SceneError(f"{path}: expected a number, got {value!r}")
     if isinstance(value, (int, float)):
@@ -61,7 +62,12 @@ def _number(value, path: str) -> float:
 def _vec3(value, path: str) -> tuple[float, float, float]:
     if not isinstance(value, (list, tuple)) or len(value) != 3:
         raise SceneError(f"{path}: expected a list of 3 numbers, got {value!r}")
-    return tuple(_number(v, f"{path}[{i}]") for i, v in enumerate(value))
+    x, y, z = (_number(v, f"{path}[{i}]") for i, v in enumerate(value))
+    return x, y, z
+
+
+def _ijk(v: tuple[float, float, float]) -> tuple[int, int, int]:
+    return int(v[0]), int(v[1]), int(v[2])
 
 
 def _flag(value, path: str) -> bool:
@@ -151,7 +157,7 @@ def _read_materials(value, path: str) -> list[Material]:
     out = []
     for name, fields in value.items():
         obj = _Obj(fields or {}, f"{path}.{name}")
-        kwargs = {"name": str(name)}
+        kwargs: dict[str, Any] = {"name": str(name)}
         for key in list(obj.value):
             if key not in _MATERIAL_FIELDS or key == "name":
                 continue
@@ -247,8 +253,8 @@ def _read_actuation(value, path: str) -> Actuation | None:
     if value is None:
         return None
     obj = _Obj(value, path)
-    kwargs = {k: _number(obj.get(k), obj.key(k)) for k in ("amplitude", "period", "base", "start_time")
-              if obj.has(k)}
+    kwargs: dict[str, Any] = {k: _number(obj.get(k), obj.key(k))
+                              for k in ("amplitude", "period", "base", "start_time") if obj.has(k)}
     if obj.has("contraction_only"):
         kwargs["contraction_only"] = _flag(obj.get("contraction_only"), obj.key("contraction_only"))
     if obj.has("clock"):  # "from_start" (the default: the sine starts at start_time) or "absolute"
@@ -304,8 +310,7 @@ def _read_where(kind: str, value, path: str):
         obj = _Obj(value, path)
         lo, hi = obj.get("lo"), obj.get("hi")
         obj.done()
-        lo_ijk = tuple(int(v) for v in _vec3(lo, f"{path}.lo"))
-        return Box(lo_ijk, tuple(int(v) for v in _vec3(hi, f"{path}.hi")))
+        return Box(_ijk(_vec3(lo, f"{path}.lo")), _ijk(_vec3(hi, f"{path}.hi")))
     if kind == "fraction_box":
         if not isinstance(value, list) or len(value) != 6:
             raise SceneError(f"{path}: expected [x, y, z, dx, dy, dz] in workspace fractions")

@@ -25,7 +25,6 @@ from engine.render import (
     floor_color,
     hex_corners,
     light_direction,
-    write_video,
 )
 from engine.replay import (
     bench,
@@ -36,6 +35,7 @@ from engine.replay import (
     synthetic_trajectory,
 )
 from engine.scene import Scene
+from engine.video import write_video
 
 S = 0.01  # voxel size, m
 RED = (0.9, 0.1, 0.1, 1.0)
@@ -339,7 +339,7 @@ def _few_colour_frames(count: int, width: int, height: int) -> list[np.ndarray]:
 
 
 def test_gif_round_trips_and_stores_only_what_changed(tmp_path):
-    from engine.render import write_gif
+    from engine.video import write_gif
 
     frames = _few_colour_frames(12, 80, 60)
     moving, still = tmp_path / "moving.gif", tmp_path / "one.gif"
@@ -352,7 +352,7 @@ def test_gif_round_trips_and_stores_only_what_changed(tmp_path):
 
 
 def test_gif_caps_frame_rate_and_width(tmp_path):
-    from engine.render import GIF_MAX_WIDTH
+    from engine.video import GIF_MAX_WIDTH
 
     frames = _few_colour_frames(10, 640, 60)
     path = tmp_path / "wide.gif"

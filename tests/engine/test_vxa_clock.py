@@ -15,7 +15,6 @@ from engine.simulation import Simulation, simulate
 from engine.vxa import parse_vxa, scene_to_vxa
 from tests.engine.conftest import SHARED
 
-
 E, RHO, L = 1e6, 1000.0, 0.001  # Pa, kg/m^3, m: the materials of the files below
 AMP, PERIOD, INIT = 14.0, 0.01, 0.0037  # degC, s, s: InitCmTime is 0.37 of a period, mid-cycle
 PHASES = (0.1, -0.25)  # per-voxel PhaseOffset of the two voxels, fractions of a period
