@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +18,7 @@ def _normal_cdf(a):
     return 0.5 * (1.0 + np.asarray(_erf(np.asarray(a, dtype=float) / math.sqrt(2.0)), dtype=float))
 
 
-_UNARY = {
+_UNARY: dict[str, Callable[[np.ndarray], np.ndarray]] = {
     "mtSQRT": np.sqrt,
     "mtSIN": np.sin,
     "mtCOS": np.cos,
@@ -31,7 +32,7 @@ _UNARY = {
 }
 
 # For every binary node the result is `first child OP second child` (voxcraft's order).
-_BINARY = {
+_BINARY: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
     "mtADD": np.add,
     "mtSUB": np.subtract,
     "mtMUL": np.multiply,
@@ -93,8 +94,9 @@ class MathTree:
         if self.op in _CONSTANTS:
             return _CONSTANTS[self.op]
         args = [c._eval(env) for c in self.children]
-        fn = _UNARY.get(self.op) or _BINARY[self.op]
-        return fn(*args)
+        if self.op in _UNARY:
+            return _UNARY[self.op](*args)
+        return _BINARY[self.op](*args)
 
     def variables(self) -> frozenset[str]:
         """Returns the names of the variables the tree reads."""

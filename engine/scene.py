@@ -7,6 +7,7 @@ turns it into the flat arrays the kernels use.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -86,7 +87,7 @@ class BoundaryCondition:
     each voxel gets the full value.
     """
 
-    where: object
+    where: Box | FractionBox | np.ndarray | Sequence[Sequence[int]]
     fixed: int = 0
     displacement: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -179,7 +180,7 @@ class Scene:
     stop_steps: int | None = None
     # Optional stop formula f(t, com_x, com_y, com_z) -> float: the run stops once it is > 0
     # (voxcraft's StopConditionFormula; COM in m, absolute). Checked between chunks of steps.
-    stop_formula: object | None = None
+    stop_formula: Callable[..., float] | None = None
     name: str = "scene"
     warnings: list[str] = field(default_factory=list)  # settings read but not modelled
 
