@@ -600,6 +600,21 @@ def test_importing_the_vxa_modules_does_not_import_numba():
     assert out.stdout.strip() == "False"
 
 
+def test_the_scene_file_format_does_not_import_the_vxa_reader():
+    """engine.vxa imports engine.scenefile (load_scene dispatches to it), never the other way round,
+    not even inside a function."""
+    import ast
+
+    import engine.scenefile
+
+    with open(engine.scenefile.__file__, encoding="utf-8") as f:
+        tree = ast.parse(f.read())
+    imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    imported |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    assert "engine.scene" in imported  # the walk sees the module's imports
+    assert not {m for m in imported if m == "engine.vxa" or m.startswith("engine.vxa.")}
+
+
 def test_volume_effects_round_trip_as_the_scene_says():
     """VolumeEffectsEnabled is written from the scene, not from nu. Without volume effects nu still
     sets the beams' shear modulus: our export marks that (VoxevoPoissonInShear) so it reads back with
