@@ -19,7 +19,7 @@ from engine.vxa.palette import MATERIAL_MODELS
 class _XmlOut:
     """Collects indented XML lines."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.lines: list[str] = []
         self.depth = 0
 
