@@ -74,11 +74,14 @@ def _run(scenes, models, steps: int | None, backend: str, threads: int | None = 
     return out
 
 
-def _eval_cost(scenes, models) -> float:
-    """Mean voxel-steps of one standard evaluation (its own 5 s at its own time step)."""
+def _eval_cost(scenes, models) -> tuple[float, float]:
+    """Mean voxel-steps of one standard evaluation (its own 5 s at its own time step), and its
+    simulated seconds."""
     from engine.simulation import scene_steps
 
-    return sum(models[id(s)].n_voxels * scene_steps(s, models[id(s)].dt) for s in scenes) / len(scenes)
+    steps = [scene_steps(s, models[id(s)].dt) for s in scenes]
+    voxel_steps = sum(models[id(s)].n_voxels * n for s, n in zip(scenes, steps, strict=True)) / len(scenes)
+    return voxel_steps, sum(models[id(s)].dt * n for s, n in zip(scenes, steps, strict=True)) / len(scenes)
 
 
 def _tile(scenes, n: int):
@@ -100,11 +103,14 @@ def main(argv: list[str] | None = None) -> int:
     ints = lambda text: [int(x) for x in text.split(",") if x]  # noqa: E731
     ap.add_argument("--sizes", type=ints, default=[64, 256, 1024, 4096, 16384], help="GPU batch sizes")
     ap.add_argument("--steps", type=int, default=2000, help="steps per GPU measurement")
-    ap.add_argument("--threads", type=ints, default=[], help="threads per robot to compare at the largest size")
+    ap.add_argument("--threads", type=ints, default=[64, 256],
+                    help="threads per robot to compare with the default (128) at 4096 robots or the largest size")
     ap.add_argument("--full-size", type=int, default=1024, help="batch run for the whole 5 s (0: none)")
     ap.add_argument("--full-time", type=float, default=None, help="simulated s of that run (default: the task's)")
     ap.add_argument("--cpu-sizes", type=ints, default=[64, 256], help="CPU batch sizes")
-    ap.add_argument("--cpu-steps", type=int, default=200, help="steps of the shorter CPU measurement")
+    ap.add_argument("--cpu-steps", type=int, default=500, help="steps of the shorter CPU measurement")
+    ap.add_argument("--budget-s", type=float, default=420.0,
+                    help="skip a GPU measurement predicted to end past this many seconds from the start")
     ap.add_argument("--pool", type=int, default=256, help="distinct robots, tiled to each size")
     ap.add_argument("--box", type=int, default=6, help="body box edge, voxels (6: evosoro's)")
     ap.add_argument("--seed", type=int, default=0)
@@ -119,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     say = lambda text: print(text, flush=True)  # noqa: E731, T201
     t0 = time.perf_counter()
     scenes, models, prep = _pool(a.pool, a.box, a.seed)
-    cost = _eval_cost(scenes, models)
+    cost, eval_s = _eval_cost(scenes, models)
     report.update(host_prep_s_per_robot=prep, eval_voxel_steps=cost,
                   mean_voxels=sum(m.n_voxels for m in models.values()) / len(models),
                   pool_voxels=[models[id(s)].n_voxels for s in scenes])
@@ -129,8 +135,24 @@ def main(argv: list[str] | None = None) -> int:
     _run(scenes[:2], models, 2, "cuda")
     report["gpu_compile_s"] = time.perf_counter() - t
     say(f"gpu ({report['gpu']}): compile + first launch {report['gpu_compile_s']:.1f} s")
-    rows = []
+    rows: list[dict] = []
+    skipped: list[str] = []
+
+    def affordable(label: str, voxel_steps: float) -> bool:
+        """False (and noted) if the last measured rate says this run would end past the budget."""
+        if not rows:
+            return True
+        rate = rows[-1]["voxel_steps_per_s"]
+        if time.perf_counter() - t0 + voxel_steps / rate <= a.budget_s:
+            return True
+        skipped.append(label)
+        say(f"skipped {label}: about {voxel_steps / rate:.0f} s at {rate:.3g} voxel-steps/s, past --budget-s")
+        return False
+
+    mean = report["mean_voxels"]
     for n in a.sizes:
+        if not affordable(f"gpu {n} robots", n * mean * a.steps):
+            continue
         r = _run(_tile(scenes, n), models, a.steps, "cuda")
         r["voxel_steps_per_s"] = r["voxel_steps"] / r["kernel_s"]
         r["evals_per_h"] = 3600 * r["voxel_steps_per_s"] / cost
@@ -141,14 +163,17 @@ def main(argv: list[str] | None = None) -> int:
             f"preparation), threads/robot {r['threads']}")
     report["gpu_rows"] = rows
     if a.threads and a.sizes:
-        n = max(a.sizes)
+        n = 4096 if 4096 in a.sizes else max(a.sizes)
         report["gpu_threads"] = []
         for th in a.threads:
+            if not affordable(f"gpu {n} robots at {th} threads/robot", n * mean * a.steps):
+                continue
             r = _run(_tile(scenes, n), models, a.steps, "cuda", threads=th)
             r["voxel_steps_per_s"] = r["voxel_steps"] / r["kernel_s"]
             report["gpu_threads"].append(r)
             say(f"gpu {n} robots, {th} threads/robot: {r['voxel_steps_per_s']:.3g} voxel-steps/s")
-    if a.full_size:
+    if a.full_size and affordable(f"gpu {a.full_size} robots, whole evaluation",
+                                  a.full_size * cost * (a.full_time or eval_s) / eval_s):
         r = _run(_tile(scenes, a.full_size), models, None, "cuda", sim_time=a.full_time)
         r["evals_per_h_measured"] = 3600 * a.full_size / r["wall_s"]
         report["gpu_full"] = r
@@ -175,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     best_cpu = max((r["voxel_steps_per_s"] for r in cpu_rows), default=None)
     if best_cpu and rows:
         report["speedup_best_gpu_over_best_cpu"] = max(r["voxel_steps_per_s"] for r in rows) / best_cpu
+    report["skipped"] = skipped
     report["total_s"] = time.perf_counter() - t0
     folder = a.out or Path(os.environ.get("OUT", "."))
     folder.mkdir(parents=True, exist_ok=True)
