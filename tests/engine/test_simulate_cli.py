@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from voxevo.cli import main
 from tests.engine.conftest import SHARED
+from voxevo.cli import main
 
 KEYS = {"status", "reason", "steps", "time", "dt", "voxels", "final_positions", "final_orientations", "trace",
         "wall_seconds"}

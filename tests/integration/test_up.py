@@ -12,7 +12,8 @@ from pathlib import Path
 import httpx
 from service_helpers import ROOT, _env, rows, stop_process, wait_until
 
-TINY_YAML = "population: 4\ngenerations: 1\nseed: 2\ngrid: {x: 4, y: 4, z: 4}\ntask: {sim_time: 0.3, settle_time: 0.1}\n"
+TINY_YAML = ("population: 4\ngenerations: 1\nseed: 2\ngrid: {x: 4, y: 4, z: 4}\n"
+             "task: {sim_time: 0.3, settle_time: 0.1}\n")
 
 
 def _up(*args: str) -> list[str]:
