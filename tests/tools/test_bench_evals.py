@@ -76,3 +76,39 @@ def test_bench_evals_figures_follow_the_counted_steps(tmp_path, capsys):
 def test_bench_evals_rejects_bad_input(extra, message, capsys):
     assert main(["bench", "evals", "--threads", "1", *extra]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_export_vxa_writes_the_set_for_evosoros_voxelyzemain(tmp_path, capsys):
+    """`--export-vxa DIR`: the bench's bodies in its order, each a VXA file in evosoro's layout (its
+    `Simulator/GA` block naming the result file) that engine.vxa reads back to the same body, materials,
+    time step and step count as the bench's own model of it; nothing is run."""
+    from engine.builder import build_model
+    from engine.simulation import scene_steps, time_steps
+    from engine.vxa import read_vxa
+    from evolution.decode import decode
+    from evolution.tasks import build_scene
+
+    out = tmp_path / "vxa"
+    assert main(["bench", "evals", "-n", "3", "--seed", "0", "--export-vxa", str(out)]) == 0
+    assert "wrote 3 VXA files" in capsys.readouterr().out
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert [r["file"] for r in manifest["robots"]] == ["bench-00.vxa", "bench-01.vxa", "bench-02.vxa"]
+    cfg = _cfg()
+    for k, (g, row) in enumerate(zip(standard_genomes(cfg, 3, seed=0), manifest["robots"], strict=True)):
+        text = (out / row["file"]).read_text()
+        assert f"<FitnessFileName>bench-{k:02d}.xml</FitnessFileName>" in text
+        p = decode(cfg, g)
+        ours = build_model(build_scene(cfg, p.grid).validate())  # what the bench runs
+        scene = read_vxa(out / row["file"])
+        assert np.array_equal(scene.grid, p.grid)
+        assert [m.youngs_modulus for m in scene.materials] == [5e6, 5e8, 5e6, 5e6]
+        assert [m.cte for m in scene.materials] == [0.0, 0.0, 0.01, -0.01]
+        assert scene.stop_time == 5.0 and scene.actuation.start_time == 1.0 and scene.collisions
+        assert scene.actuation.max_length_factor == 1.0  # evosoro's reading: no GrowthAmplitude, capped
+        model = build_model(scene.validate())
+        assert model.dt == ours.dt == row["dt"]
+        assert scene_steps(scene, model.dt) == time_steps(5.0, ours.dt) == row["steps"]
+        assert (model.n_voxels, model.n_links) == (ours.n_voxels, ours.n_links) == (row["voxels"], row["links"])
+    # the cube holds the hard material; evosoro's voxelyzeMain runs these files for the same steps
+    # (78,054 / 7,806 / 7,806 at dt 6.405864e-05 / 6.405863e-04 s; H7, 2026-12-21)
+    assert [r["steps"] for r in manifest["robots"]] == [78054, 7806, 7806]

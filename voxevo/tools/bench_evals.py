@@ -79,6 +79,43 @@ def standard_genomes(cfg, n: int, seed: int) -> list[dict[str, Any]]:
     return [g.to_dict() for g in genomes]
 
 
+def evosoro_vxa(cfg, genome: dict[str, Any], fitness_file: str) -> str:
+    """The genome's task scene as evosoro writes a VXA file for its voxelyzeMain: what `voxevo export`
+    writes plus evosoro's `Simulator/GA` block, so that voxelyzeMain writes its result (FinalDist ...)
+    to `fitness_file`. Both readers then run it as evosoro does, capped at nominal size (no
+    `GrowthAmplitude`: evosoro's default 0, docs/vxa-dialects.md); the step is the same."""
+    from voxevo.commands.replay import export_vxa
+
+    text = export_vxa(cfg, {"id": 0, "genome": genome})
+    ga = (f"    <GA>\n      <WriteFitnessFile>1</WriteFitnessFile>\n"
+          f"      <FitnessFileName>{fitness_file}</FitnessFileName>\n    </GA>\n  </Simulator>")
+    if text.count("  </Simulator>") != 1:
+        raise ValueError("the exported VXA text has no single </Simulator> to add evosoro's GA block to")
+    return text.replace("  </Simulator>", ga)
+
+
+def export_standard_vxa(config: dict[str, Any], genomes: list[dict[str, Any]], directory: Path) -> list[dict]:
+    """Writes the set as bench-00.vxa, bench-01.vxa ... (the bench's order) and manifest.json (per file:
+    voxels, links, our time step and step count, for ordering and checking the C++ reference's runs)."""
+    from engine.builder import build_model
+    from engine.simulation import time_steps
+    from evolution.config import load_run_config
+    from worker.render import individual_scene
+
+    cfg = load_run_config(config)
+    directory.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for k, g in enumerate(genomes):
+        name = f"bench-{k:02d}"
+        (directory / f"{name}.vxa").write_text(evosoro_vxa(cfg, g, f"{name}.xml"))
+        model = build_model(individual_scene(cfg, g).validate())
+        rows.append({"file": f"{name}.vxa", "voxels": model.n_voxels, "links": model.n_links, "dt": model.dt,
+                     "steps": time_steps(cfg.task.sim_time, model.dt)})
+    (directory / "manifest.json").write_text(json.dumps({"config": cfg.name, "sim_time": cfg.task.sim_time,
+                                                         "robots": rows}, indent=1))
+    return rows
+
+
 def links_of(grid) -> int:
     """Face-adjacent pairs of filled cells: the body's links."""
     import numpy as np
@@ -176,6 +213,11 @@ def cmd_evals(args) -> int:
         genomes = standard_genomes(cfg, args.n, args.seed)
         if args.reference_rate is not None and not args.reference_rate > 0:
             raise ValueError(f"reference rate {args.reference_rate}: give evaluations per hour > 0")
+        if args.export_vxa is not None:
+            rows = export_standard_vxa(config, genomes, args.export_vxa)
+            print(f"wrote {len(rows)} VXA files (evosoro's layout, seed {args.seed}, the bench's order) and "
+                  f"manifest.json to {args.export_vxa}; nothing run")
+            return 0
         res = run_evals(config, genomes, args.threads)
     except (ValueError, ConfigError, OSError) as exc:
         raise CliError(str(exc)) from None
@@ -207,4 +249,7 @@ def add_bench_command(modes) -> None:
     q.add_argument("--reference-rate", type=float, default=None, metavar="EVALS_PER_H",
                    help="print the ratio to this rate (e.g. the C++ reference's, docs/performance.md)")
     q.add_argument("--json", type=Path, default=None, help="write the figures here")
+    q.add_argument("--export-vxa", type=Path, default=None, metavar="DIR",
+                   help="write the set as VXA files for evosoro's voxelyzeMain (bench-NN.vxa, manifest.json) "
+                        "and exit without running it")
     q.set_defaults(func=cmd_evals)
