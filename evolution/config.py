@@ -22,10 +22,11 @@ from pydantic import (
 from evolution import yamlsafe
 
 # Evosoro's hidden-node activation set (evolution-reference.md section 5.1) plus the two extras.
-EVOSORO_ACTIVATIONS = ("sin", "abs", "neg_abs", "square", "neg_square", "sqrt_abs", "neg_sqrt_abs")
 ActivationName = Literal[
     "sin", "abs", "neg_abs", "square", "neg_square", "sqrt_abs", "neg_sqrt_abs", "sigmoid", "gaussian"
 ]
+EVOSORO_ACTIVATIONS: tuple[ActivationName, ...] = (
+    "sin", "abs", "neg_abs", "square", "neg_square", "sqrt_abs", "neg_sqrt_abs")
 # Objective names and whether each is maximised.
 OBJECTIVE_MAXIMISE = {"fitness": True, "age": False, "num_voxels": False, "energy": False, "fragility": False}
 ObjectiveName = Literal["fitness", "age", "num_voxels", "energy", "fragility"]
@@ -374,10 +375,13 @@ def estimated_steps(data: dict[str, Any]) -> int:
     defaults = TaskConfig()
     sim_time = float(task.get("sim_time", defaults.sim_time))
     size = float(task.get("voxel_size", defaults.voxel_size))
-    palette = data.get("palette") if isinstance(data.get("palette"), dict) else PaletteConfig().model_dump()
+    palette = data.get("palette")
+    if not isinstance(palette, dict):
+        palette = PaletteConfig().model_dump()
     mats = [m for m in palette.values() if isinstance(m, dict)] or [MaterialConfig(name="x").model_dump()]
-    e_max = max(float(m.get("youngs_modulus", 5e6)) for m in mats)
-    rho_min = min(float(m.get("density", 1e6)) for m in mats)
+    fields = MaterialConfig.model_fields  # a field left out has MaterialConfig's default
+    e_max = max(float(m.get("youngs_modulus", fields["youngs_modulus"].default)) for m in mats)
+    rho_min = min(float(m.get("density", fields["density"].default)) for m in mats)
     frac = float((data.get("sim") or {}).get("dt_frac", SimConfig().dt_frac))
     dt = frac * size * math.sqrt(rho_min / e_max) / (2.0 * math.pi)
     return max(1, math.ceil(sim_time / dt))
@@ -406,9 +410,11 @@ def limit_errors(data: dict[str, Any], limits: RunLimits, prefix: str = "") -> l
                               ("generations", generations, limits.generations)):
         if value > limit:
             out.append(f"{prefix}{key}: {value} is over the limit {limit}")
-    grid = data.get("grid") if isinstance(data.get("grid"), dict) else {}
+    grid = data.get("grid")
+    if not isinstance(grid, dict):
+        grid = {}
     axes = [_int(grid, axis, 6) for axis in ("x", "y", "z")]
-    for axis, n in zip("xyz", axes):
+    for axis, n in zip("xyz", axes, strict=True):
         if n > limits.grid_axis:
             out.append(f"{prefix}grid.{axis}: {n} cells is over the limit {limits.grid_axis}")
     cells = math.prod(axes)

@@ -7,6 +7,7 @@ import math
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic.config import JsonDict
 
 from evolution import yamlsafe
 from evolution.result import EvalResult
@@ -367,7 +368,7 @@ class ReleaseOut(BaseModel):
 
 
 # `fitness` is required (a number) when `status` is "ok": stated in the schema too, for clients and tests.
-_OK_HAS_FITNESS = {
+_OK_HAS_FITNESS: JsonDict = {
     "if": {"properties": {"status": {"const": EvalStatus.OK.value}}, "required": ["status"]},
     "then": {"properties": {"fitness": {"type": "number"}}, "required": ["fitness"]},
 }

@@ -90,7 +90,7 @@ def test_evaluate_batch_scores_valid_bodies_and_never_simulates_invalid_ones():
     results = evaluate_batch(cfg, genomes, simulate_batch=fake)
     assert [r.status for r in results] == ["ok", "ok", "ok", "invalid"]
     assert len(fake.calls) == 1 and len(fake.calls[0]) == 3
-    for g, r in zip(genomes[:3], results):
+    for g, r in zip(genomes[:3], results[:3], strict=True):
         n = decode(cfg, g).n_voxels
         assert r.fitness == pytest.approx(0.4 * 1e-3 * n * 0.9 / 0.01)
         assert r.objectives == {"fitness": r.fitness, "num_voxels": n, "energy": r.metrics["n_muscle"]}

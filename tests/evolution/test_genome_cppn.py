@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from evolution.cppn import compile_cppn, grid_inputs
 from evolution.decode import decode, decode_genome
 from evolution.genome import CppnGenome, Edge, Node, validate_genome
-from evolution.operators import _big_mutation, OperatorSettings
+from evolution.operators import OperatorSettings, _big_mutation
 
 EVOSORO = ("shape", "muscle_or_tissue", "muscle_type", "tissue_type")
 
@@ -87,7 +87,7 @@ def test_json_round_trip_is_lossless(seed):
 @given(st.lists(st.floats(-1.0, 1.0, allow_nan=False), min_size=20, max_size=20))
 def test_json_round_trip_keeps_every_float_bit(weights):
     outs = [Node(5 + k, "output", "sigmoid", name) for k, name in enumerate(EVOSORO)]
-    edges = [Edge(i, 5 + k, w) for (i, k), w in zip([(i, k) for i in range(5) for k in range(4)], weights)]
+    edges = [Edge(i, 5 + k, w) for (i, k), w in zip([(i, k) for i in range(5) for k in range(4)], weights, strict=True)]
     g = CppnGenome.make(outs, edges, 9)
     back = CppnGenome.from_json(g.to_json())
     assert [e.weight for e in back.edges] == [e.weight for e in g.edges]

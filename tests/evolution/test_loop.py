@@ -15,7 +15,7 @@ from evolution.population import Evaluated
 
 def _evaluated(cfg, individuals):
     return [Evaluated(ind, r.status, r.fitness, r.objectives, r.metrics)
-            for ind, r in zip(individuals, fake_evaluate(cfg, [i.genome for i in individuals]))]
+            for ind, r in zip(individuals, fake_evaluate(cfg, [i.genome for i in individuals]), strict=True)]
 
 
 def test_initial_population_is_deterministic_and_numbered():
@@ -35,7 +35,7 @@ def test_next_generation_follows_the_contract(algorithm):
     assert [e.id for e in b.population] == sorted(e.id for e in b.population)
     assert len(b.population) == cfg.population
     assert [c.id for c in b.carried] == [e.id for e in b.population]
-    assert all(c.age == e.individual.age + 1 for c, e in zip(b.carried, b.population))
+    assert all(c.age == e.individual.age + 1 for c, e in zip(b.carried, b.population, strict=True))
     n_children = cfg.population + (cfg.newcomers if algorithm == "afpo" else 0)
     assert [c.id for c in b.children] == list(range(cfg.population, cfg.population + n_children))
     by_id = {e.id: e.individual for e in cands}

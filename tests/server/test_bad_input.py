@@ -139,7 +139,7 @@ NOOP_CASES = [
         "/runs",
         {
             "content": "a: &a [1,1,1,1,1,1,1,1,1,1]\n"
-            + "".join(f"{k}: &{k} [{', '.join(['*' + p] * 10)}]\n" for p, k in zip("abcde", "bcdef")),
+            + "".join(f"{k}: &{k} [{', '.join(['*' + p] * 10)}]\n" for p, k in zip("abcde", "bcdef", strict=True)),
             "headers": YAML | AUTH,
         },
     ),
