@@ -40,6 +40,7 @@ class WorkerOptions:
     exit_when_idle_s: float | None = None  # stop after the queue stayed empty this long
     parent_pid: int | None = None  # stop when this process (a pool or `voxevo up`) is gone
     progress_every_s: float | None = None  # log a progress line this often (`voxevo worker`); None: never
+    backend: str = "cpu"  # where batches run: "cpu" or "cuda" (engine.batch.simulate_batch's backend)
 
 
 class WorkerFatal(Exception):
@@ -169,7 +170,7 @@ class WorkerLoop:
         self.worker_id = options.worker_id or f"{socket.gethostname()}-{os.getpid()}"
         self.stop = stop or threading.Event()
         self.client = ServiceClient(options.server, options.token, stop=self.stop)
-        self.evaluator = evaluator or choose_evaluator(options.fake_eval_s)
+        self.evaluator = evaluator or choose_evaluator(options.fake_eval_s, options.backend)
         self.batches = 0
         self.evaluated = 0  # evaluation results reported
         self.rendered = 0  # render jobs done

@@ -158,14 +158,22 @@ def _clean(value: Any) -> Any:
 # -- evaluators ---------------------------------------------------------------------------------------
 
 
-def physics_evaluator() -> Evaluator:
+def physics_evaluator(backend: str = "cpu") -> Evaluator:
     """The real evaluator: evolution's batch evaluation through the engine (imported here, lazily).
     Each distinct run config is validated once per process (evolution.config.stored_run_config)."""
     from evolution.config import stored_run_config
     from evolution.evaluate import evaluate_batch
 
+    simulate = None  # evolution's default: engine.batch.simulate_batch on the CPU
+    if backend != "cpu":
+        from functools import partial
+
+        from engine.batch import simulate_batch
+
+        simulate = partial(simulate_batch, backend=backend)
+
     def evaluate(config: dict, genomes: list[dict], dt_scale: float) -> list[EvalResult]:
-        return evaluate_batch(stored_run_config(config), genomes, dt_scale=dt_scale)
+        return evaluate_batch(stored_run_config(config), genomes, dt_scale=dt_scale, simulate_batch=simulate)
 
     return evaluate
 
@@ -187,8 +195,9 @@ def fake_fitness(genome: dict) -> float:
     return int.from_bytes(digest[:6], "big") / 2**48
 
 
-def choose_evaluator(fake_eval_s: float | None = None) -> Evaluator:
-    """The fake evaluator when asked for (argument or VOXEVO_FAKE_EVAL), the physics one otherwise."""
+def choose_evaluator(fake_eval_s: float | None = None, backend: str = "cpu") -> Evaluator:
+    """The fake evaluator when asked for (argument or VOXEVO_FAKE_EVAL), the physics one on `backend`
+    ("cpu" or "cuda") otherwise."""
     if fake_eval_s is None and os.environ.get(FAKE_EVAL_ENV, "") != "":
         fake_eval_s = float(os.environ[FAKE_EVAL_ENV])
-    return physics_evaluator() if fake_eval_s is None else fake_evaluator(fake_eval_s)
+    return physics_evaluator(backend) if fake_eval_s is None else fake_evaluator(fake_eval_s)

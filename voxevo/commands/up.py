@@ -51,9 +51,13 @@ def _add_up(sub: argparse._SubParsersAction) -> None:
         "--db", type=Path, default=Path("runs/voxevo.sqlite"), help="SQLite file (default %(default)s)"
     )
     p.add_argument(
-        "--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)"
+        "--workers", type=int, default=None, help="worker processes (default: cores; 1 with --backend cuda)"
     )
-    p.add_argument("--batch", type=int, default=4, help="jobs per claim (default %(default)s)")
+    p.add_argument("--batch", type=int, default=None, help="jobs per claim (default 4; 1024 with --backend cuda)")
+    p.add_argument(
+        "--backend", choices=("cpu", "cuda"), default="cpu",
+        help="where the workers' batches run: Numba's CPU threads (default) or an NVIDIA GPU (docs/gpu.md)",
+    )
     p.add_argument("-k", type=int, default=5, help="best designs to print (default %(default)s)")
     p.add_argument(
         "--serve", action="store_true",
@@ -64,16 +68,21 @@ def _add_up(sub: argparse._SubParsersAction) -> None:
 
 
 def _up(args: argparse.Namespace) -> int:
-    return run_up(args.config, args.db, args.workers, args.batch, args.k, args.fake_eval, serve=args.serve)
+    from voxevo.commands.worker import backend_sizes
+
+    workers, batch = backend_sizes(args.backend, args.workers, args.batch)
+    return run_up(args.config, args.db, workers, batch, args.k, args.fake_eval, serve=args.serve,
+                  backend=args.backend)
 
 
 
-def start_workers(url: str, processes: int, batch: int, fake_eval_s: float | None) -> list:
-    """Start worker processes against `url`."""
+def start_workers(url: str, processes: int, batch: int, fake_eval_s: float | None, backend: str = "cpu") -> list:
+    """Start worker processes against `url`, their batches run on `backend` ("cpu" or "cuda")."""
     from worker.main import WorkerOptions, worker_process
 
     ctx = mp.get_context("spawn")
-    options = WorkerOptions(server=url, batch=batch, fake_eval_s=fake_eval_s, parent_pid=os.getpid())
+    options = WorkerOptions(server=url, batch=batch, fake_eval_s=fake_eval_s, parent_pid=os.getpid(),
+                            backend=backend)
     children = [ctx.Process(target=worker_process, args=(options, processes > 1)) for _ in range(processes)]
     for child in children:
         child.start()
@@ -158,7 +167,7 @@ def _watch(client: Any, run_id: int, stop: threading.Event) -> dict[str, Any]:
 
 
 def run_up(config: Path | None, db: Path, workers: int, batch: int, k: int, fake_eval_s: float | None,
-           serve: bool = False) -> int:
+           serve: bool = False, backend: str = "cpu") -> int:
     """`voxevo up`: evolve one run locally from start to end and print the best designs.
 
     On a first run it compiles the engine once, in one process, before the workers start. At the end
@@ -196,7 +205,7 @@ def run_up(config: Path | None, db: Path, workers: int, batch: int, k: int, fake
             if fake_eval_s is None:
                 warm = WarmUp(run.get("config") or client.request("GET", f"/runs/{run_id}", 10.0).json()["config"])
                 warm.wait_batch()
-            children = start_workers(server.url, workers, batch, fake_eval_s)
+            children = start_workers(server.url, workers, batch, fake_eval_s, backend)
             run = _watch(client, run_id, stop)
             _summary(client, run, db, k)
             files = champion_files(client, run, db, warm, video=fake_eval_s is None)

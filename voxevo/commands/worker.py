@@ -9,6 +9,7 @@ import sys
 from voxevo.commands.common import CliError, server_args
 
 PROGRESS_EVERY_S = 10.0
+CUDA_BATCH = 1024  # jobs per claim with --backend cuda: the most a server hands out, to fill the device
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -16,9 +17,16 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("worker", help="pull evaluation jobs from a server and simulate them")
     server_args(p)
     p.add_argument(
-        "--processes", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)"
+        "--processes", type=int, default=None, help="worker processes (default: cores; 1 with --backend cuda)"
     )
-    p.add_argument("--batch", type=int, default=4, help="jobs per claim, evaluated in one batch (default 4)")
+    p.add_argument(
+        "--batch", type=int, default=None,
+        help=f"jobs per claim, evaluated in one batch (default 4; {CUDA_BATCH} with --backend cuda)",
+    )
+    p.add_argument(
+        "--backend", choices=("cpu", "cuda"), default="cpu",
+        help="where batches run: Numba's CPU threads (default) or an NVIDIA GPU (docs/gpu.md)",
+    )
     p.add_argument(
         "--fake-eval",
         type=float,
@@ -44,9 +52,19 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_worker)
 
 
+def backend_sizes(backend: str, processes: int | None, batch: int | None) -> tuple[int, int]:
+    """Worker processes and jobs per claim, the defaults filled in: one process and full claims for
+    a GPU (one batch fills it), a process per core and claims of 4 for the CPU."""
+    cuda = backend == "cuda"
+    default_processes = 1 if cuda else os.cpu_count() or 1
+    return (default_processes if processes is None else processes,
+            (CUDA_BATCH if cuda else 4) if batch is None else batch)
+
+
 def _worker(args: argparse.Namespace) -> int:
     from worker.main import WorkerFatal, WorkerOptions, run_workers
 
+    args.processes, args.batch = backend_sizes(args.backend, args.processes, args.batch)
     if args.processes < 1 or args.batch < 1:
         raise CliError("--processes and --batch must be at least 1")
     if not args.progress_every >= 0:
@@ -58,6 +76,7 @@ def _worker(args: argparse.Namespace) -> int:
         fake_eval_s=args.fake_eval,
         exit_when_idle_s=args.exit_when_idle,
         progress_every_s=args.progress_every or None,
+        backend=args.backend,
     )
     print(
         f"voxevo worker: {args.processes} process{'es' if args.processes > 1 else ''} pulling batches of "
