@@ -112,3 +112,31 @@ def test_load_evolution_picks_the_package_or_a_module_with_evolution():
         load_evolution("server.settings")  # importable, but no EVOLUTION
     with pytest.raises(EvolutionUnavailable, match="cannot import"):
         load_evolution("server.no_such_module")
+
+
+def test_the_server_never_decodes_while_it_breeds(tmp_path, monkeypatch):
+    """Phenotype keys come from breeding: creating a run and breeding its next generation with the real
+    package calls server.evo's decode zero times (the worker's evaluation is the one decode)."""
+    import server.evo
+    from evolution.result import EvalResult
+    from evolution.status import EvalStatus
+    from server.orchestrator import Orchestrator
+    from server.settings import ServerSettings
+    from server.store import Store
+
+    calls = []
+    real_decode = server.evo.decode
+    monkeypatch.setattr(server.evo, "decode", lambda *a: calls.append(a) or real_decode(*a))
+    orch = Orchestrator(ServerSettings(db=tmp_path / "d.sqlite"), REAL)
+    store = Store.open(tmp_path / "d.sqlite")
+    config = {"population": 3, "newcomers": 1, "generations": 1, "reevaluate_best": False,
+              "grid": {"x": 4, "y": 4, "z": 3}}
+    run_id = orch.create_run(store, orch.validate(config))
+    token, jobs = store.claim("w", 10, lease_s=60)
+    done = [store.complete(j.job.id, "w", token, EvalResult(EvalStatus.OK, 1.0 + j.local_id)) for j in jobs]
+    orch.after_reports(store, done)
+    assert store.get_run(run_id).generation == 1 and calls == []
+    cfg = orch.config_of(store, run_id)
+    for cand in store.candidates(run_id, 1):
+        ind = cand.individual
+        assert ind.phenotype_key == real_decode(cfg, ind.genome).key()
