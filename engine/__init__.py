@@ -30,6 +30,7 @@ from engine.scene import (
 _LAZY = {
     "Simulation": "engine.simulation",
     "SimResult": "engine.simulation",
+    "SimStatus": "engine.simulation",
     "Trace": "engine.simulation",
     "simulate": "engine.simulation",
     "simulate_batch": "engine.batch",

@@ -7,51 +7,86 @@ the batch (the service's results are the same whatever the number of workers).
 
 from __future__ import annotations
 
-import dataclasses
 import time as _time
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
-from engine.builder import Model, build_model, initial_state, wide_link_state
+from engine.builder import Model, State, build_model, initial_state, wide_link_state
 from engine.drivers import OK, _run_batch, literal_entry
 from engine.errors import SceneError
 from engine.layout import F_MULTI, F_POISSON, F_WIDE_LINKS
 from engine.scene import Scene
 from engine.simulation import (
-    CHECK_EVERY, REASONS, STRAIN_LIMIT_DEFAULT, SimResult, Trace, _note_step, failure_report, scene_steps,
+    CHECK_EVERY,
+    STRAIN_LIMIT_DEFAULT,
+    SimResult,
+    SimStatus,
+    Trace,
+    _note_step,
+    divergence,
+    failure_report,
+    scene_steps,
     time_steps,
 )
 
 
-def _concat(models: list[Model]):
-    """Concatenates models into one set of tables; indices are shifted by each robot's offsets."""
-    nv = np.cumsum([0] + [m.n_voxels for m in models])
-    nl = np.cumsum([0] + [m.n_links for m in models])
-    ns = np.cumsum([0] + [m.surf_ids.shape[0] for m in models])
-    nmv = np.cumsum([0] + [m.mat_voxel.shape[0] for m in models])
-    nml = np.cumsum([0] + [m.mat_link.shape[0] for m in models])
-    ne = np.cumsum([0] + [m.excl_ids.shape[0] for m in models])
+class BatchOutput(NamedTuple):
+    """What the batch driver writes per robot r (n_samples: the most samples any robot takes)."""
 
-    def cat(name, shift=None):
-        parts = []
-        for r, m in enumerate(models):
-            a = getattr(m, name)
-            parts.append(a if shift is None else np.where(a >= 0, a + shift[r], a).astype(np.int32))
-        return np.concatenate(parts)
+    sample_t: np.ndarray  # (n_robots, n_samples) s
+    sample_com: np.ndarray  # (n_robots, n_samples, 3) m
+    sample_ke: np.ndarray  # (n_robots, n_samples) J
+    sample_count: np.ndarray  # (n_robots,) int64, samples taken
+    robot_status: np.ndarray  # (n_robots, 3) int64: steps taken, divergence code, voxel (global index)
 
-    ends = np.concatenate([np.column_stack([m.link_ends[:, :2] + nv[r], m.link_ends[:, 2]])
-                           for r, m in enumerate(models)]).astype(np.int32)
-    ptr = np.concatenate([models[0].excl_ptr[:1] * 0] + [m.excl_ptr[1:] + ne[r] for r, m in enumerate(models)])
-    ranges = np.stack([nv[:-1], nv[1:], nl[:-1], nl[1:], ns[:-1], ns[1:]], axis=1).astype(np.int64)
-    return dict(
-        voxel_mat=cat("voxel_mat", nmv), mat_voxel=cat("mat_voxel"), voxel_links=cat("voxel_links", nl),
-        voxel_rest_pos=cat("voxel_rest_pos"), voxel_dof=cat("voxel_dof"),
-        voxel_ext=_per_voxel([m.voxel_ext for m in models], models, 0.0),
-        voxel_phase=_per_voxel([m.voxel_phase for m in models], models, 0.0), link_ends=ends,
-        link_mat=cat("link_mat", nml), mat_link=cat("mat_link"),
-        surf_ids=cat("surf_ids", nv), excl_ptr=ptr.astype(np.int64), excl_ids=cat("excl_ids", nv),
-    ), ranges
+
+BACKENDS = ("cpu", "cuda")
+
+
+def concat_models(models: list[Model]) -> Model:
+    """The models as one Model: every field concatenated, indices shifted by each robot's offsets,
+    row r of robot_param and robot_range describing robot r."""
+    def offsets(counts):
+        return np.cumsum([0] + counts)
+
+    nv = offsets([m.n_voxels for m in models])
+    nl = offsets([m.n_links for m in models])
+    ns = offsets([m.surf_ids.shape[0] for m in models])
+    ne = offsets([m.excl_ids.shape[0] for m in models])
+    shifts = {"voxel_mat": offsets([m.mat_voxel.shape[0] for m in models]), "voxel_links": nl,
+              "link_mat": offsets([m.mat_link.shape[0] for m in models]), "surf_ids": nv, "excl_ids": nv}
+
+    def shifted(name):
+        return np.concatenate([np.where(a >= 0, a + shifts[name][r], a).astype(a.dtype)
+                               for r, a in enumerate(getattr(m, name) for m in models)])
+
+    features = F_MULTI  # each robot has its own material rows in the shared tables
+    for m in models:
+        features |= m.features
+    special = {name: shifted(name) for name in shifts}
+    special.update(
+        voxel_ext=_per_voxel([m.voxel_ext for m in models], models, 0.0),  # loads and fixed voxels
+        voxel_phase=_per_voxel([m.voxel_phase for m in models], models, 0.0),  # actuation
+        link_ends=np.concatenate([np.column_stack([m.link_ends[:, :2] + nv[r], m.link_ends[:, 2]])
+                                  for r, m in enumerate(models)]).astype(models[0].link_ends.dtype),
+        excl_ptr=np.concatenate([models[0].excl_ptr[:1] * 0] + [m.excl_ptr[1:] + ne[r] for r, m in enumerate(models)]),
+        robot_range=np.stack([nv[:-1], nv[1:], nl[:-1], nl[1:], ns[:-1], ns[1:]], axis=1).astype(np.int64),
+        dt=float("nan"), dt_reference=float("nan"), features=features,
+    )
+    return Model(**{f: special[f] if f in special else np.concatenate([getattr(m, f) for m in models])
+                    for f in Model._fields})
+
+
+def concat_states(models: list[Model], states: list[State]) -> State:
+    """The robots' states as one State (one link-state width for the whole batch)."""
+    if any(m.features & F_WIDE_LINKS for m in models):
+        states = [s._replace(link_state=wide_link_state(m, s.link_state)) for s, m in zip(states, models, strict=True)]
+    special = {"voxel_col": _per_voxel([s.voxel_col for s in states], models, 0.0),  # contact forces
+               "voxel_len": _per_voxel([s.voxel_len for s in states], models, 1.0)}  # length factors at T = 0
+    return State(**{f: special[f] if f in special else np.concatenate([getattr(s, f) for s in states])
+                    for f in State._fields})
 
 
 def _per_voxel(parts: list[np.ndarray], models: list[Model], fill: float) -> np.ndarray:
@@ -65,7 +100,8 @@ def _per_voxel(parts: list[np.ndarray], models: list[Model], fill: float) -> np.
 
 
 def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | None = None,
-                   record_every: float | None = None, dt_scale: float = 1.0) -> list[SimResult]:
+                   record_every: float | None = None, dt_scale: float = 1.0,
+                   backend: str = "cpu") -> list[SimResult]:
     """Simulates many scenes at once; each result equals `simulate(scene)` run alone.
 
     Args:
@@ -74,10 +110,14 @@ def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | 
         steps: step count for every robot (exclusive with time).
         record_every: trace interval (s) of the COM and kinetic energy.
         dt_scale: multiplies every robot's time step (robustness re-evaluations use 0.5).
+        backend: "cpu" (Numba's CPU threads) or "cuda" (a GPU through engine.gpu: the same steps, a
+            thread block per robot; Numba's CUDA simulator where NUMBA_ENABLE_CUDASIM=1).
 
     Returns:
         One SimResult per scene, in order. Final states are included; traces hold COM and KE only.
     """
+    if backend not in BACKENDS:
+        raise SceneError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     if not scenes:
         return []
     start = _time.perf_counter()
@@ -92,39 +132,25 @@ def simulate_batch(scenes: list[Scene], time: float | None = None, steps: int | 
     scenes, models, n_steps = [scenes[i] for i in order], [models[i] for i in order], n_steps[order]
     every = np.array([max(1, int(round(record_every / m.dt))) if record_every else max(1, int(n))
                       for m, n in zip(models, n_steps, strict=True)], np.int64)
-    tables, ranges = _concat(models)
-    states = [initial_state(m) for m in models]
-    if any(m.features & F_WIDE_LINKS for m in models):  # one link-state width for the whole batch
-        states = [dataclasses.replace(s, link_state=wide_link_state(m, s.link_state))
-                  for s, m in zip(states, models, strict=True)]
-    st = {f: np.concatenate([getattr(s, f) for s in states]) for f in states[0].__dataclass_fields__}
-    st["voxel_col"] = _per_voxel([s.voxel_col for s in states], models, 0.0)  # contact forces
-    st["voxel_len"] = _per_voxel([s.voxel_len for s in states], models, 1.0)  # length factors at T = 0
-    params = np.concatenate([m.robot_param for m in models])
+    model = concat_models(models)
+    state = concat_states(models, [initial_state(m) for m in models])
     n_samples = int((n_steps // every).max()) + 2
     nr = len(models)
-    t_out = np.zeros((nr, n_samples))
-    com_out = np.zeros((nr, n_samples, 3))
-    ke_out = np.zeros((nr, n_samples))
-    count = np.zeros(nr, np.int64)
-    status = np.zeros((nr, 3), np.int64)
-    features = F_MULTI  # each robot has its own material rows in the shared tables
-    for m in models:
-        features |= m.features
-    args = (features, 1 if features & F_POISSON else None, n_steps, every, params, ranges, CHECK_EVERY, STRAIN_LIMIT_DEFAULT,
-            tables["voxel_mat"], tables["mat_voxel"], tables["voxel_links"], tables["voxel_rest_pos"],
-            tables["voxel_dof"], tables["voxel_ext"], tables["voxel_phase"], tables["link_ends"],
-            tables["link_mat"], tables["mat_link"], tables["surf_ids"], tables["excl_ptr"], tables["excl_ids"],
-            st["voxel_pos"], st["voxel_mom"], st["voxel_q"], st["voxel_ang"], st["voxel_static"],
-            st["voxel_temp"], st["voxel_len"], st["voxel_col"], st["link_state"], st["link_flags"], st["link_out"],
-            st["surf_watch"], st["col_nbr"], st["col_count"], t_out, com_out, ke_out, count, status)
-    literal_entry(_run_batch, args, 1)(*args)
+    out = BatchOutput(np.zeros((nr, n_samples)), np.zeros((nr, n_samples, 3)), np.zeros((nr, n_samples)),
+                      np.zeros(nr, np.int64), np.zeros((nr, 3), np.int64))
+    args = (model.features, 1 if model.features & F_POISSON else None, n_steps, every, CHECK_EVERY,
+            STRAIN_LIMIT_DEFAULT, model, state, out)
+    if backend == "cuda":
+        from engine.gpu import run_batch_cuda  # Numba's CUDA target loads only here
+
+        run_batch_cuda(*args)
+    else:
+        literal_entry(_run_batch, args, 1)(*args)
     wall = (_time.perf_counter() - start) / nr
-    out = [None] * nr
+    results = [None] * nr
     for r in range(nr):
-        out[order[r]] = _result(scenes[r], models[r], ranges[r], st, status[r], t_out[r, :count[r]],
-                                com_out[r, :count[r]], ke_out[r, :count[r]], wall)
-    return out
+        results[order[r]] = _result(scenes[r], models[r], model.robot_range[r], state, out, r, wall)
+    return results
 
 
 def balanced_order(cost: np.ndarray, threads: int) -> np.ndarray:
@@ -151,19 +177,22 @@ def _steps_for(scene: Scene, model: Model, time, steps) -> int:
     return scene_steps(scene, model.dt)
 
 
-def _result(scene, model, rng, st, status, t, com, ke, wall) -> SimResult:
+def _result(scene: Scene, model: Model, rng: np.ndarray, state: State, out: BatchOutput, r: int,
+            wall: float) -> SimResult:
+    """Robot r's SimResult: its own rows of the batch's state and output."""
     v0, v1 = rng[0], rng[1]
-    steps, code, bad = (int(x) for x in status)
+    steps, code, bad = (int(x) for x in out.robot_status[r])
     reason = None
     diverged_voxel = None
     if code != OK:
-        diverged_voxel = [int(x) for x in model.voxel_index[bad - v0]] if bad >= 0 else None
-        reason = f"{REASONS[code]} at t = {steps * model.dt:.6g} s, voxel {diverged_voxel}"
+        reason, diverged_voxel = divergence(code, bad - v0 if bad >= 0 else -1, model.voxel_index, steps * model.dt)
+    count = out.sample_count[r]
+    trace = Trace(out.sample_t[r, :count].copy(), out.sample_com[r, :count].copy(), out.sample_ke[r, :count].copy())
     return SimResult(
-        status="ok" if code == OK else "diverged", reason=reason, steps=steps, time=steps * model.dt,
-        dt=model.dt, voxels=model.voxel_index.copy(), final_positions=st["voxel_pos"][v0:v1].copy(),
-        final_orientations=st["voxel_q"][v0:v1].copy(), trace=Trace(t.copy(), com.copy(), ke.copy()),
+        status=SimStatus.OK if code == OK else SimStatus.DIVERGED, reason=reason, steps=steps, time=steps * model.dt,
+        dt=model.dt, voxels=model.voxel_index.copy(), final_positions=state.voxel_pos[v0:v1].copy(),
+        final_orientations=state.voxel_q[v0:v1].copy(), trace=trace,
         wall_seconds=wall, diverged_voxel=diverged_voxel, dt_reference=model.dt_reference,
         warnings=list(scene.warnings),
-        **failure_report(st["link_flags"][rng[2]:rng[3]], model.link_ends, model.voxel_index, steps * model.dt),
+        **failure_report(state.link_flags[rng[2]:rng[3]], model.link_ends, model.voxel_index, steps * model.dt),
     )

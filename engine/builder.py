@@ -1,88 +1,97 @@
-"""Provides build_model: turns a Scene into the flat arrays of a Model, and its initial State."""
+"""Provides build_model: turns a Scene into the flat arrays of a Model (engine.model), and its initial State."""
 
 from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from engine.layout import (
-    LS_COLS, ML_A1, ML_A2, ML_AREA, ML_B1, ML_B2, ML_B3, ML_COLS, ML_E, ML_FAIL_STRAIN, ML_SA1,
-    ML_SA2, ML_SB1, ML_SB2, ML_SB3, MV_C_BOND, MV_C_COLL, MV_C_GLOBAL_LIN, MV_C_GLOBAL_ROT, MV_COLS, MV_CTE,
-    MV_E, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS, MV_K_PEN, MV_MASS, MV_MU_K, MV_MU_S,
-    MV_SQRT_MASS, MV_WEIGHT, MV_ZETA_INT, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
-    RP_COLS, RP_CONTRACT_ONLY, RP_DT, RP_FLOOR, RP_GRAVITY, RP_MAX_LEN, RP_PERIOD,
-    RP_START, RP_CLOCK0, RP_VOXEL_SIZE, RR_COLS, VE_COLS, VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT, RP_ENERGY_CHECK,
-    RP_WEIGHT, RP_E_FLOOR, RP_REBUILD_DRIFT, F_COLLIDE, F_FIXED, F_FLOOR, F_GRAVITY, F_LOADS, F_MULTI,
-    F_THERMAL, F_NONLINEAR, F_POISSON, F_WIDE_LINKS, LS_AREA, LS_COLS_FULL, MAX_CURVE_POINTS, ML_CURVE,
-    ML_EHAT, ML_NPTS, ML_NU, MV_NU,
-)
 from engine.errors import SceneError
+from engine.layout import (
+    F_COLLIDE,
+    F_FIXED,
+    F_FLOOR,
+    F_GRAVITY,
+    F_LOADS,
+    F_MULTI,
+    F_NONLINEAR,
+    F_POISSON,
+    F_THERMAL,
+    F_WIDE_LINKS,
+    LS_AREA,
+    LS_COLS,
+    LS_COLS_FULL,
+    MAX_CURVE_POINTS,
+    ML_A1,
+    ML_A2,
+    ML_AREA,
+    ML_B1,
+    ML_B2,
+    ML_B3,
+    ML_COLS,
+    ML_CURVE,
+    ML_E,
+    ML_EHAT,
+    ML_FAIL_STRAIN,
+    ML_NPTS,
+    ML_NU,
+    ML_SA1,
+    ML_SA2,
+    ML_SB1,
+    ML_SB2,
+    ML_SB3,
+    MV_C_BOND,
+    MV_C_COLL,
+    MV_C_GLOBAL_LIN,
+    MV_C_GLOBAL_ROT,
+    MV_COLS,
+    MV_CTE,
+    MV_E,
+    MV_INERTIA,
+    MV_INV_INERTIA,
+    MV_INV_MASS,
+    MV_K_PEN,
+    MV_MASS,
+    MV_MU_K,
+    MV_MU_S,
+    MV_NU,
+    MV_SQRT_MASS,
+    MV_WEIGHT,
+    MV_ZETA_INT,
+    RB_CHECK,
+    RB_COLS,
+    RP_ACTUATED,
+    RP_AMPLITUDE,
+    RP_BASE,
+    RP_CLOCK0,
+    RP_COLLISIONS,
+    RP_COLS,
+    RP_CONTRACT_ONLY,
+    RP_DT,
+    RP_E_FLOOR,
+    RP_ENERGY_CHECK,
+    RP_FLOOR,
+    RP_GRAVITY,
+    RP_MAX_LEN,
+    RP_PERIOD,
+    RP_REBUILD_DRIFT,
+    RP_START,
+    RP_VOXEL_SIZE,
+    RP_WEIGHT,
+    RR_COLS,
+    VE_COLS,
+    VE_DISP,
+    VE_FORCE,
+    VE_MOMENT,
+    VE_ROT,
+)
 from engine.materials import Material, composite_curve, curve_strain
+from engine.model import Model, State
 from engine.scene import Scene
 from engine.timestep import reference_time_step, safe_time_step
 
 F32 = np.float32
-
-
-@dataclass(frozen=True, slots=True)
-class Model:
-    """Static description of one scene; never changes during a rollout."""
-
-    voxel_index: np.ndarray  # (n_voxels, 3) int64, lattice (i, j, k)
-    voxel_rest_pos: np.ndarray  # (n_voxels, 3) float64, m, index * voxel size
-    voxel_mat: np.ndarray  # (n_voxels,) int32, row of mat_voxel (0-based palette index)
-    voxel_links: np.ndarray  # (n_voxels, 6) int32, link per face (+x, -x, +y, -y, +z, -z) or -1
-    voxel_dof: np.ndarray  # (n_voxels,) int32, fixed-DOF bitmask
-    # (n_voxels, VE_COLS) float64, force, moment, displacement, rotation; (0, VE_COLS) when the
-    # scene has no fixed voxel and no load (features without F_FIXED and F_LOADS)
-    voxel_ext: np.ndarray
-    voxel_phase: np.ndarray  # (n_voxels, 2) float64: cos and sin of 2 pi (actuation phase, fraction of a period); (0, 2) without F_THERMAL
-    mat_voxel: np.ndarray  # (n_materials, MV_COLS) float64
-    link_ends: np.ndarray  # (n_links, 3) int32, (neg voxel, pos voxel, axis)
-    link_mat: np.ndarray  # (n_links,) int32, row of mat_link
-    mat_link: np.ndarray  # (n_link_materials, ML_COLS) float64
-    surf_ids: np.ndarray  # (n_surface,) int32, voxels with fewer than 6 links (collisions only)
-    excl_ptr: np.ndarray  # (n_surface + 1,) int64, CSR of hop-excluded surface voxels
-    excl_ids: np.ndarray  # (n_excluded,) int32
-    robot_param: np.ndarray  # (1, RP_COLS) float64: dt, features, actuation
-    dt: float  # s
-    dt_reference: float  # s, Voxelyze's recommendedTimeStep for this scene
-    features: int  # layout.F_* bits: what the scene uses, hence what its kernels compute
-
-    @property
-    def n_voxels(self) -> int:
-        return self.voxel_index.shape[0]
-
-    @property
-    def n_links(self) -> int:
-        return self.link_ends.shape[0]
-
-    @property
-    def robot_range(self) -> np.ndarray:
-        return np.array([[0, self.n_voxels, 0, self.n_links, 0, self.surf_ids.shape[0]]], np.int64)
-
-
-@dataclass(frozen=True, slots=True)
-class State:
-    """Everything that changes during a rollout; kernels mutate the arrays in place."""
-
-    voxel_pos: np.ndarray  # (n_voxels, 3) m
-    voxel_mom: np.ndarray  # (n_voxels, 3) kg m/s
-    voxel_q: np.ndarray  # (n_voxels, 4) orientation (w, x, y, z), local -> global
-    voxel_ang: np.ndarray  # (n_voxels, 3) kg m^2/s, angular momentum
-    voxel_static: np.ndarray  # (n_voxels,) bool, static friction on the floor
-    voxel_temp: np.ndarray  # (n_voxels,) degC, relative temperature
-    voxel_len: np.ndarray  # (n_voxels,) float32, length factor 1 + cte T (what the step kernels read); (0,) without F_THERMAL
-    voxel_col: np.ndarray  # (n_voxels, 3) N, contact force of this step; (0, 3) without F_COLLIDE
-    link_state: np.ndarray  # (n_links, LS_COLS)
-    link_flags: np.ndarray  # (n_links,) int32
-    link_out: np.ndarray  # (n_links, 4, 3): F on neg, F on pos, M on neg, M on pos (local frames)
-    surf_watch: np.ndarray  # (n_surface, 3) m, positions at the last candidate rebuild
-    col_nbr: np.ndarray  # (n_surface, MAX_CANDIDATES) int32, candidate voxels
-    col_count: np.ndarray  # (n_surface,) int32
 
 
 def voxel_material_table(materials: list[Material], s: float, gravity: float, volume: bool = False) -> np.ndarray:
@@ -334,13 +343,15 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     if not features & (F_FIXED | F_LOADS):
         ext = np.zeros((0, VE_COLS), np.float64)  # never read: kept empty (Simulation.set_force fills it)
     i32 = np.int32  # indices in 32 bits: less memory per voxel and link, and less to stream each step
+    robot_range = np.array([[0, len(index), 0, len(link_ends), 0, len(surf)]], np.int64)
     return Model(
         voxel_index=index, voxel_rest_pos=index * float(scene.voxel_size), voxel_mat=voxel_mat.astype(i32),
         voxel_links=voxel_links.astype(i32), voxel_dof=dof.astype(i32), voxel_ext=ext,
         voxel_phase=phase_table(scene, index, voxel_mat) if features & F_THERMAL else np.zeros((0, 2)),
         mat_voxel=mat_voxel, link_ends=link_ends.astype(i32),
         link_mat=link_mat.astype(i32), mat_link=mat_link, surf_ids=surf.astype(i32), excl_ptr=excl_ptr,
-        excl_ids=excl_ids.astype(i32), robot_param=robot_param, dt=float(dt), dt_reference=float(dt_ref),
+        excl_ids=excl_ids.astype(i32), robot_param=robot_param, robot_range=robot_range, dt=float(dt),
+        dt_reference=float(dt_ref),
         features=features,
     )
 
@@ -373,7 +384,16 @@ def initial_state(model: Model) -> State:
         else np.zeros((nl, LS_COLS)),
         link_flags=np.zeros(nl, np.int32), link_out=np.zeros((nl, 4, 3)), surf_watch=np.full((ns, 3), np.inf),
         col_nbr=np.zeros((ns, MAX_CANDIDATES), np.int32), col_count=np.zeros(ns, np.int32),
+        robot_budget=initial_budget(model.robot_param),
     )
+
+
+def initial_budget(robot_param: np.ndarray) -> np.ndarray:
+    """State.robot_budget before a run: the energy check on for robots with no source but gravity;
+    KE0 and z0 are set when the run starts (the drivers at step 0)."""
+    budget = np.zeros((robot_param.shape[0], RB_COLS))
+    budget[:, RB_CHECK] = robot_param[:, RP_ENERGY_CHECK]
+    return budget
 
 
 __all__ = ["RR_COLS", "Model", "State", "build_model", "initial_state"]

@@ -1,26 +1,75 @@
 """Provides the step loops: one scene parallel over its elements, or a batch parallel over robots.
 
-Order of one step (Voxelyze's doTimeStep, physics.md section 3): temperatures for this time, all
-link forces from the previous state, contact forces from the start-of-step state, all voxels.
+Both run `_run_robot`, the one definition of a step's order (Voxelyze's doTimeStep, physics.md
+section 3): temperatures for this time, all link forces from the previous state, the collision
+candidates where surface voxels drifted, contact forces from the start-of-step state, all voxels,
+then the transverse strains of the volume effects for the next link pass; every `check_every` steps a
+divergence check. The drivers differ only in the passes they hand it: parallel over elements
+(`_*_pass`, one scene) or serial over one robot's ranges (`_*_serial`, inlined into the batch's
+loop over robots, which runs each robot on one thread).
+
+Kernels take the arrays grouped: `model` (builder.Model, what the scenes are; kernels only read it)
+and `state` (builder.State, what the steps change), named tuples of arrays; row r of
+model.robot_param and model.robot_range describes robot r (a lone scene is robot 0).
 """
 
 import math
 
-import numpy as np
 from numba import literally, njit, prange, types
 
-from engine.jit import NJ as _NJ  # first: registers the cache stamp of the kernel sources
-from engine.jit import NJ_PLAIN as _NJ_PLAIN  # diagnostics: no contraction, the same sums as NumPy's
 from engine.collision import _needs_rebuild, _rebuild_candidates
-from engine.kernels import _contact_force, _link_forces, _link_transverse, _set_temperatures, _voxel_step
-from engine.layout import LF_FAILED
-from engine.layout import (
-    F_COLLIDE, F_THERMAL, LS_STRAIN, MV_INV_INERTIA, MV_INV_MASS, MV_MASS, RP_ACTUATED, RP_AMPLITUDE, RP_BASE, RP_COLLISIONS,
-    RP_CLOCK0, RP_CONTRACT_ONLY, RP_DT, RP_E_FLOOR, RP_ENERGY_CHECK, RP_FLOOR, RP_GRAVITY, RP_KE0, RP_PERIOD, RP_START,
-    RP_MAX_LEN, RP_REBUILD_DRIFT, RP_VOXEL_SIZE, RP_WEIGHT, RP_Z0, RR_L0,
-    RR_L1, RR_S0, RR_S1, RR_V0, RR_V1,
+from engine.jit import NJ as _NJ  # registers the kernel sources' cache stamp (engine.jit)
+from engine.jit import NJ_PLAIN as _NJ_PLAIN  # diagnostics: no contraction, the same sums as NumPy's
+from engine.kernels import (
+    _contact_force,
+    _fix_voxel,
+    _link_forces,
+    _link_transverse,
+    _set_temperatures,
+    _voxel_step,
 )
-
+from engine.layout import (
+    F_COLLIDE,
+    F_FIXED,
+    F_THERMAL,
+    LF_FAILED,
+    LS_STRAIN,
+    MV_INV_INERTIA,
+    MV_INV_MASS,
+    MV_MASS,
+    RB_CHECK,
+    RB_KE0,
+    RB_Z0,
+    RP_ACTUATED,
+    RP_COLLISIONS,
+    RP_DT,
+    RP_E_FLOOR,
+    RP_REBUILD_DRIFT,
+    RP_VOXEL_SIZE,
+    RP_WEIGHT,
+    RR_L0,
+    RR_L1,
+    RR_S0,
+    RR_S1,
+    RR_V0,
+    RR_V1,
+)
+from engine.model import (  # state arrays by index (engine.model)
+    S_COL_COUNT,
+    S_COL_NBR,
+    S_LINK_FLAGS,
+    S_LINK_OUT,
+    S_LINK_STATE,
+    S_ROBOT_BUDGET,
+    S_SURF_WATCH,
+    S_VOXEL_ANG,
+    S_VOXEL_COL,
+    S_VOXEL_LEN,
+    S_VOXEL_MOM,
+    S_VOXEL_POS,
+    S_VOXEL_Q,
+    S_VOXEL_STATIC,
+)
 
 # Divergence codes returned by the drivers.
 OK, NON_FINITE, STRAIN_LIMIT, RUNAWAY, ENERGY_GROWTH = 0, 1, 2, 3, 4
@@ -28,12 +77,22 @@ ENERGY_SLACK = 1.5  # KE may exceed its budget by this factor (symplectic Euler'
 
 
 @njit(**_NJ_PLAIN)
-def _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel, link_state, link_ends,
-           link_flags, param, strain_limit):
-    """Cheap divergence test: non-finite state, a link strained past the limit, a voxel moving more
-    than a quarter voxel in one step (no stable explicit step does that), or kinetic energy above
-    what the scene's sources can supply. Returns (code, voxel). Failed links (section 12) carry no
-    force and may stretch without bound: their strain is not a sign of divergence."""
+def _check(r, strain_limit, model, state):
+    """Cheap divergence test of robot r: non-finite state, a link strained past the limit, a voxel
+    moving more than a quarter voxel in one step (no stable explicit step does that), or kinetic
+    energy above what the scene's sources can supply (state.robot_budget). Returns (code, voxel).
+    Failed links (section 12) carry no force and may stretch without bound: their strain is not a
+    sign of divergence."""
+    rr = model.robot_range[r]
+    v0, v1, l0, l1 = rr[RR_V0], rr[RR_V1], rr[RR_L0], rr[RR_L1]
+    param = model.robot_param[r]
+    budget = state[S_ROBOT_BUDGET][r]
+    voxel_pos = state[S_VOXEL_POS]
+    voxel_mom = state[S_VOXEL_MOM]
+    voxel_ang = state[S_VOXEL_ANG]
+    voxel_mat, mat_voxel, link_ends = model.voxel_mat, model.mat_voxel, model.link_ends
+    link_state = state[S_LINK_STATE]
+    link_flags = state[S_LINK_FLAGS]
     dt = param[RP_DT]
     voxel_size = param[RP_VOXEL_SIZE]
     step_limit = 0.25 * voxel_size
@@ -48,13 +107,34 @@ def _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel
     for k in range(l0, l1):
         if abs(link_state[k, LS_STRAIN]) > strain_limit and (link_flags[k] & LF_FAILED) == 0:
             return STRAIN_LIMIT, link_ends[k, 0]
-    if param[RP_ENERGY_CHECK] != 0.0:
+    if budget[RB_CHECK] != 0.0:
         _, _, cz, ke = _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel)
         # with no source but gravity: KE <= KE0 + work of gravity (elastic energy starts at zero)
-        budget = param[RP_KE0] + max(0.0, param[RP_WEIGHT] * (param[RP_Z0] - cz))
-        if ke > ENERGY_SLACK * budget + param[RP_E_FLOOR]:
+        allowed = budget[RB_KE0] + max(0.0, param[RP_WEIGHT] * (budget[RB_Z0] - cz))
+        if ke > ENERGY_SLACK * allowed + param[RP_E_FLOOR]:
             return ENERGY_GROWTH, _fastest(v0, v1, voxel_mom, voxel_mat, mat_voxel)
     return OK, -1
+
+
+@njit(**_NJ_PLAIN)
+def _start_budget(r, model, state):
+    """Robot r's energy budget starts from the state its run begins in: KE0 and the COM height z0."""
+    rr = model.robot_range[r]
+    _, _, cz, ke = _com_ke(rr[RR_V0], rr[RR_V1], state[S_VOXEL_POS], state[S_VOXEL_MOM], state[S_VOXEL_ANG],
+                           model.voxel_mat, model.mat_voxel)
+    state[S_ROBOT_BUDGET][r, RB_KE0] = ke
+    state[S_ROBOT_BUDGET][r, RB_Z0] = cz
+
+
+@njit(**_NJ_PLAIN)
+def _record(r, k, t, model, state, out):
+    """Sample k of robot r at time t (s): its COM (m) and kinetic energy (J), into the batch's output."""
+    rr = model.robot_range[r]
+    cx, cy, cz, ke = _com_ke(rr[RR_V0], rr[RR_V1], state[S_VOXEL_POS], state[S_VOXEL_MOM], state[S_VOXEL_ANG],
+                             model.voxel_mat, model.mat_voxel)
+    out.sample_t[r, k] = t
+    out.sample_com[r, k, 0], out.sample_com[r, k, 1], out.sample_com[r, k, 2] = cx, cy, cz
+    out.sample_ke[r, k] = ke
 
 
 @njit(**_NJ_PLAIN)
@@ -64,6 +144,17 @@ def _has_pairs(s0, s1, col_count):
         if col_count[si] > 0:
             return True
     return False
+
+
+@njit(**_NJ_PLAIN)
+def _clear_contacts(s0, s1, surf_ids, voxel_col):
+    """Zero contact force on surface voxels [s0, s1) (after a rebuild: while no pair is in range the
+    contact pass does not run, and no force of an ended contact may remain)."""
+    for si in range(s0, s1):
+        i = surf_ids[si]
+        voxel_col[i, 0] = 0.0
+        voxel_col[i, 1] = 0.0
+        voxel_col[i, 2] = 0.0
 
 
 @njit(**_NJ_PLAIN)
@@ -100,60 +191,193 @@ def _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel):
     return cx / mt, cy / mt, cz / mt, ke
 
 
+@njit(**_NJ_PLAIN)
+def _finish(r, samples, steps, code, voxel, out):
+    """Robot r's sample count and status (written here, not in the parallel loop: see engine.model)."""
+    out.sample_count[r] = samples
+    out.robot_status[r, 0], out.robot_status[r, 1], out.robot_status[r, 2] = steps, code, voxel
+
+
+# The passes. Each binds the arrays it needs before its element loop (one reference-count update
+# per array, not per element) with one assignment each (see engine.model). Lone scene: parallel over
+# the elements of [lo, hi), each writing only its own rows.
 @njit(parallel=True, **_NJ)
-def _links_pass(features, s, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends,
-                link_mat, mat_link,
-                # outputs
-                link_state, link_flags, link_out):
-    """Forces of every link, in parallel (each link writes only its own rows)."""
-    for k in prange(link_ends.shape[0]):
+def _links_pass(features, s, l0, l1, model, state):
+    """Forces of links [l0, l1), in parallel."""
+    voxel_pos = state[S_VOXEL_POS]
+    voxel_q = state[S_VOXEL_Q]
+    voxel_len = state[S_VOXEL_LEN]
+    link_state = state[S_LINK_STATE]
+    link_flags = state[S_LINK_FLAGS]
+    link_out = state[S_LINK_OUT]
+    voxel_mat, mat_voxel, link_ends, link_mat, mat_link = (model.voxel_mat, model.mat_voxel, model.link_ends,
+                                                           model.link_mat, model.mat_link)
+    for k in prange(l0, l1):
         _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends, link_mat,
                      mat_link, s, link_state, link_flags, link_out)
 
 
 @njit(parallel=True, **_NJ)
-def _transverse_pass(features, s, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel, voxel_dof,
-                     voxel_ext,
-                     # outputs
-                     link_state):
-    """Transverse areas and strain sums of every link for the next force pass (volume effects), in
+def _transverse_pass(features, s, l0, l1, model, state):
+    """Transverse areas and strain sums of links [l0, l1) for the next force pass (volume effects), in
     parallel: each link writes only its own LS_AREA and LS_TSUM and reads LS_STRAIN, not written here."""
-    for k in prange(link_ends.shape[0]):
+    link_state = state[S_LINK_STATE]
+    voxel_links, link_ends, link_mat, mat_link = model.voxel_links, model.link_ends, model.link_mat, model.mat_link
+    voxel_mat, mat_voxel, voxel_dof, voxel_ext = model.voxel_mat, model.mat_voxel, model.voxel_dof, model.voxel_ext
+    for k in prange(l0, l1):
         _link_transverse(k, features, s, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel,
                          voxel_dof, voxel_ext, link_state)
 
 
 @njit(parallel=True, **_NJ)
-def _contacts_pass(features, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat,
-                   mat_voxel,
-                   # outputs
-                   voxel_col):
-    """Self-contact force of every surface voxel from its candidate list, in parallel (gathered)."""
-    for si in prange(surf_ids.shape[0]):
+def _contacts_pass(features, s, s0, s1, model, state):
+    """Self-contact force of surface voxels [s0, s1) from their candidate lists, in parallel (gathered)."""
+    col_nbr = state[S_COL_NBR]
+    col_count = state[S_COL_COUNT]
+    voxel_pos = state[S_VOXEL_POS]
+    voxel_mom = state[S_VOXEL_MOM]
+    voxel_len = state[S_VOXEL_LEN]
+    voxel_col = state[S_VOXEL_COL]
+    surf_ids, voxel_mat, mat_voxel = model.surf_ids, model.voxel_mat, model.mat_voxel
+    for si in prange(s0, s1):
         i = surf_ids[si]
         voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
             si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat, mat_voxel, s)
 
 
 @njit(parallel=True, **_NJ)
-def _voxels_pass(features, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
-                 voxel_dof, voxel_ext, voxel_len, voxel_col,
-                 # outputs
-                 voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static):
-    """Integrates every voxel, in parallel (each gathers its own links' outputs)."""
-    for i in prange(voxel_pos.shape[0]):
-        _voxel_step(i, features, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
-                    voxel_rest_pos, voxel_dof, voxel_ext, voxel_len, voxel_col,
-                    voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
+def _voxels_pass(features, p, v0, v1, model, state):
+    """Integrates voxels [v0, v1) of the robot whose parameter row is p, in parallel (each gathers its
+    own links' outputs); fixed degrees of freedom after the free step (all fixed: instead of it)."""
+    voxel_len = state[S_VOXEL_LEN]
+    voxel_col = state[S_VOXEL_COL]
+    link_out = state[S_LINK_OUT]
+    voxel_pos = state[S_VOXEL_POS]
+    voxel_mom = state[S_VOXEL_MOM]
+    voxel_q = state[S_VOXEL_Q]
+    voxel_ang = state[S_VOXEL_ANG]
+    voxel_static = state[S_VOXEL_STATIC]
+    voxel_mat, mat_voxel, voxel_links, voxel_ext = model.voxel_mat, model.mat_voxel, model.voxel_links, model.voxel_ext
+    voxel_dof, voxel_rest_pos = model.voxel_dof, model.voxel_rest_pos
+    for i in prange(v0, v1):
+        dof = voxel_dof[i] if features & F_FIXED else 0
+        if dof != 63:
+            _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, voxel_ext, voxel_len, voxel_col,
+                        voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
+        if dof != 0:
+            _fix_voxel(i, dof, voxel_ext, voxel_rest_pos, voxel_pos, voxel_mom, voxel_q, voxel_ang)
+
+
+# A robot of a batch: the same loops, serial, inlined into the batch's parallel loop over robots.
+@njit(inline="always", **_NJ)
+def _links_serial(features, s, l0, l1, model, state):
+    voxel_pos = state[S_VOXEL_POS]
+    voxel_q = state[S_VOXEL_Q]
+    voxel_len = state[S_VOXEL_LEN]
+    link_state = state[S_LINK_STATE]
+    link_flags = state[S_LINK_FLAGS]
+    link_out = state[S_LINK_OUT]
+    voxel_mat, mat_voxel, link_ends, link_mat, mat_link = (model.voxel_mat, model.mat_voxel, model.link_ends,
+                                                           model.link_mat, model.mat_link)
+    for k in range(l0, l1):
+        _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends, link_mat,
+                     mat_link, s, link_state, link_flags, link_out)
+
+
+@njit(inline="always", **_NJ)
+def _transverse_serial(features, s, l0, l1, model, state):
+    link_state = state[S_LINK_STATE]
+    voxel_links, link_ends, link_mat, mat_link = model.voxel_links, model.link_ends, model.link_mat, model.mat_link
+    voxel_mat, mat_voxel, voxel_dof, voxel_ext = model.voxel_mat, model.mat_voxel, model.voxel_dof, model.voxel_ext
+    for k in range(l0, l1):
+        _link_transverse(k, features, s, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel,
+                         voxel_dof, voxel_ext, link_state)
+
+
+@njit(inline="always", **_NJ)
+def _contacts_serial(features, s, s0, s1, model, state):
+    col_nbr = state[S_COL_NBR]
+    col_count = state[S_COL_COUNT]
+    voxel_pos = state[S_VOXEL_POS]
+    voxel_mom = state[S_VOXEL_MOM]
+    voxel_len = state[S_VOXEL_LEN]
+    voxel_col = state[S_VOXEL_COL]
+    surf_ids, voxel_mat, mat_voxel = model.surf_ids, model.voxel_mat, model.mat_voxel
+    for si in range(s0, s1):
+        i = surf_ids[si]
+        voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
+            si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat, mat_voxel, s)
+
+
+@njit(inline="always", **_NJ)
+def _voxels_serial(features, p, v0, v1, model, state):
+    voxel_len = state[S_VOXEL_LEN]
+    voxel_col = state[S_VOXEL_COL]
+    link_out = state[S_LINK_OUT]
+    voxel_pos = state[S_VOXEL_POS]
+    voxel_mom = state[S_VOXEL_MOM]
+    voxel_q = state[S_VOXEL_Q]
+    voxel_ang = state[S_VOXEL_ANG]
+    voxel_static = state[S_VOXEL_STATIC]
+    voxel_mat, mat_voxel, voxel_links, voxel_ext = model.voxel_mat, model.mat_voxel, model.voxel_links, model.voxel_ext
+    voxel_dof, voxel_rest_pos = model.voxel_dof, model.voxel_rest_pos
+    for i in range(v0, v1):
+        dof = voxel_dof[i] if features & F_FIXED else 0
+        if dof != 63:
+            _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, voxel_ext, voxel_len, voxel_col,
+                        voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
+        if dof != 0:
+            _fix_voxel(i, dof, voxel_ext, voxel_rest_pos, voxel_pos, voxel_mom, voxel_q, voxel_ang)
+
+
+@njit(inline="always", **_NJ)
+def _no_pass(features, s, lo, hi, model, state):
+    """The transverse pass of scenes without volume effects: nothing."""
+
+
+@njit(inline="always", **_NJ)
+def _run_robot(f_links, f_contacts, f_voxels, r, step0, n_steps, check_every, strain_limit, model, state,
+               links, transverse, contacts, voxels):
+    """Advances robot r from step `step0` by up to n_steps: the step order of both drivers.
+
+    f_links, f_contacts, f_voxels: the feature bits (layout.F_*) that each pass is compiled for;
+    links, transverse, contacts, voxels: the passes (parallel or serial). Each robot's own switches
+    (gravity, floor, actuation, collisions) still apply. The energy budget starts at step 0.
+    Returns (steps taken, divergence code, voxel).
+    """
+    p = model.robot_param[r]
+    rr = model.robot_range[r]
+    v0, v1, l0, l1, s0, s1 = rr[RR_V0], rr[RR_V1], rr[RR_L0], rr[RR_L1], rr[RR_S0], rr[RR_S1]
+    dt = p[RP_DT]
+    s = p[RP_VOXEL_SIZE]
+    actuated = (f_voxels & F_THERMAL) != 0 and p[RP_ACTUATED] != 0.0
+    collide = (f_voxels & F_COLLIDE) != 0 and p[RP_COLLISIONS] != 0.0 and s1 > s0
+    if step0 == 0:
+        _start_budget(r, model, state)
+    for n in range(n_steps):
+        if actuated:
+            _set_temperatures(r, (step0 + n) * dt, model, state)
+        links(f_links, s, l0, l1, model, state)
+        if collide:
+            if _needs_rebuild(s0, s1, model.surf_ids, state[S_SURF_WATCH], state[S_VOXEL_POS], p[RP_REBUILD_DRIFT]):
+                _rebuild_candidates(s0, s1, model.surf_ids, state[S_VOXEL_POS], model.excl_ptr, model.excl_ids,
+                                    2.5 * s, state[S_SURF_WATCH], state[S_COL_NBR], state[S_COL_COUNT])
+                _clear_contacts(s0, s1, model.surf_ids, state[S_VOXEL_COL])
+            if _has_pairs(s0, s1, state[S_COL_COUNT]):  # no pair in range, no collision work
+                contacts(f_contacts, s, s0, s1, model, state)
+        voxels(f_voxels, p, v0, v1, model, state)
+        # transverse info for the next link pass: reads only this step's strains, which nothing after
+        # the link pass changes, and writes only what the next link pass reads
+        transverse(f_voxels, s, l0, l1, model, state)
+        if (n + 1) % check_every == 0 or n + 1 == n_steps:
+            code, bad = _check(r, strain_limit, model, state)
+            if code != OK:
+                return n + 1, code, bad
+    return n_steps, OK, -1
 
 
 @njit(**_NJ)
-def _advance(f_links, f_contacts, f_voxels, poisson, n_steps, step0, robot_param, check_every, strain_limit,
-             voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext,
-             voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
-             # outputs (state)
-             voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col,
-             link_state, link_flags, link_out, surf_watch, col_nbr, col_count):
+def _advance(f_links, f_contacts, f_voxels, poisson, n_steps, step0, check_every, strain_limit, model, state):
     """Advances one scene (robot 0 of the tables) by up to n_steps; each pass runs in parallel.
 
     f_links, f_contacts, f_voxels: the scene's feature bits that each pass reads (layout.F_*),
@@ -165,160 +389,55 @@ def _advance(f_links, f_contacts, f_voxels, poisson, n_steps, step0, robot_param
     literally(f_links)
     literally(f_contacts)
     literally(f_voxels)
-    p = robot_param[0]
-    dt = p[RP_DT]
-    s = p[RP_VOXEL_SIZE]
-    nv = voxel_pos.shape[0]
-    nl = link_ends.shape[0]
-    ns = surf_ids.shape[0]
-    gravity = p[RP_GRAVITY] != 0.0
-    floor = p[RP_FLOOR] != 0.0
-    pairs = _has_pairs(0, ns, col_count)
-    for n in range(n_steps):
-        step = step0 + n
-        if f_voxels & F_THERMAL:
-            _set_temperatures(0, nv, step * dt, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START],
-                              p[RP_CLOCK0], p[RP_CONTRACT_ONLY] != 0.0, p[RP_MAX_LEN], voxel_phase, voxel_mat,
-                              mat_voxel, voxel_temp, voxel_len)
-        _links_pass(f_links, s, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends,
-                    link_mat, mat_link, link_state, link_flags, link_out)
-        if poisson is not None:  # transverse info for the next link pass, from this pass's strains
-            _transverse_pass(f_voxels, s, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel,
-                             voxel_dof, voxel_ext, link_state)
-        if f_voxels & F_COLLIDE:
-            if _needs_rebuild(0, ns, surf_ids, surf_watch, voxel_pos, p[RP_REBUILD_DRIFT]):
-                _rebuild_candidates(0, ns, surf_ids, voxel_pos, excl_ptr, excl_ids, 2.5 * s,
-                                    surf_watch, col_nbr, col_count)
-                had = pairs
-                pairs = _has_pairs(0, ns, col_count)
-                if had and not pairs:  # the last contacts ended: no stale forces
-                    for si in range(ns):
-                        voxel_col[surf_ids[si], :] = 0.0
-        if (f_voxels & F_COLLIDE) and pairs:  # no pair in range, no collision work
-            _contacts_pass(f_contacts, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len,
-                           voxel_mat, mat_voxel, voxel_col)
-        _voxels_pass(f_voxels, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
-                     voxel_dof, voxel_ext, voxel_len, voxel_col, voxel_pos, voxel_mom, voxel_q, voxel_ang,
-                     voxel_static)
-        if (n + 1) % check_every == 0 or n + 1 == n_steps:
-            code, bad = _check(0, nv, 0, nl, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel,
-                               link_state, link_ends, link_flags, robot_param[0], strain_limit)
-            if code != OK:
-                return n + 1, code, bad
-    return n_steps, OK, -1
-
-
-@njit(inline="always", **_NJ)
-def _step_robot(p, rng, features, step, voxel_mat, mat_voxel, voxel_links, voxel_rest_pos,
-                voxel_dof, voxel_ext, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
-                voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_len, voxel_col,
-                link_state, link_flags, link_out, surf_watch, col_nbr, col_count):
-    """One step of a robot (p: its parameter row, rng: its index ranges), serially over its own
-    voxel, link and surface ranges, after its temperatures for this step are set. (At most 30
-    arguments: beyond that CPython 3.11 compiles the call as f(*args), which Numba cannot inline.)"""
-    v0, v1 = rng[RR_V0], rng[RR_V1]
-    l0, l1 = rng[RR_L0], rng[RR_L1]
-    s0, s1 = rng[RR_S0], rng[RR_S1]
-    dt = p[RP_DT]
-    s = p[RP_VOXEL_SIZE]
-    for k in range(l0, l1):
-        _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends, link_mat,
-                     mat_link, s, link_state, link_flags, link_out)
-    if (features & F_COLLIDE) and p[RP_COLLISIONS] != 0.0 and s1 > s0:
-        if _needs_rebuild(s0, s1, surf_ids, surf_watch, voxel_pos, p[RP_REBUILD_DRIFT]):
-            _rebuild_candidates(s0, s1, surf_ids, voxel_pos, excl_ptr, excl_ids, 2.5 * s,
-                                surf_watch, col_nbr, col_count)
-        for si in range(s0, s1):
-            i = surf_ids[si]
-            voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
-                si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat,
-                mat_voxel, s)
-    gravity = p[RP_GRAVITY] != 0.0
-    floor = p[RP_FLOOR] != 0.0
-    for i in range(v0, v1):
-        _voxel_step(i, features, dt, s, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
-                    voxel_rest_pos, voxel_dof, voxel_ext, voxel_len, voxel_col,
-                    voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
+    if poisson is None:
+        return _run_robot(f_links, f_contacts, f_voxels, 0, step0, n_steps, check_every, strain_limit, model, state,
+                          _links_pass, _no_pass, _contacts_pass, _voxels_pass)
+    return _run_robot(f_links, f_contacts, f_voxels, 0, step0, n_steps, check_every, strain_limit, model, state,
+                      _links_pass, _transverse_pass, _contacts_pass, _voxels_pass)
 
 
 @njit(**_NJ)
-def _run_batch(features, poisson, robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
-               voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase,
-               link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
-               voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col,
-               link_state, link_flags, link_out, surf_watch, col_nbr, col_count,
-               # outputs
-               sample_t, sample_com, sample_ke, sample_count, robot_status):
+def _run_batch(features, poisson, robot_steps, robot_sample_every, check_every, strain_limit, model, state, out):
     """Runs every robot to its own step count, robots in parallel; samples COM and KE.
 
     features: the union of the robots' feature bits, made a literal here so that the robot loop is
     compiled for it; each robot's own switches still apply within it. poisson: None when no robot has
-    volume effects, so that Numba prunes the transverse loop at typing time (as _advance), else 1.
-    robot_status[r] = (steps taken, divergence code, voxel).
+    volume effects, so that Numba prunes the transverse pass at typing time (as _advance), else 1.
+    out (batch.BatchOutput): sample_t, sample_com, sample_ke, sample_count, and robot_status[r] =
+    (steps taken, divergence code, voxel).
     """
     literally(features)
-    _batch_robots(features, poisson, robot_steps, robot_sample_every, robot_param, robot_range, check_every,
-                  strain_limit, voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext,
-                  voxel_phase, link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids, voxel_pos,
-                  voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col, link_state,
-                  link_flags, link_out, surf_watch, col_nbr, col_count, sample_t, sample_com, sample_ke,
-                  sample_count, robot_status)
+    _batch_robots(features, poisson, robot_steps, robot_sample_every, check_every, strain_limit, model, state, out)
 
 
 @njit(parallel=True, **_NJ)
-def _batch_robots(features, poisson, robot_steps, robot_sample_every, robot_param, robot_range, check_every, strain_limit,
-               voxel_mat, mat_voxel, voxel_links, voxel_rest_pos, voxel_dof, voxel_ext, voxel_phase,
-               link_ends, link_mat, mat_link, surf_ids, excl_ptr, excl_ids,
-               voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static, voxel_temp, voxel_len, voxel_col,
-               link_state, link_flags, link_out, surf_watch, col_nbr, col_count,
-               # outputs
-               sample_t, sample_com, sample_ke, sample_count, robot_status):
-    """The robot loop of _run_batch (features arrives as a literal)."""
+def _batch_robots(features, poisson, robot_steps, robot_sample_every, check_every, strain_limit, model, state, out):
+    """The robot loop of _run_batch (features arrives as a literal). Each robot steps in chunks that
+    end at its sample times, as Simulation.run steps a lone scene (the same divergence checks)."""
     for r in prange(robot_steps.shape[0]):
-        v0, v1 = robot_range[r, RR_V0], robot_range[r, RR_V1]
-        l0, l1 = robot_range[r, RR_L0], robot_range[r, RR_L1]
-        dt = robot_param[r, RP_DT]
-        every = robot_sample_every[r]
         n_steps = robot_steps[r]
-        cx, cy, cz, ke = _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel)
-        robot_param[r, RP_KE0] = ke
-        robot_param[r, RP_Z0] = cz
-        sample_t[r, 0] = 0.0
-        sample_com[r, 0, 0], sample_com[r, 0, 1], sample_com[r, 0, 2] = cx, cy, cz
-        sample_ke[r, 0] = ke
-        ns = 1
-        robot_status[r, 0], robot_status[r, 1], robot_status[r, 2] = n_steps, OK, -1
-        p = robot_param[r]
-        actuated = (features & F_THERMAL) != 0 and p[RP_ACTUATED] != 0.0
-        for step in range(n_steps):
-            if actuated:
-                _set_temperatures(v0, v1, step * dt, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START],
-                                  p[RP_CLOCK0], p[RP_CONTRACT_ONLY] != 0.0, p[RP_MAX_LEN], voxel_phase,
-                                  voxel_mat, mat_voxel, voxel_temp, voxel_len)
-            _step_robot(p, robot_range[r], features, step, voxel_mat, mat_voxel, voxel_links,
-                        voxel_rest_pos, voxel_dof, voxel_ext, link_ends, link_mat, mat_link,
-                        surf_ids, excl_ptr, excl_ids, voxel_pos, voxel_mom, voxel_q, voxel_ang,
-                        voxel_static, voxel_len, voxel_col, link_state, link_flags, link_out,
-                        surf_watch, col_nbr, col_count)
-            if poisson is not None:  # transverse info for the next step; reads only this step's strains
-                for k in range(l0, l1):
-                    _link_transverse(k, features, p[RP_VOXEL_SIZE], voxel_links, link_ends, link_mat, mat_link,
-                                     voxel_mat, mat_voxel, voxel_dof, voxel_ext, link_state)
-            done = step + 1
-            if done % check_every == 0 or done == n_steps:
-                code, bad = _check(v0, v1, l0, l1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel,
-                                   link_state, link_ends, link_flags, robot_param[r], strain_limit)
-                if code != OK:
-                    robot_status[r, 0], robot_status[r, 1], robot_status[r, 2] = done, code, bad
-                    break
-            if done % every == 0 or done == n_steps:
-                cx, cy, cz, ke = _com_ke(v0, v1, voxel_pos, voxel_mom, voxel_ang, voxel_mat, mat_voxel)
-                sample_t[r, ns] = done * dt
-                sample_com[r, ns, 0], sample_com[r, ns, 1], sample_com[r, ns, 2] = cx, cy, cz
-                sample_ke[r, ns] = ke
-                ns += 1
-        sample_count[r] = ns
-
+        every = robot_sample_every[r]
+        dt = model.robot_param[r, RP_DT]
+        _record(r, 0, 0.0, model, state, out)
+        k = 1
+        done = 0
+        code = OK
+        bad = -1
+        while done < n_steps:
+            chunk = min(every - done % every, n_steps - done)
+            if poisson is None:
+                taken, code, bad = _run_robot(features, features, features, r, done, chunk, check_every, strain_limit,
+                                              model, state, _links_serial, _no_pass, _contacts_serial, _voxels_serial)
+            else:
+                taken, code, bad = _run_robot(features, features, features, r, done, chunk, check_every, strain_limit,
+                                              model, state, _links_serial, _transverse_serial, _contacts_serial,
+                                              _voxels_serial)
+            done += taken
+            _record(r, k, done * dt, model, state, out)
+            k += 1
+            if code != OK:
+                break
+        _finish(r, k, done, code, bad, out)
 
 
 def literal_entry(dispatcher, args: tuple, n_literal: int):

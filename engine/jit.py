@@ -16,8 +16,9 @@ import os
 
 from numba.core.caching import CacheImpl, _CacheLocator
 
-# The files whose contents end up in compiled engine code (beside each function's own file).
-KERNEL_SOURCES = ("collision.py", "drivers.py", "jit.py", "kernels.py", "layout.py", "quat.py")
+# The files whose contents end up in compiled engine code (beside each function's own file);
+# model.py: the field order of the named tuples the kernels index.
+KERNEL_SOURCES = ("collision.py", "drivers.py", "jit.py", "kernels.py", "layout.py", "model.py", "quat.py")
 ENGINE_DIR = os.path.dirname(os.path.abspath(__file__))
 
 # Options of the step kernels: a * b + c as one FMA. Diagnostics and collision kernels use NJ_PLAIN.

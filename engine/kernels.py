@@ -4,7 +4,10 @@ Kernels follow Voxelyze's doTimeStep (physics.md section 3): every link computes
 state at the end of the previous step; then every voxel gathers the forces of its own <= 6 links and
 integrates. Nothing writes another element's data, so the loops can run in `prange` without races.
 Element functions (`_link_forces`, `_voxel_step`) are shared by the single-scene driver, which runs
-them in parallel over elements, and the batch driver, which runs whole robots in parallel.
+them in parallel over elements, and the batch driver, which runs whole robots in parallel. They take
+arrays, inputs first and outputs last: the drivers' passes take the grouped Model and State
+(engine.model) and bind the arrays they need before their element loops, because an array taken out
+of a tuple inside a hot loop costs a reference-count update per element.
 
 Each takes `features`, the scene's feature bits (layout.F_*). The drivers pass it as a Numba literal,
 so every `if features & F_...` is decided at compile time: a scene without a floor runs kernels with
@@ -18,18 +21,77 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-from engine.jit import NJ as _NJ  # first: registers the cache stamp of the kernel sources
+from engine.jit import NJ as _NJ  # registers the kernel sources' cache stamp (engine.jit)
 from engine.layout import (
-    F_COLLIDE, F_FIXED, F_FLOOR, F_GRAVITY, F_LOADS, F_MULTI, F_THERMAL, LF_FAILED, LF_LARGE, LF_VEL_VALID, LS_ANG1, LS_ANG2, LS_MAX_STRAIN, LS_POS2, LS_STRAIN,
-    ML_A1, ML_A2, ML_AREA, ML_B1, ML_B2, ML_B3, ML_E, ML_FAIL_STRAIN, ML_SA1, ML_SA2, ML_SB1,
-    ML_SB2, ML_SB3, MV_C_BOND, MV_C_COLL, MV_C_GLOBAL_LIN, MV_C_GLOBAL_ROT, MV_CTE, MV_INV_INERTIA,
-    MV_INV_MASS, MV_K_PEN, MV_MASS, MV_MU_K, MV_MU_S, MV_WEIGHT,
-    VE_DISP, VE_FORCE, VE_MOMENT, VE_ROT,
-)
-from engine.layout import (  # volume effects and plasticity
-    F_NONLINEAR, F_POISSON, LS_AREA, LS_OFFSET, LS_TSUM, MAX_CURVE_POINTS, ML_CURVE, ML_EHAT, ML_NPTS, ML_NU, MV_E,
+    F_COLLIDE,
+    F_FIXED,
+    F_FLOOR,
+    F_GRAVITY,
+    F_LOADS,
+    F_MULTI,
+    F_NONLINEAR,
+    F_POISSON,
+    F_THERMAL,
+    LF_FAILED,
+    LF_LARGE,
+    LF_VEL_VALID,
+    LS_ANG1,
+    LS_ANG2,
+    LS_AREA,
+    LS_MAX_STRAIN,
+    LS_OFFSET,
+    LS_POS2,
+    LS_STRAIN,
+    LS_TSUM,
+    MAX_CURVE_POINTS,
+    ML_A2,
+    ML_AREA,
+    ML_B1,
+    ML_B2,
+    ML_B3,
+    ML_CURVE,
+    ML_E,
+    ML_EHAT,
+    ML_FAIL_STRAIN,
+    ML_NPTS,
+    ML_NU,
+    ML_SA1,
+    ML_SA2,
+    ML_SB1,
+    ML_SB2,
+    ML_SB3,
+    MV_C_BOND,
+    MV_C_COLL,
+    MV_C_GLOBAL_LIN,
+    MV_C_GLOBAL_ROT,
+    MV_CTE,
+    MV_E,
+    MV_INV_INERTIA,
+    MV_INV_MASS,
+    MV_K_PEN,
+    MV_MU_K,
+    MV_MU_S,
     MV_NU,
+    MV_WEIGHT,
+    RP_AMPLITUDE,
+    RP_BASE,
+    RP_CLOCK0,
+    RP_CONTRACT_ONLY,
+    RP_DT,
+    RP_FLOOR,
+    RP_GRAVITY,
+    RP_MAX_LEN,
+    RP_PERIOD,
+    RP_START,
+    RP_VOXEL_SIZE,
+    RR_V0,
+    RR_V1,
+    VE_DISP,
+    VE_FORCE,
+    VE_MOMENT,
+    VE_ROT,
 )
+from engine.model import S_VOXEL_LEN, S_VOXEL_TEMP
 from engine.quat import align_to_x, from_rotvec, qmul, qrot, qrot_inv, to_axis_original, to_axis_x, to_rotvec
 
 TWO_PI = 2.0 * math.pi
@@ -62,11 +124,11 @@ def fma(typingctx, a, b, c):
 
 
 @njit(**_NJ)
-def _set_temperatures(v0, v1, t, amplitude, period, base, start, origin, contraction_only, max_len,
-                      voxel_phase, voxel_mat, mat_voxel,
-                      # outputs (voxel_len is also read: the last length factor, for the cap)
-                      voxel_temp, voxel_len):
-    """T_v = base + A sin(2 pi ((t - origin) / P + phase_v)) from t >= `start`, T = base before it
+def _set_temperatures(r, t, model, state):
+    """Temperatures of robot r's voxels at time t (state.voxel_temp) and their length factors
+    (state.voxel_len, also read: the last length factor, for the cap), from its parameter row.
+
+    T_v = base + A sin(2 pi ((t - origin) / P + phase_v)) from t >= `start`, T = base before it
     (section 11), and each voxel's length factor 1 + cte T (float32, as Voxelyze keeps it), which is
     all that the step kernels read of T.
 
@@ -81,6 +143,14 @@ def _set_temperatures(v0, v1, t, amplitude, period, base, start, origin, contrac
     over the cap may stay there and shrink, and one rising across it stops at its last value below
     the cap, not at the cap itself.
     """
+    p = model.robot_param[r]
+    v0, v1 = model.robot_range[r, RR_V0], model.robot_range[r, RR_V1]
+    amplitude, period, base, start, origin = p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE], p[RP_START], p[RP_CLOCK0]
+    contraction_only = p[RP_CONTRACT_ONLY] != 0.0
+    max_len = p[RP_MAX_LEN]
+    voxel_phase, voxel_mat, mat_voxel = model.voxel_phase, model.voxel_mat, model.mat_voxel
+    voxel_temp = state[S_VOXEL_TEMP]
+    voxel_len = state[S_VOXEL_LEN]
     capped = max_len > 0.0
     on = t >= start
     sa = 0.0
@@ -313,7 +383,8 @@ def _axis_strain(i, a, features, voxel_links, link_ends, link_state, voxel_mat, 
             strain = link_state[k, LS_STRAIN]
             r = 1.0
             if features & F_MULTI:
-                r = float(f32(mat_voxel[voxel_mat[link_ends[k, 1]], MV_E] / mat_voxel[voxel_mat[link_ends[k, 0]], MV_E]))
+                e_pos = mat_voxel[voxel_mat[link_ends[k, 1]], MV_E]
+                r = float(f32(e_pos / mat_voxel[voxel_mat[link_ends[k, 0]], MV_E]))
             if e == 1:  # the link in i's negative direction: i is its pos end
                 h = f32(f32(f32(2.0 * strain) * r) / f32(1.0 + r))
             else:
@@ -450,28 +521,23 @@ def _contact_force(si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_
 
 
 @njit(inline="always", **_NJ)
-def _voxel_step(i, features, dt, voxel_size, gravity, floor, voxel_mat, mat_voxel, voxel_links, link_out,
-                voxel_rest_pos, voxel_dof, voxel_ext, voxel_len, voxel_col,
+def _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, voxel_ext, voxel_len, voxel_col,
                 # outputs
                 voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static):
     """Semi-implicit Euler for voxel i: momentum first, then position; floor and friction (5-9).
+    A voxel with fixed degrees of freedom is then corrected by _fix_voxel (all fixed: not stepped).
 
-    `gravity` and `floor` are the robot's own switches (a batch mixes robots); the feature bits
-    decide at compile time whether their code exists at all.
+    p: the robot's parameter row (dt, voxel size and its own gravity and floor switches: a batch
+    mixes robots); the feature bits decide at compile time whether their code exists at all.
     """
+    dt = p[RP_DT]
+    voxel_size = p[RP_VOXEL_SIZE]
+    gravity = p[RP_GRAVITY] != 0.0
+    floor = p[RP_FLOOR] != 0.0
     mi = voxel_mat[i] if features & F_MULTI else voxel_mat[0]
     mt = mat_voxel
-    dof = voxel_dof[i] if features & F_FIXED else 0
     ext = voxel_ext
     on_floor = (features & F_FLOOR) != 0 and floor
-    if (features & F_FIXED) and dof == 63:  # fully fixed: jump to the prescribed pose, no forces evaluated
-        for a in range(3):
-            voxel_pos[i, a] = voxel_rest_pos[i, a] + ext[i, VE_DISP + a]
-            voxel_mom[i, a] = 0.0
-            voxel_ang[i, a] = 0.0
-        voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3] = from_rotvec(
-            ext[i, VE_ROT], ext[i, VE_ROT + 1], ext[i, VE_ROT + 2])
-        return
     # gather the link outputs for this voxel's end: F+ on links in the negative direction (d odd)
     flx = 0.0
     fly = 0.0
@@ -574,22 +640,31 @@ def _voxel_step(i, features, dt, voxel_size, gravity, floor, voxel_mat, mat_voxe
     rf = float(f32(dt * inv_i))
     ew, ex, ey, ez = from_rotvec(hx * rf, hy * rf, hz * rf)
     qw, qx, qy, qz = qmul(ew, ex, ey, ez, qw, qx, qy, qz)
-    if (features & F_FIXED) and dof != 0:
-        _apply_partial_fix(i, dof, voxel_ext, voxel_rest_pos, voxel_pos, voxel_mom, qw, qx, qy, qz, hx, hy, hz,
-                           voxel_q, voxel_ang)
-        return
     voxel_ang[i, 0], voxel_ang[i, 1], voxel_ang[i, 2] = hx, hy, hz
     voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3] = qw, qx, qy, qz
 
 
 @njit(**_NJ)  # not inlined: only fixed voxels call it
-def _apply_partial_fix(i, dof, ext, voxel_rest_pos, voxel_pos, voxel_mom, qw, qx, qy, qz, hx, hy, hz,
-                       voxel_q, voxel_ang):
-    """Fixed translation axes snap to rest + prescribed; fixed rotation components are zeroed (9.9)."""
+def _fix_voxel(i, dof, ext, voxel_rest_pos,
+               # outputs (voxel_q and voxel_ang are also read: the free step's result)
+               voxel_pos, voxel_mom, voxel_q, voxel_ang):
+    """Fixed degrees of freedom of voxel i (bits of dof, section 9.9): all fixed (63), the prescribed
+    pose and no motion, in place of a step; else, after its free step, fixed translation axes snap
+    to rest + prescribed and fixed rotation components are zeroed."""
+    if dof == 63:
+        for a in range(3):
+            voxel_pos[i, a] = voxel_rest_pos[i, a] + ext[i, VE_DISP + a]
+            voxel_mom[i, a] = 0.0
+            voxel_ang[i, a] = 0.0
+        voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3] = from_rotvec(
+            ext[i, VE_ROT], ext[i, VE_ROT + 1], ext[i, VE_ROT + 2])
+        return
     for a in range(3):
         if dof & (1 << a):
             voxel_pos[i, a] = voxel_rest_pos[i, a] + ext[i, VE_DISP + a]
             voxel_mom[i, a] = 0.0
+    qw, qx, qy, qz = voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3]
+    hx, hy, hz = voxel_ang[i, 0], voxel_ang[i, 1], voxel_ang[i, 2]
     rot = (dof >> 3) & 7
     if rot == 7:
         qw, qx, qy, qz = from_rotvec(ext[i, VE_ROT], ext[i, VE_ROT + 1], ext[i, VE_ROT + 2])

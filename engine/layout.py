@@ -83,15 +83,20 @@ RP_BASE = 7
 RP_START = 8  # s, actuation switch-on (T = base before it)
 RP_CONTRACT_ONLY = 9
 RP_VOXEL_SIZE = 10
-RP_ENERGY_CHECK = 11  # 1 if the scene has no energy source but gravity: KE must stay in budget
-RP_KE0 = 12  # J, kinetic energy at step 0
-RP_Z0 = 13  # m, COM height at step 0
-RP_WEIGHT = 14  # N, total weight (0 without gravity)
-RP_E_FLOOR = 15  # J, absolute slack of the energy budget (1e-9 of sum E s^3)
-RP_REBUILD_DRIFT = 16  # m, candidate lists are rebuilt after this drift (0: every step)
-RP_CLOCK0 = 17  # s, zero of the actuation clock: 0 (absolute, VoxCAD) or RP_START (from-start clock)
-RP_MAX_LEN = 18  # cap on the length factor 1 + cte T (Actuation.max_length_factor; 0: no cap)
-RP_COLS = 19
+RP_ENERGY_CHECK = 11  # 1 if the scene has no energy source but gravity (State.robot_budget starts from it)
+RP_WEIGHT = 12  # N, total weight (0 without gravity)
+RP_E_FLOOR = 13  # J, absolute slack of the energy budget (1e-9 of sum E s^3)
+RP_REBUILD_DRIFT = 14  # m, candidate lists are rebuilt after this drift (0: every step)
+RP_CLOCK0 = 15  # s, zero of the actuation clock: 0 (absolute, VoxCAD) or RP_START (from-start clock)
+RP_MAX_LEN = 16  # cap on the length factor 1 + cte T (Actuation.max_length_factor; 0: no cap)
+RP_COLS = 17
+
+# Per-robot energy budget `robot_budget` (n_robots, RB_COLS) of the State: set when a run starts and
+# switched off by an outside source of energy (Simulation.set_motion during a run, set_force).
+RB_CHECK = 0  # 1 while the run has no energy source but gravity: KE must stay in budget
+RB_KE0 = 1  # J, kinetic energy at step 0
+RB_Z0 = 2  # m, COM height at step 0
+RB_COLS = 3
 
 # Per-robot index ranges `robot_range` (n_robots, RR_COLS), half-open.
 RR_V0, RR_V1, RR_L0, RR_L1, RR_S0, RR_S1 = 0, 1, 2, 3, 4, 5  # voxels, links, surface voxels

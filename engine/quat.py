@@ -8,7 +8,7 @@ import math
 
 from numba import njit
 
-from engine.jit import NJ as _NJ  # first: registers the cache stamp of the kernel sources
+from engine.jit import NJ as _NJ  # registers the kernel sources' cache stamp (engine.jit)
 
 
 @njit(**_NJ)

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time as _time
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numba
 import numpy as np
@@ -14,10 +14,24 @@ from engine.builder import Model, State, build_model, initial_state, phase_table
 from engine.drivers import ENERGY_GROWTH, NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance, literal_entry
 from engine.errors import SceneError
 from engine.layout import (
-    F_ALL, F_COLLIDE, F_CONTACT_PASS, F_FIXED, F_LINK_PASS, F_LOADS, F_THERMAL, MV_INERTIA, MV_INV_INERTIA, MV_INV_MASS,
-    MV_MASS, RP_ENERGY_CHECK, RP_KE0, RP_Z0, VE_COLS,
+    F_ALL,
+    F_COLLIDE,
+    F_CONTACT_PASS,
+    F_FIXED,
+    F_LINK_PASS,
+    F_LOADS,
+    F_POISSON,
+    F_THERMAL,
+    F_WIDE_LINKS,
+    LF_FAILED,
+    LS_COLS_FULL,
+    MV_INERTIA,
+    MV_INV_INERTIA,
+    MV_INV_MASS,
+    MV_MASS,
+    RB_CHECK,
+    VE_COLS,
 )
-from engine.layout import F_POISSON, F_WIDE_LINKS, LF_FAILED, LS_COLS_FULL
 from engine.scene import Scene
 from engine.timestep import step_warning
 
@@ -25,6 +39,13 @@ MAX_STEPS = 1_000_000  # hard cap when a run is bounded only by a stop formula
 CHECK_EVERY = 16  # steps between divergence checks
 STRAIN_LIMIT_DEFAULT = 10.0  # |engineering strain| beyond which a run has diverged
 PARALLEL_MIN_VOXELS = 1000  # below this, one thread beats the cost of waking a second each step
+
+class SimStatus(StrEnum):
+    """How a run stands or ended; a StrEnum, so a member equals its string ("ok" == SimStatus.OK)."""
+
+    OK = "ok"  # ran (so far) without diverging
+    DIVERGED = "diverged"  # stopped by a divergence check: `reason` says which and where
+
 
 REASONS = {
     NON_FINITE: "non-finite state",
@@ -57,7 +78,7 @@ class Trace:
 class SimResult:
     """What a run produced. Arrays are in the order of `voxels`."""
 
-    status: str  # "ok" | "diverged"
+    status: SimStatus
     reason: str | None
     steps: int
     time: float  # s
@@ -76,7 +97,7 @@ class SimResult:
 
     @property
     def ok(self) -> bool:
-        return self.status == "ok"
+        return self.status == SimStatus.OK
 
     def to_json(self) -> dict:
         """The JSON document `voxevo simulate` writes (keys documented in the README)."""
@@ -124,7 +145,7 @@ class Simulation:
         self.state: State = initial_state(self.model)
         self.steps = 0
         self.strain_limit = float(strain_limit)
-        self.status = "ok"
+        self.status = SimStatus.OK
         self.reason: str | None = None
         self.diverged_voxel: list | None = None
         if parallel is None:
@@ -153,15 +174,15 @@ class Simulation:
             raise SceneError(f"unknown feature bits {bits & ~F_ALL:#x}")
         m, s = self.model, self.state
         if bits & (F_FIXED | F_LOADS) and m.voxel_ext.shape[0] == 0:  # left empty by the builder
-            self.model = m = dataclasses.replace(m, voxel_ext=np.zeros((m.n_voxels, VE_COLS)))
+            self.model = m = m._replace(voxel_ext=np.zeros((m.n_voxels, VE_COLS)))
         if bits & F_COLLIDE and s.voxel_col.shape[0] == 0:
-            self.state = s = dataclasses.replace(s, voxel_col=np.zeros((m.n_voxels, 3)))
+            self.state = s = s._replace(voxel_col=np.zeros((m.n_voxels, 3)))
         if bits & F_WIDE_LINKS and s.link_state.shape[1] < LS_COLS_FULL:  # volume effects, plasticity
-            self.state = s = dataclasses.replace(s, link_state=wide_link_state(m, s.link_state))
+            self.state = s = s._replace(link_state=wide_link_state(m, s.link_state))
         if bits & F_THERMAL and m.voxel_phase.shape[0] == 0:  # the actuation tables, left empty too
             phases = phase_table(self.scene, m.voxel_index, m.voxel_mat)
-            self.model = dataclasses.replace(m, voxel_phase=phases)
-            self.state = dataclasses.replace(s, voxel_len=np.ones(m.n_voxels, np.float32))
+            self.model = m._replace(voxel_phase=phases)
+            self.state = s._replace(voxel_len=np.ones(m.n_voxels, np.float32))
         self._features = bits
 
     # --- state -----------------------------------------------------------------------------------
@@ -219,7 +240,7 @@ class Simulation:
         energy, so the kinetic-energy budget check is switched off for the rest of the run.
         """
         if self.steps > 0:
-            self.model.robot_param[0, RP_ENERGY_CHECK] = 0.0
+            self.state.robot_budget[0, RB_CHECK] = 0.0
         if velocity is not None:
             self.state.voxel_mom[:] = np.broadcast_to(velocity, (self.model.n_voxels, 3)) * self._mass[:, None]
         if angular_velocity is not None:
@@ -243,17 +264,13 @@ class Simulation:
         """
         self.features |= F_LOADS
         self.model.voxel_ext[voxel, 0:3] = force
-        self.model.robot_param[0, RP_ENERGY_CHECK] = 0.0
+        self.state.robot_budget[0, RB_CHECK] = 0.0
 
     # --- stepping --------------------------------------------------------------------------------
     def step(self, n: int = 1) -> bool:
         """Advances n steps; returns False (and stops) if the run diverged."""
-        if self.status != "ok":
+        if self.status != SimStatus.OK:
             return False
-        m, s = self.model, self.state
-        if self.steps == 0:  # the energy budget starts from the state the run begins in
-            m.robot_param[0, RP_KE0] = self.kinetic_energy()
-            m.robot_param[0, RP_Z0] = self.com()[2]
         # Small scenes run the same parallel-compiled passes on one thread: waking a second thread
         # every step costs more than it saves, and Numba's parfor lowering (arrays known not to
         # alias) makes these passes about 3x faster than plain serial loops.
@@ -261,22 +278,15 @@ class Simulation:
         if not self.parallel:
             numba.set_num_threads(1)
         try:
-            done, code, bad = self._driver(args := (
-                1 if self.features & F_POISSON else None,
-                int(n), self.steps, m.robot_param, CHECK_EVERY, self.strain_limit,
-                m.voxel_mat, m.mat_voxel, m.voxel_links, m.voxel_rest_pos, m.voxel_dof, m.voxel_ext,
-                m.voxel_phase, m.link_ends, m.link_mat, m.mat_link, m.surf_ids, m.excl_ptr, m.excl_ids,
-                s.voxel_pos, s.voxel_mom, s.voxel_q, s.voxel_ang, s.voxel_static, s.voxel_temp, s.voxel_len,
-                s.voxel_col,
-                s.link_state, s.link_flags, s.link_out, s.surf_watch, s.col_nbr, s.col_count,
-            ))(*self.pass_features, *args)
+            args = (1 if self.features & F_POISSON else None, int(n), self.steps, CHECK_EVERY, self.strain_limit,
+                    self.model, self.state)
+            done, code, bad = self._driver(args)(*self.pass_features, *args)
         finally:
             numba.set_num_threads(threads)
         self.steps += int(done)
         if code != OK:
-            self.status = "diverged"
-            self.diverged_voxel = [int(v) for v in m.voxel_index[bad]] if bad >= 0 else None
-            self.reason = f"{REASONS[int(code)]} at t = {self.time:.6g} s, voxel {self.diverged_voxel}"
+            self.status = SimStatus.DIVERGED
+            self.reason, self.diverged_voxel = divergence(code, bad, self.model.voxel_index, self.time)
             return False
         return True
 
@@ -324,7 +334,7 @@ class Simulation:
                 if not at_sample:
                     self._sample(trace)
                 break
-        if self.status != "ok" or (trace.t and trace.t[-1] != self.time):
+        if self.status != SimStatus.OK or (trace.t and trace.t[-1] != self.time):
             self._sample(trace)
         return self._result(trace, _time.perf_counter() - start)
 
@@ -356,6 +366,13 @@ class Simulation:
             warnings=list(self.scene.warnings),
             **failure_report(self.state.link_flags, self.model.link_ends, self.model.voxel_index, self.time),
         )
+
+
+def divergence(code: int, voxel: int, voxel_index: np.ndarray, time: float) -> tuple[str, list | None]:
+    """SimResult's reason and diverged_voxel for the drivers' divergence `code` at `voxel` (an index
+    into voxel_index, the robot's lattice indices; -1: none) at `time` (s)."""
+    where = [int(v) for v in voxel_index[voxel]] if voxel >= 0 else None
+    return f"{REASONS[int(code)]} at t = {time:.6g} s, voxel {where}", where
 
 
 def time_steps(time: float, dt: float) -> int:

@@ -22,7 +22,7 @@ F32 = np.float32
 # of sqrt(k_axial / m) and LATTICE_ZETA that mode's damping ratio per unit bond zeta. Both were fitted
 # to the measured onset of energy growth of a free 5x5x5 block (random initial velocities, 3000
 # steps) at bond zeta 0, 0.1, 0.3, 0.5 and 1: unstable from 3.37, 3.13, 2.33, 1.78 and 1.05 times the
-# reference step; the fit predicts >= 2.92, 2.21, 1.72 and 1.05 (`python -m engine.timestep`).
+# reference step; the fit predicts >= 2.92, 2.21, 1.72 and 1.05 (`python -m engine.stability`).
 # SAFETY is the margin kept below that onset.
 LATTICE_GAIN = 3.73
 LATTICE_ZETA = 1.44
@@ -129,34 +129,6 @@ def _distinct(a: np.ndarray, b: np.ndarray):
     return set(zip(np.asarray(a, np.float64).tolist(), np.asarray(b, np.float64).tolist(), strict=True))
 
 
-def measure_onset(zeta: float, shape=(5, 5, 5), steps: int = 3000, lo: float = 0.2, hi: float = 8.0) -> float:
-    """Bisects the smallest multiple of the reference step at which a free block gains energy."""
-    from engine.materials import Material
-    from engine.scene import Scene
-    from engine.simulation import Simulation
-
-    scene = Scene(np.ones(shape, int), [Material(zeta_internal=zeta)], voxel_size=1e-3, dt_rule="reference")
-    dt_ref = Simulation(scene).model.dt_reference
-
-    def grows(frac: float) -> bool:
-        sim = Simulation(scene, dt=dt_ref * frac)
-        sim.set_motion(velocity=np.random.default_rng(0).normal(0, 1e-3, (sim.model.n_voxels, 3)))
-        ke0 = sim.kinetic_energy()
-        sim.step(steps)
-        return sim.status != "ok" or not sim.kinetic_energy() <= ke0
-
-    for _ in range(8):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if grows(mid) else (mid, hi)
-    return hi
-
-
 def predicted_onset(zeta: float) -> float:
     """The onset (in reference steps) that LATTICE_GAIN and LATTICE_ZETA predict."""
     return stable_product(LATTICE_ZETA * zeta) / LATTICE_GAIN * 2 * math.pi
-
-
-if __name__ == "__main__":
-    for z in (0.0, 0.1, 0.3, 0.5, 1.0):
-        print(f"bond zeta {z:4.2f}: onset {measure_onset(z):5.3f} x reference step, "  # noqa: T201
-              f"model {predicted_onset(z):5.3f}, safe rule {SAFETY * predicted_onset(z):5.3f}")

@@ -9,7 +9,15 @@ from engine.batch import simulate_batch
 from engine.builder import link_material_row
 from engine.errors import SceneError
 from engine.layout import (
-    F_NONLINEAR, LF_FAILED, LS_MAX_STRAIN, LS_OFFSET, LS_STRAIN, ML_E, ML_FAIL_STRAIN, RP_ENERGY_CHECK, VE_DISP,
+    F_NONLINEAR,
+    LF_FAILED,
+    LS_MAX_STRAIN,
+    LS_OFFSET,
+    LS_STRAIN,
+    ML_E,
+    ML_FAIL_STRAIN,
+    RB_CHECK,
+    VE_DISP,
 )
 from engine.materials import composite_curve
 from engine.vxa import parse_vxa, scene_to_vxa
@@ -124,7 +132,7 @@ def test_link_past_its_failure_strain_breaks_and_the_run_reports_it(mat, eps_fai
     one passes eps_fail; it breaks (zero force from then on), the other two relax, and the result
     says so. A broken link's growing strain is not a divergence."""
     sim = Simulation(_chain(mat, fixed=DOF_ALL))
-    sim.model.robot_param[0, RP_ENERGY_CHECK] = 0.0  # the moving fixture is a source of energy
+    sim.state.robot_budget[0, RB_CHECK] = 0.0  # the moving fixture is a source of energy
     target = 3 * S * 2 * eps_fail
     every = 1  # look at every step: the broken link's strain jumps once the others let go
     n = int(0.03 / sim.dt / every)

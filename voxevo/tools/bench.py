@@ -51,17 +51,9 @@ def parse_sizes(text: str) -> list[tuple[int, int, int]]:
 
 def state_bytes(model, state) -> int:
     """Bytes of every array of a Model and its State (links, contact lists and tables included)."""
-    import dataclasses
-
     import numpy as np
 
-    total = 0
-    for obj in (model, state):
-        for f in dataclasses.fields(obj):
-            value = getattr(obj, f.name)
-            if isinstance(value, np.ndarray):
-                total += value.nbytes
-    return total
+    return sum(value.nbytes for obj in (model, state) for value in obj if isinstance(value, np.ndarray))
 
 
 def peak_rss_mb() -> float:
@@ -261,30 +253,22 @@ def _compile_phases() -> dict:
     flags = dict(_NJ, cache=False)
 
     @njit(**flags)
-    def links(features, reps, s, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends, link_mat,
-              mat_link, link_state, link_flags, link_out):
+    def links(features, reps, s, model, state):
         literally(features)
         for _ in range(reps):
-            _links_pass(features, s, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends,
-                        link_mat, mat_link, link_state, link_flags, link_out)
+            _links_pass(features, s, 0, model.link_ends.shape[0], model, state)
 
     @njit(**flags)
-    def contacts(features, reps, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat,
-                 mat_voxel, voxel_col):
+    def contacts(features, reps, s, model, state):
         literally(features)
         for _ in range(reps):
-            _contacts_pass(features, s, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len,
-                           voxel_mat, mat_voxel, voxel_col)
+            _contacts_pass(features, s, 0, model.surf_ids.shape[0], model, state)
 
     @njit(**flags)
-    def voxels(features, reps, dt, s, voxel_mat, mat_voxel, voxel_links, link_out, voxel_rest_pos,
-               voxel_dof, voxel_ext, voxel_len, voxel_col, voxel_pos, voxel_mom, voxel_q, voxel_ang,
-               voxel_static):
+    def voxels(features, reps, model, state):
         literally(features)
         for _ in range(reps):
-            _voxels_pass(features, dt, s, True, True, voxel_mat, mat_voxel, voxel_links, link_out,
-                         voxel_rest_pos, voxel_dof, voxel_ext, voxel_len, voxel_col, voxel_pos, voxel_mom,
-                         voxel_q, voxel_ang, voxel_static)
+            _voxels_pass(features, model.robot_param[0], 0, model.voxel_mat.shape[0], model, state)
 
     @njit(**flags)
     def drift(reps, surf_ids, surf_watch, voxel_pos, limit):
@@ -299,9 +283,7 @@ def _compile_phases() -> dict:
 
 def _snapshot(state) -> dict:
     """Copies of every State array."""
-    import dataclasses
-
-    return {f.name: getattr(state, f.name).copy() for f in dataclasses.fields(state)}
+    return {name: getattr(state, name).copy() for name in state._fields}
 
 
 def _restore(state, snap: dict) -> None:
@@ -336,27 +318,15 @@ def _bound(loop, features: int, args: tuple):
 
 def _phase_calls(sim, kern: dict) -> dict:
     """Per-phase callables taking a repetition count, bound to the simulation's arrays."""
-    from engine.layout import (
-        F_THERMAL,
-        RP_AMPLITUDE,
-        RP_BASE,
-        RP_CLOCK0,
-        RP_CONTRACT_ONLY,
-        RP_MAX_LEN,
-        RP_PERIOD,
-        RP_START,
-    )
+    from engine.layout import F_THERMAL
 
-    m, st, sc, dt = sim.model, sim.state, sim.scene, sim.dt
+    m, st, sc = sim.model, sim.state, sim.scene
     s = float(sc.voxel_size)
-    p = m.robot_param[0]
     ns = m.surf_ids.shape[0]
 
     def temps(k):
         for _ in range(k):
-            kern["temperatures"](0, m.n_voxels, sim.time, p[RP_AMPLITUDE], p[RP_PERIOD], p[RP_BASE],
-                                 p[RP_START], p[RP_CLOCK0], p[RP_CONTRACT_ONLY] != 0.0, p[RP_MAX_LEN],
-                                 m.voxel_phase, m.voxel_mat, m.mat_voxel, st.voxel_temp, st.voxel_len)
+            kern["temperatures"](0, sim.time, m, st)
 
     def rebuild(k):
         for _ in range(k):
@@ -364,11 +334,8 @@ def _phase_calls(sim, kern: dict) -> dict:
                             st.col_nbr, st.col_count)
 
     f_links, f_contacts, f_voxels = sim.pass_features
-    links = (s, st.voxel_pos, st.voxel_q, st.voxel_len, m.voxel_mat, m.mat_voxel, m.link_ends,
-             m.link_mat, m.mat_link, st.link_state, st.link_flags, st.link_out)
-    voxels = (dt, s, m.voxel_mat, m.mat_voxel, m.voxel_links, st.link_out, m.voxel_rest_pos, m.voxel_dof,
-              m.voxel_ext, st.voxel_len, st.voxel_col, st.voxel_pos, st.voxel_mom, st.voxel_q, st.voxel_ang,
-              st.voxel_static)
+    links = (s, m, st)
+    voxels = (m, st)
     calls = {
         "link forces": _bound(kern["links"], f_links, links),
         "voxel update (incl. floor, friction)": _bound(kern["voxels"], f_voxels, voxels),
@@ -376,8 +343,7 @@ def _phase_calls(sim, kern: dict) -> dict:
     if sim.features & F_THERMAL:
         calls["temperatures"] = temps
     if ns:
-        contacts = (s, m.surf_ids, st.col_nbr, st.col_count, st.voxel_pos, st.voxel_mom, st.voxel_len,
-                    m.voxel_mat, m.mat_voxel, st.voxel_col)
+        contacts = (s, m, st)
         calls["collision forces"] = _bound(kern["contacts"], f_contacts, contacts)
         calls["collision drift test"] = lambda k: kern["drift"](
             k, m.surf_ids, st.surf_watch, st.voxel_pos, 0.5 * s)
