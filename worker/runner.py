@@ -172,8 +172,10 @@ def physics_evaluator(backend: str = "cpu") -> Evaluator:
 
         simulate = partial(simulate_batch, backend=backend)
 
+    extra = {} if simulate is None else {"simulate_batch": simulate}  # CPU: evaluate_batch as it was
+
     def evaluate(config: dict, genomes: list[dict], dt_scale: float) -> list[EvalResult]:
-        return evaluate_batch(stored_run_config(config), genomes, dt_scale=dt_scale, simulate_batch=simulate)
+        return evaluate_batch(stored_run_config(config), genomes, dt_scale=dt_scale, **extra)
 
     return evaluate
 
