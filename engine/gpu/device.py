@@ -24,6 +24,10 @@ def on_device(fn):
 
 
 def _unwrap(a):
-    """The NumPy array inside a simulator array (a kernel argument wraps a device array), else `a`."""
+    """The NumPy array inside a simulator array (a kernel argument wraps a device array), the same
+    for each member of a (named) tuple, else `a`."""
+    if isinstance(a, tuple):
+        parts = [_unwrap(x) for x in a]
+        return type(a)(*parts) if hasattr(a, "_fields") else tuple(parts)
     inner = a.__dict__.get("_item", a) if hasattr(a, "__dict__") else a  # the kernel-argument wrapper
     return getattr(inner, "_ary", inner)
