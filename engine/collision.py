@@ -87,16 +87,6 @@ def _needs_rebuild(s0, s1, surf_ids, surf_watch, voxel_pos, limit):
     return False
 
 
-@njit(inline="always", **_NJ)
-def _is_excluded(si, j, excl_ptr, excl_ids):
-    lo = excl_ptr[si]
-    hi = excl_ptr[si + 1]
-    if hi <= lo:
-        return False
-    pos = lo + np.searchsorted(excl_ids[lo:hi], j)
-    return pos < hi and excl_ids[pos] == j
-
-
 @njit(**_NJ)
 def _rebuild_candidates(s0, s1, surf_ids, voxel_pos, excl_ptr, excl_ids, radius,
                         # outputs
@@ -105,13 +95,23 @@ def _rebuild_candidates(s0, s1, surf_ids, voxel_pos, excl_ptr, excl_ids, radius,
 
     Keeps, per voxel, up to MAX_CANDIDATES nearest surface voxels within `radius` that are not
     hop-excluded. Returns the number of voxels whose list overflowed.
+
+    Surface voxels are sorted by cell; a cell's run of that order is found in a dense table of the
+    cells' first entries when the occupied box of cells is small (a robot: a few hundred cells), else
+    by binary search. A voxel's hop exclusions are stamped into a table of the range's voxel ids
+    before its cells are scanned, so each pair in range is tested in constant time. Either way the
+    lists come out in the same order: cells in (dz, dy, dx) order, each cell's voxels in sorted order.
     """
     ns = s1 - s0
     if ns <= 0:
         return 0
     cells = np.empty((ns, 3), np.int64)
+    jmin = surf_ids[s0]
+    jmax = surf_ids[s0]
     for a in range(ns):
         i = surf_ids[s0 + a]
+        jmin = min(jmin, i)
+        jmax = max(jmax, i)
         for c in range(3):
             cells[a, c] = int(math.floor(voxel_pos[i, c] / radius))
             surf_watch[s0 + a, c] = voxel_pos[i, c]
@@ -123,21 +123,39 @@ def _rebuild_candidates(s0, s1, surf_ids, voxel_pos, excl_ptr, excl_ids, radius,
     keys = (cells[:, 0] - lo[0]) + span[0] * ((cells[:, 1] - lo[1]) + span[1] * (cells[:, 2] - lo[2]))
     order = np.argsort(keys)
     sorted_keys = keys[order]
+    n_cells = span[0] * span[1] * span[2]
+    dense = n_cells <= 8 * ns + 512
+    first = np.empty(n_cells + 1 if dense else 0, np.int64)
+    if dense:  # first[key]: the first position in sorted order with a key >= key
+        b = 0
+        for key in range(n_cells + 1):
+            while b < ns and sorted_keys[b] < key:
+                b += 1
+            first[key] = b
+    stamp = np.full(jmax - jmin + 1, -1, np.int64)  # stamp[j - jmin] == si: j is excluded for si
     r2 = radius * radius
     overflow = 0
     dist2 = np.empty(col_nbr.shape[1], np.float64)
     for a in range(ns):
         si = s0 + a
         i = surf_ids[si]
+        for e in range(excl_ptr[si], excl_ptr[si + 1]):
+            j = excl_ids[e]
+            if jmin <= j <= jmax:
+                stamp[j - jmin] = si
         cnt = 0
         for dz in range(-1, 2):
             for dy in range(-1, 2):
                 for dx in range(-1, 2):
                     key = (cells[a, 0] + dx - lo[0]) + span[0] * ((cells[a, 1] + dy - lo[1])
                                                                  + span[1] * (cells[a, 2] + dz - lo[2]))
-                    b0 = np.searchsorted(sorted_keys, key)
-                    b = b0
-                    while b < ns and sorted_keys[b] == key:
+                    if dense:
+                        b = first[key]
+                        b1 = first[key + 1]
+                    else:
+                        b = np.searchsorted(sorted_keys, key)
+                        b1 = ns
+                    while b < b1 and sorted_keys[b] == key:
                         sj = s0 + order[b]
                         b += 1
                         if sj == si:
@@ -147,7 +165,7 @@ def _rebuild_candidates(s0, s1, surf_ids, voxel_pos, excl_ptr, excl_ids, radius,
                         ey = voxel_pos[j, 1] - voxel_pos[i, 1]
                         ez = voxel_pos[j, 2] - voxel_pos[i, 2]
                         d2 = ex * ex + ey * ey + ez * ez
-                        if d2 > r2 or _is_excluded(si, j, excl_ptr, excl_ids):
+                        if d2 > r2 or stamp[j - jmin] == si:
                             continue
                         cnt = _insert_nearest(si, j, d2, cnt, col_nbr, dist2)
                         if cnt < 0:

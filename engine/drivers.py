@@ -15,7 +15,9 @@ model.robot_param and model.robot_range describes robot r (a lone scene is robot
 
 import math
 
+import numpy as np
 from numba import literally, njit, prange, types
+from numba.extending import intrinsic
 
 from engine.collision import _needs_rebuild, _rebuild_candidates
 from engine.jit import NJ as _NJ  # registers the kernel sources' cache stamp (engine.jit)
@@ -135,6 +137,29 @@ def _record(r, k, t, model, state, out):
     out.sample_t[r, k] = t
     out.sample_com[r, k, 0], out.sample_com[r, k, 1], out.sample_com[r, k, 2] = cx, cy, cz
     out.sample_ke[r, k] = ke
+
+
+@intrinsic
+def _fetch_add(typingctx, counter, inc):
+    """Atomically adds inc to counter[0] and returns its value before: the batch's queue of robots."""
+    sig = types.int64(counter, types.int64)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        return builder.atomic_rmw("add", ary.data, args[1], "seq_cst")
+
+    return sig, codegen
+
+
+@njit(**_NJ_PLAIN)
+def _robot_queue(robot_steps, robot_range):
+    """The batch's robots in falling order of estimated cost, steps x (links + voxels / 2)."""
+    n = robot_steps.shape[0]
+    cost = np.empty(n)
+    for r in range(n):
+        cost[r] = -robot_steps[r] * ((robot_range[r, RR_L1] - robot_range[r, RR_L0])
+                                     + 0.5 * (robot_range[r, RR_V1] - robot_range[r, RR_V0]))
+    return np.argsort(cost, kind="mergesort")
 
 
 @njit(**_NJ_PLAIN)
@@ -304,9 +329,11 @@ def _contacts_serial(features, s, s0, s1, model, state):
     voxel_col = state[S_VOXEL_COL]
     surf_ids, voxel_mat, mat_voxel = model.surf_ids, model.voxel_mat, model.mat_voxel
     for si in range(s0, s1):
-        i = surf_ids[si]
-        voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
-            si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat, mat_voxel, s)
+        if col_count[si] > 0:  # no candidate: its force stays the zero written at the last rebuild
+            i = surf_ids[si]
+            voxel_col[i, 0], voxel_col[i, 1], voxel_col[i, 2] = _contact_force(
+                si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_mom, voxel_len, voxel_mat, mat_voxel,
+                s)
 
 
 @njit(inline="always", **_NJ)
@@ -354,6 +381,7 @@ def _run_robot(f_links, f_contacts, f_voxels, r, step0, n_steps, check_every, st
     collide = (f_voxels & F_COLLIDE) != 0 and p[RP_COLLISIONS] != 0.0 and s1 > s0
     if step0 == 0:
         _start_budget(r, model, state)
+    pairs = collide and _has_pairs(s0, s1, state[S_COL_COUNT])  # the lists change only at a rebuild
     for n in range(n_steps):
         if actuated:
             _set_temperatures(r, (step0 + n) * dt, model, state)
@@ -363,7 +391,8 @@ def _run_robot(f_links, f_contacts, f_voxels, r, step0, n_steps, check_every, st
                 _rebuild_candidates(s0, s1, model.surf_ids, state[S_VOXEL_POS], model.excl_ptr, model.excl_ids,
                                     2.5 * s, state[S_SURF_WATCH], state[S_COL_NBR], state[S_COL_COUNT])
                 _clear_contacts(s0, s1, model.surf_ids, state[S_VOXEL_COL])
-            if _has_pairs(s0, s1, state[S_COL_COUNT]):  # no pair in range, no collision work
+                pairs = _has_pairs(s0, s1, state[S_COL_COUNT])
+            if pairs:  # no pair in range, no collision work
                 contacts(f_contacts, s, s0, s1, model, state)
         voxels(f_voxels, p, v0, v1, model, state)
         # transverse info for the next link pass: reads only this step's strains, which nothing after
@@ -414,30 +443,44 @@ def _run_batch(features, poisson, robot_steps, robot_sample_every, check_every, 
 def _batch_robots(features, poisson, robot_steps, robot_sample_every, check_every, strain_limit, model, state, out):
     """The robot loop of _run_batch (features arrives as a literal). Each robot steps in chunks that
     end at its sample times, as Simulation.run steps a lone scene (the same divergence checks)."""
-    for r in prange(robot_steps.shape[0]):
-        n_steps = robot_steps[r]
-        every = robot_sample_every[r]
-        dt = model.robot_param[r, RP_DT]
-        _record(r, 0, 0.0, model, state, out)
-        k = 1
-        done = 0
-        code = OK
-        bad = -1
-        while done < n_steps:
-            chunk = min(every - done % every, n_steps - done)
-            if poisson is None:
-                taken, code, bad = _run_robot(features, features, features, r, done, chunk, check_every, strain_limit,
-                                              model, state, _links_serial, _no_pass, _contacts_serial, _voxels_serial)
-            else:
-                taken, code, bad = _run_robot(features, features, features, r, done, chunk, check_every, strain_limit,
-                                              model, state, _links_serial, _transverse_serial, _contacts_serial,
-                                              _voxels_serial)
-            done += taken
-            _record(r, k, done * dt, model, state, out)
-            k += 1
-            if code != OK:
+    # Robots are taken one at a time from a shared queue, longest first: a thread that finishes a robot
+    # takes the next, so the short robots fill the gaps of the long ones (Numba's prange hands each
+    # thread a fixed block; run-time costs differ from any estimate by up to 2x). Each thread's first
+    # iteration works the queue until it is empty, its later ones find it empty. A robot still runs
+    # alone on one thread: results do not depend on which thread, or on the order.
+    n_robots = robot_steps.shape[0]
+    queue = _robot_queue(robot_steps, model.robot_range)
+    head = np.zeros(1, np.int64)
+    for _ in prange(n_robots):
+        while True:
+            nxt = _fetch_add(head, 1)
+            if nxt >= n_robots:
                 break
-        _finish(r, k, done, code, bad, out)
+            r = queue[nxt]
+            n_steps = robot_steps[r]
+            every = robot_sample_every[r]
+            dt = model.robot_param[r, RP_DT]
+            _record(r, 0, 0.0, model, state, out)
+            k = 1
+            done = 0
+            code = OK
+            bad = -1
+            while done < n_steps:
+                chunk = min(every - done % every, n_steps - done)
+                if poisson is None:
+                    taken, code, bad = _run_robot(features, features, features, r, done, chunk, check_every,
+                                                  strain_limit, model, state, _links_serial, _no_pass,
+                                                  _contacts_serial, _voxels_serial)
+                else:
+                    taken, code, bad = _run_robot(features, features, features, r, done, chunk, check_every,
+                                                  strain_limit, model, state, _links_serial, _transverse_serial,
+                                                  _contacts_serial, _voxels_serial)
+                done += taken
+                _record(r, k, done * dt, model, state, out)
+                k += 1
+                if code != OK:
+                    break
+            _finish(r, k, done, code, bad, out)
 
 
 def literal_entry(dispatcher, args: tuple, n_literal: int):
