@@ -174,6 +174,7 @@ def curve_points(m: Material) -> tuple[list[float], list[float]]:
         fail = _f32(m.fail_stress) if m.fail_stress is not None else 1e6
         return [0.0, _f32(fail / e)], [0.0, fail]
     if m.model == "bilinear":
+        assert m.yield_stress is not None and m.plastic_modulus is not None  # validate() requires both
         ys, ep = _f32(m.yield_stress), _f32(m.plastic_modulus)
         eps_y = _f32(ys / e)
         fail = _f32(m.fail_stress) if m.fail_stress is not None else _f32(3 * ys)

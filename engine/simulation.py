@@ -6,6 +6,7 @@ import math
 import time as _time
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Any
 
 import numba
 import numpy as np
@@ -59,11 +60,12 @@ REASONS = {
 class Trace:
     """Samples of a run: t (T,) s, com (T, 3) m, kinetic_energy (T,) J; optionally the full state."""
 
-    t: list = field(default_factory=list)
-    com: list = field(default_factory=list)
-    kinetic_energy: list = field(default_factory=list)
-    positions: list | None = None
-    orientations: list | None = None
+    # each a list while a run records, an array after as_arrays()
+    t: Any = field(default_factory=list)
+    com: Any = field(default_factory=list)
+    kinetic_energy: Any = field(default_factory=list)
+    positions: Any = None
+    orientations: Any = None
 
     def as_arrays(self) -> Trace:
         return Trace(
@@ -122,7 +124,9 @@ def _finite_list(a) -> list:
     out = arr.tolist()
     if np.isfinite(arr).all():
         return out
-    return np.where(np.isfinite(arr), arr, None).tolist()
+    cells = arr.astype(object)
+    cells[~np.isfinite(arr)] = None
+    return cells.tolist()
 
 
 class Simulation:
@@ -152,7 +156,7 @@ class Simulation:
             parallel = self.model.n_voxels >= PARALLEL_MIN_VOXELS
         self.parallel = parallel
         self._features = self.model.features
-        self._entry = None  # (key, the driver compiled for these features)
+        self._entry: tuple[tuple, Any] | None = None  # (key, the driver compiled for these features)
         mv = self.model.mat_voxel[self.model.voxel_mat]
         self._mass = mv[:, MV_MASS]
         self._inv_mass = mv[:, MV_INV_MASS]

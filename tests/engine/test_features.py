@@ -7,7 +7,14 @@ import pytest
 from engine import Material, Scene, Simulation
 from engine.batch import simulate_batch
 from engine.layout import (
-    F_ALL, F_COLLIDE, F_FIXED, F_FLOOR, F_GRAVITY, F_LOADS, F_MULTI, F_THERMAL,
+    F_ALL,
+    F_COLLIDE,
+    F_FIXED,
+    F_FLOOR,
+    F_GRAVITY,
+    F_LOADS,
+    F_MULTI,
+    F_THERMAL,
 )
 from engine.scene import DOF_ALL, STANDARD_GRAVITY, Actuation, BoundaryCondition, Box
 

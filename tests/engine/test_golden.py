@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from engine import STANDARD_GRAVITY, Actuation, Material, Scene, Simulation
-from tests.engine.conftest import clamp, load
+from tests.engine.conftest import load
 
 GOLDEN = Path(__file__).parents[1] / "golden" / "engine_trajectory.npz"
 

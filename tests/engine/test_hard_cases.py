@@ -1,6 +1,5 @@
 """Hard cases: each stays stable (finite, bounded energy, shallow contact) or is reported as diverged."""
 
-import math
 
 import numpy as np
 import pytest

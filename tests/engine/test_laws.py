@@ -4,8 +4,18 @@ import numpy as np
 import pytest
 
 from engine import (
-    DOF_ALL, DOF_X, DOF_Y, DOF_Z, STANDARD_GRAVITY, Actuation, BoundaryCondition, Box, FractionBox,
-    Material, Scene, Simulation, simulate, simulate_batch,
+    DOF_ALL,
+    DOF_Y,
+    DOF_Z,
+    STANDARD_GRAVITY,
+    Actuation,
+    BoundaryCondition,
+    FractionBox,
+    Material,
+    Scene,
+    Simulation,
+    simulate,
+    simulate_batch,
 )
 from engine.layout import LF_LARGE
 from tests.engine.conftest import bar, clamp, load

@@ -5,7 +5,19 @@ import math
 import numpy as np
 import pytest
 
-from engine import DOF_ALL, DOF_RX, DOF_RY, DOF_RZ, DOF_X, DOF_Y, DOF_Z, STANDARD_GRAVITY, Material, Scene, Simulation
+from engine import (
+    DOF_ALL,
+    DOF_RX,
+    DOF_RY,
+    DOF_RZ,
+    DOF_X,
+    DOF_Y,
+    DOF_Z,
+    STANDARD_GRAVITY,
+    Material,
+    Scene,
+    Simulation,
+)
 from tests.engine.conftest import bar, clamp, load
 
 REL = 1e-6

@@ -30,7 +30,7 @@ def test_walker_converges_at_first_order_over_a_short_run():
     a full second it does not converge, because round-off alone moves it (next test)."""
     errors = se.walker_errors((1.0, 0.5, 0.25), duration=0.1, converged=1 / 32)
     assert errors[0] > errors[1] > errors[2], errors
-    for a, b in zip(errors, errors[1:]):
+    for a, b in zip(errors, errors[1:], strict=False):
         assert 1.4 < a / b < 2.8, errors
 
 
