@@ -49,43 +49,11 @@ def _smooth(field, passes: int = 2):
     return field
 
 
-def largest_component(mask):
-    """The largest face-connected component of a boolean grid."""
-    import numpy as np
-
-    labels = np.zeros(mask.shape, np.int64)
-    best, best_size, label = 0, 0, 0
-    for seed in zip(*np.nonzero(mask), strict=True):
-        if labels[seed]:
-            continue
-        label += 1
-        size = _flood(mask, labels, seed, label)
-        if size > best_size:
-            best, best_size = label, size
-    return labels == best
-
-
-def _flood(mask, labels, seed, label: int) -> int:
-    """Labels the component of `seed`; returns its size."""
-    stack, size = [seed], 0
-    labels[seed] = label
-    while stack:
-        c = stack.pop()
-        size += 1
-        for axis in range(3):
-            for d in (-1, 1):
-                nb = list(c)
-                nb[axis] += d
-                nb = tuple(nb)
-                if 0 <= nb[axis] < mask.shape[axis] and mask[nb] and not labels[nb]:
-                    labels[nb] = label
-                    stack.append(nb)
-    return size
-
-
 def blob_grid(rng, box: int = BATCH_BOX, voxels: tuple[int, int] = BATCH_VOXELS):
     """A CPPN-like body: thresholded smooth noise, largest component, 4 materials by a second noise field."""
     import numpy as np
+
+    from evolution.decode import largest_component
 
     while True:
         target = int(rng.integers(voxels[0], voxels[1] + 1))
