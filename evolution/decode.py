@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -79,27 +80,45 @@ def argmax_materials(out: dict[str, np.ndarray]) -> np.ndarray:
 def largest_component(filled: np.ndarray) -> np.ndarray:
     """Returns the mask of the largest 6-connected component of `filled` (ties: first in C order).
 
-    Vectorised min-label propagation: every filled cell repeatedly takes the smallest label among
-    itself and its face neighbours until nothing changes; each component ends labelled by its first cell.
+    A flood fill from each unvisited filled cell in C order over the grid's face-neighbour table;
+    a later component replaces the kept one only when strictly larger.
     """
-    if not filled.any():
-        return filled.copy()
-    big = filled.size
-    labels = np.where(filled, np.arange(big).reshape(filled.shape), big)
-    padded = np.full(tuple(s + 2 for s in filled.shape), big)
-    inner = (slice(1, -1),) * 3
-    while True:
-        padded[inner] = labels
-        nxt = labels.copy()
-        for axis in range(3):
-            for shift in (-1, 1):
-                nxt = np.minimum(nxt, np.roll(padded, shift, axis=axis)[inner])
-        nxt = np.where(filled, nxt, big)
-        if np.array_equal(nxt, labels):
-            break
-        labels = nxt
-    ids, counts = np.unique(labels[filled], return_counts=True)
-    return labels == ids[np.argmax(counts)]
+    flat = filled.ravel().tolist()
+    neighbours = _face_neighbours(tuple(int(s) for s in filled.shape))
+    seen = [False] * len(flat)
+    best: list[int] = []
+    for start, full in enumerate(flat):
+        if not full or seen[start]:
+            continue
+        seen[start] = True
+        component = [start]
+        for cell in component:  # the list grows while it is walked: a breadth-first fill
+            for other in neighbours[cell]:
+                if flat[other] and not seen[other]:
+                    seen[other] = True
+                    component.append(other)
+        if len(component) > len(best):
+            best = component
+    mask = np.zeros(len(flat), dtype=bool)
+    mask[best] = True
+    return mask.reshape(filled.shape)
+
+
+@lru_cache(maxsize=16)
+def _face_neighbours(shape: tuple[int, int, int]) -> tuple[tuple[int, ...], ...]:
+    """Each cell's face neighbours inside the grid, as flat C-order indices."""
+    nx, ny, nz = shape
+    table = []
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                cells = []
+                for di, dj, dk in ((-1, 0, 0), (1, 0, 0), (0, -1, 0), (0, 1, 0), (0, 0, -1), (0, 0, 1)):
+                    a, b, c = i + di, j + dj, k + dk
+                    if 0 <= a < nx and 0 <= b < ny and 0 <= c < nz:
+                        cells.append((a * ny + b) * nz + c)
+                table.append(tuple(cells))
+    return tuple(table)
 
 
 def check_validity(grid: np.ndarray, decoder: DecoderConfig) -> str | None:

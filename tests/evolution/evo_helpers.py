@@ -39,16 +39,16 @@ def fake_evaluate(cfg: RunConfig, genomes, dt_scale: float = 1.0, half_factor: f
     return out
 
 
-def n_components(mask: np.ndarray) -> int:
-    """Counts 6-connected components of a boolean grid by breadth-first search (an independent check)."""
+def components(mask: np.ndarray) -> list[list[tuple[int, ...]]]:
+    """The 6-connected components of a boolean grid by breadth-first search (an independent check),
+    in the C order of their first cells."""
     seen = np.zeros_like(mask, dtype=bool)
-    count = 0
+    found = []
     for start in map(tuple, np.argwhere(mask)):
         if seen[start]:
             continue
-        count += 1
         seen[start] = True
-        queue = deque([start])
+        cells, queue = [start], deque([start])
         while queue:
             c = queue.popleft()
             for axis in range(3):
@@ -58,5 +58,12 @@ def n_components(mask: np.ndarray) -> int:
                     n = tuple(n)
                     if all(0 <= n[k] < mask.shape[k] for k in range(3)) and mask[n] and not seen[n]:
                         seen[n] = True
+                        cells.append(n)
                         queue.append(n)
-    return count
+        found.append(cells)
+    return found
+
+
+def n_components(mask: np.ndarray) -> int:
+    """Counts 6-connected components of a boolean grid (components)."""
+    return len(components(mask))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from evo_helpers import n_components, small_config
+from evo_helpers import components, n_components, small_config
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -135,6 +135,19 @@ def test_largest_component_keeps_the_bigger_piece_and_first_on_ties():
     snake[0, :, 0] = snake[:, 2, 0] = snake[2, :, 0] = True  # a U needing several propagation rounds
     snake[1, 0, 0] = True  # touches (0, 0) only: same component
     assert largest_component(snake).sum() == snake.sum()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.tuples(st.integers(1, 7), st.integers(1, 7), st.integers(1, 7)), st.floats(0.05, 0.95),
+       st.integers(0, 2**32 - 1))
+def test_largest_component_is_the_first_largest_of_an_independent_labelling(shape, fill, seed):
+    mask = np.random.default_rng(seed).random(shape) < fill
+    pieces = components(mask)
+    expected = np.zeros(shape, dtype=bool)
+    if pieces:
+        first_largest = max(pieces, key=len)  # max keeps the first of equal lengths (C order of first cells)
+        expected[tuple(np.array(first_largest).T)] = True
+    assert np.array_equal(largest_component(mask), expected)
 
 
 def test_validity_reasons_name_the_rule():
