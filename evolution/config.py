@@ -383,7 +383,13 @@ def estimated_steps(data: dict[str, Any]) -> int:
     e_max = max(float(m.get("youngs_modulus", fields["youngs_modulus"].default)) for m in mats)
     rho_min = min(float(m.get("density", fields["density"].default)) for m in mats)
     frac = float((data.get("sim") or {}).get("dt_frac", SimConfig().dt_frac))
-    dt = frac * size * math.sqrt(rho_min / e_max) / (2.0 * math.pi)
+    return reference_steps(sim_time, size, frac, e_max, rho_min)
+
+
+def reference_steps(sim_time: float, voxel_size: float, dt_frac: float, e_max: float, rho_min: float) -> int:
+    """Time steps of `sim_time` at dt_frac times Voxelyze's reference step of a material with
+    Young's modulus e_max and density rho_min: voxel_size sqrt(rho_min / e_max) / (2 pi)."""
+    dt = dt_frac * voxel_size * math.sqrt(rho_min / e_max) / (2.0 * math.pi)
     return max(1, math.ceil(sim_time / dt))
 
 

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from evolution.config import DecoderConfig, RunConfig
+from evolution.config import DecoderConfig, RunConfig, reference_steps
 from evolution.cppn import compile_cppn, grid_inputs
 from evolution.genome import CppnGenome, as_genome
 
@@ -171,6 +171,25 @@ def decode(cfg: RunConfig, genome: CppnGenome | dict[str, Any]) -> Phenotype:
 def decode_genome(cfg: RunConfig, genome: CppnGenome | dict[str, Any]) -> np.ndarray:
     """Returns the decoded (X, Y, Z) int8 material grid (largest component only), valid or not."""
     return decode(cfg, genome).grid
+
+
+def evaluation_cost(cfg: RunConfig, pheno: Phenotype) -> float:
+    """The simulation work of evaluating a body, in voxel-steps: its voxels times the task's time
+    steps at the reference step of the stiffest, lightest material it holds (the rule of
+    evolution.config.estimated_steps, over the body's own materials). Stiff voxels make the step
+    ten times shorter in evosoro's palette, so costs within a run differ a hundredfold.
+
+    An estimate to order a queue by (the hardest first), not a measurement: the safe step rule,
+    collisions and divergence change the real work. An empty body costs 0.
+    """
+    values = [int(v) for v in np.unique(pheno.grid) if v != EMPTY]
+    if not values:
+        return 0.0
+    mats = cfg.palette.materials()
+    e_max = max(mats[v - 1].youngs_modulus for v in values)
+    rho_min = min(mats[v - 1].density for v in values)
+    steps = reference_steps(cfg.task.sim_time, cfg.task.voxel_size, cfg.sim.dt_frac, e_max, rho_min)
+    return float(pheno.n_voxels * steps)
 
 
 def phenotype_key(cfg: RunConfig, genome: CppnGenome | dict[str, Any]) -> str:

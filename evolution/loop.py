@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from evolution.config import RunConfig
+from evolution.decode import decode, evaluation_cost
 from evolution.genome import CppnGenome
 from evolution.operators import mutate, mutate_known, random_genome
 from evolution.population import Evaluated, Individual
@@ -42,7 +43,8 @@ class Breeding:
 
 def _random_individual(cfg: RunConfig, rng: np.random.Generator, ind_id: int, born: int) -> Individual:
     genome, pheno = random_genome(cfg, rng)
-    return Individual(ind_id, genome.to_dict(), (), "random", born, 0, phenotype_key=pheno.key())
+    return Individual(ind_id, genome.to_dict(), (), "random", born, 0, phenotype_key=pheno.key(),
+                      cost=evaluation_cost(cfg, pheno))
 
 
 def initial_population(cfg: RunConfig) -> list[Individual]:
@@ -60,11 +62,15 @@ def _child(cfg: RunConfig, parent: Individual, rng: np.random.Generator, ind_id:
     parent_genome = CppnGenome.from_dict(parent.genome)
     if parent.phenotype_key is None:
         genome, variation, pheno = mutate(cfg, parent_genome, rng)
-        key = pheno.key()
     else:  # bred here, or stored with its key: no need to decode the parent again
-        genome, variation, key = mutate_known(cfg, parent_genome, rng, parent.phenotype_key)
+        genome, variation, found = mutate_known(cfg, parent_genome, rng, parent.phenotype_key)
+        # unchanged: the parent's body (decoded again only when its cost is not known)
+        pheno = found if found is not None or parent.cost is not None else decode(cfg, parent_genome)
+    if pheno is None:
+        return Individual(ind_id, genome.to_dict(), (parent.id,), variation, born, parent.age + 1,
+                          phenotype_key=parent.phenotype_key, cost=parent.cost)
     return Individual(ind_id, genome.to_dict(), (parent.id,), variation, born, parent.age + 1,
-                      phenotype_key=key)
+                      phenotype_key=pheno.key(), cost=evaluation_cost(cfg, pheno))
 
 
 def next_generation(cfg: RunConfig, generation: int, candidates: Sequence[Evaluated],

@@ -208,14 +208,14 @@ def mutate(cfg: RunConfig, genome: CppnGenome, rng: np.random.Generator,
 
 
 def mutate_known(cfg: RunConfig, genome: CppnGenome, rng: np.random.Generator,
-                 parent_key: str) -> tuple[CppnGenome, str, str]:
+                 parent_key: str) -> tuple[CppnGenome, str, Phenotype | None]:
     """`mutate` for a parent whose phenotype key is known (the same draws; the parent is not decoded).
 
     Returns:
-        (child genome, variation detail, child phenotype key).
+        (child genome, variation detail, child phenotype); the phenotype is None when the parent's
+        genome came back unchanged (its phenotype is the parent's, not decoded here).
     """
-    child, variation, pheno = _mutate(cfg, genome, rng, parent_key)
-    return child, variation, parent_key if pheno is None else pheno.key()
+    return _mutate(cfg, genome, rng, parent_key)
 
 
 def _mutate(cfg: RunConfig, genome: CppnGenome, rng: np.random.Generator,

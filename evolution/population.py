@@ -25,6 +25,9 @@ class Individual:
         phenotype_key: the decoded body's key (Phenotype.key()) when breeding decoded it, else None.
             Derived data: not part of equality or of the JSON form; it spares a second decode when
             looking for identical robots.
+        cost: the decoded body's estimated simulation work in voxel-steps (decode.evaluation_cost)
+            when breeding decoded it, else None. Derived data like phenotype_key: the service
+            queues the costliest evaluations first, so a generation ends with short ones.
     """
 
     id: int
@@ -34,6 +37,7 @@ class Individual:
     born: int
     age: int
     phenotype_key: str | None = field(default=None, compare=False, repr=False)
+    cost: float | None = field(default=None, compare=False, repr=False)
 
     def aged(self) -> Individual:
         """Returns the same individual one generation older."""

@@ -68,11 +68,35 @@ class _RunTurn:
     again: bool = False
 
 
+class QueueSignal:
+    """A counter that moves whenever this process may have queued jobs (a generation bred, a lease
+    requeued, a job released or asked for): a waiting claim looks at the queue again when it moves.
+
+    It is only a hint. A claim also looks again every few tenths of a second by itself, for what
+    another process writes into the same database file.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._version = 0
+
+    @property
+    def version(self) -> int:
+        """The current count."""
+        return self._version
+
+    def bump(self) -> None:
+        """Say that jobs may have been queued."""
+        with self._lock:
+            self._version += 1
+
+
 class Orchestrator:
     """Turns evolution's pure functions into stored generations and queued jobs."""
 
     def __init__(self, settings: ServerSettings, evolution: Evolution | None = None) -> None:
         self.settings = settings
+        self.queued = QueueSignal()  # waiting claims (server.api.routes.jobs) watch it
         self._evolution = evolution
         self._turns: dict[int, _RunTurn] = {}
         self._turns_lock = threading.Lock()
@@ -185,8 +209,8 @@ class Orchestrator:
 
     @staticmethod
     def _new(ind: Individual) -> NewIndividual:
-        """Breeding's individual as the store takes it, with the phenotype key breeding computed."""
-        return NewIndividual(ind, ind.phenotype_key)
+        """Breeding's individual as the store takes it, with the phenotype key and cost breeding computed."""
+        return NewIndividual(ind, ind.phenotype_key, ind.cost)
 
     # -- breeding -------------------------------------------------------------------------------------
 
@@ -225,6 +249,7 @@ class Orchestrator:
                     run_id, RunStatus.FAILED, [RunStatus.RUNNING], error=f"breeding failed: {exc}"
                 )
                 return
+            self.queued.bump()
             if not bred:
                 break
         store.finish_if_complete(run_id)
@@ -312,4 +337,5 @@ class Orchestrator:
     def sweep(self, store: Store) -> None:
         """Requeue expired leases; look after runs in which a job thereby ended."""
         for run_id in store.requeue_expired():
+            self.queued.bump()
             self.advance(store, run_id)

@@ -276,6 +276,10 @@ class JobClaim(_In):
 
     worker_id: str = WorkerId
     limit: int = Field(1, ge=1, le=1024)
+    wait_s: float = Field(
+        0.0, ge=0, le=60, allow_inf_nan=False, strict=True,
+        description="when no job is queued, wait up to this long for one before answering (capped by "
+                    "the server's max_claim_wait_s)")
 
 
 class RenderSpec(BaseModel):

@@ -30,6 +30,7 @@ class ServerSettings(BaseSettings):
     max_attempts: PositiveInt = 3  # attempts before a job (and its individual) fails for good
     sweep_s: Seconds = 1.0  # how often expired leases are requeued
     max_claim: PositiveInt = 256  # jobs per claim at most
+    max_claim_wait_s: float = Field(10.0, ge=0, le=60)  # longest a claim waits for a job (JobClaim.wait_s)
     # Request limits: a refused request writes nothing.
     max_body_bytes: PositiveInt = 256 * 1024
     max_population: PositiveInt = 10_000

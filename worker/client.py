@@ -84,11 +84,15 @@ class ServiceClient:
 
     # -- worker calls ---------------------------------------------------------------------------------
 
-    def claim(self, worker_id: str, limit: int, retry_for_s: float = float("inf")) -> dict[str, Any]:
-        """Lease up to `limit` jobs; returns the server's JobsClaimed answer."""
-        return self.request(
-            "POST", "/jobs/claim", retry_for_s, json={"worker_id": worker_id, "limit": limit}
-        ).json()
+    def claim(
+        self, worker_id: str, limit: int, retry_for_s: float = float("inf"), wait_s: float = 0.0
+    ) -> dict[str, Any]:
+        """Lease up to `limit` jobs, waiting up to `wait_s` for one when none is queued; returns the
+        server's JobsClaimed answer."""
+        body: dict[str, Any] = {"worker_id": worker_id, "limit": limit}
+        if wait_s > 0:
+            body["wait_s"] = wait_s
+        return self.request("POST", "/jobs/claim", retry_for_s, json=body).json()
 
     def heartbeat(self, worker_id: str, leases: Sequence[dict], timeout_s: float | None = None) -> dict[str, Any]:
         """Extend leases; returns HeartbeatOut (held, lost). `timeout_s` bounds the request (no retry)."""

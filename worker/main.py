@@ -25,6 +25,7 @@ from worker.runner import Evaluator, Report, Task, choose_evaluator, failed_repo
 log = logging.getLogger("voxevo.worker")
 
 IDLE_MAX_S = 1.0  # longest pause between claims while the queue is empty
+CLAIM_WAIT_S = 2.0  # how long a claim asks the server to wait for a job (a server that cannot wait answers at once)
 
 
 @dataclass(frozen=True)
@@ -177,6 +178,7 @@ class WorkerLoop:
         self._progress_at = time.monotonic()
         self._progress_count = 0
         self._heartbeat: Heartbeat | None = None
+        self._claim_wait_s = CLAIM_WAIT_S  # 0 once a server refuses waiting claims (an older one)
 
     @property
     def heartbeat(self) -> Heartbeat:
@@ -199,11 +201,17 @@ class WorkerLoop:
         try:
             self.heartbeat  # noqa: B018 - started before the first claim, not while a lease runs
             while not self.stop.is_set() and not self._limit_reached(idle_total) and self._parent_alive():
-                tasks, lease_s = self._claim()
+                asked = time.monotonic()
+                wait_s = self._wait_s(idle_total)
+                tasks, lease_s = self._claim(wait_s)
                 if not tasks:
-                    self.stop.wait(idle_s)
-                    idle_total += idle_s
-                    idle_s = min(idle_s * 2, IDLE_MAX_S)
+                    waited = time.monotonic() - asked
+                    if waited < 0.5 * wait_s or wait_s == 0:
+                        # the server answered at once (it cannot wait, or it refused): back off here
+                        self.stop.wait(idle_s)
+                        waited += idle_s
+                        idle_s = min(idle_s * 2, IDLE_MAX_S)
+                    idle_total += waited
                     self._progress()
                     continue
                 idle_s, idle_total = 0.05, 0.0
@@ -239,10 +247,19 @@ class WorkerLoop:
             return True
         return opts.exit_when_idle_s is not None and idle_total >= opts.exit_when_idle_s
 
-    def _claim(self) -> tuple[list[Task], float]:
+    def _wait_s(self, idle_total: float) -> float:
+        """How long the next claim asks the server to wait: CLAIM_WAIT_S, less near exit_when_idle_s."""
+        limit = self.options.exit_when_idle_s
+        return self._claim_wait_s if limit is None else min(self._claim_wait_s, max(limit - idle_total, 0.0))
+
+    def _claim(self, wait_s: float = 0.0) -> tuple[list[Task], float]:
         try:
-            answer = self.client.claim(self.worker_id, self.options.batch)
+            answer = self.client.claim(self.worker_id, self.options.batch, wait_s=wait_s)
         except ServiceError as exc:
+            if exc.status == 422 and self._claim_wait_s > 0 and "wait_s" in str(exc):
+                log.info("the server does not take waiting claims; polling instead")
+                self._claim_wait_s = 0.0
+                return [], 0.0
             if exc.status in FATAL_CLAIM_STATUSES:
                 raise WorkerFatal(f"the server at {self.options.server} refuses this worker: {exc}") from None
             if not self.stop.is_set():

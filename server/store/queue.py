@@ -45,6 +45,7 @@ class Job:
     updated_at: float
     failures: int = 0  # attempts the evaluation reported as failed (these count to max_attempts)
     expiries: int = 0  # leases that ran out (infrastructure faults, unless many workers died of it)
+    cost: float | None = None  # estimated work in voxel-steps (orders the queue); None: not known
 
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> Job:
@@ -120,8 +121,10 @@ class QueueStore(StoreBase):
         priority: int,
         max_attempts: int,
         now: float,
+        cost: float | None = None,
     ) -> None:
-        """Queue a job for a run's individual (inside the caller's write transaction)."""
+        """Queue a job for a run's individual (inside the caller's write transaction); `cost`, the
+        estimated work in voxel-steps, orders jobs of one priority (the costliest first)."""
         self._exec(
             "insert_job",
             run_id=run_id,
@@ -129,6 +132,7 @@ class QueueStore(StoreBase):
             kind=kind,
             dt_scale=dt_scale,
             priority=priority,
+            cost=cost,
             max_attempts=max_attempts,
             now=now,
         )
@@ -145,7 +149,8 @@ class QueueStore(StoreBase):
     def claim(
         self, worker_id: str, limit: int, lease_s: float, only_run: int | None = None
     ) -> tuple[str, list[ClaimedJob]]:
-        """Lease up to `limit` queued jobs of one run, kind and dt scale (the oldest first); of run
+        """Lease up to `limit` queued jobs of one run, kind and dt scale (the costliest first, then
+        the oldest); of run
         `only_run` alone when given (an in-process `voxevo evolve` serves its own run only).
 
         Returns:

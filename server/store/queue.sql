@@ -3,12 +3,12 @@
 
 -- insert_job --
 -- Queue one evaluation.
-INSERT INTO job (run_id, individual_id, kind, dt_scale, priority, max_attempts, created_at, updated_at)
-SELECT :run_id, id, :kind, :dt_scale, :priority, :max_attempts, :now, :now
+INSERT INTO job (run_id, individual_id, kind, dt_scale, priority, cost, max_attempts, created_at, updated_at)
+SELECT :run_id, id, :kind, :dt_scale, :priority, :cost, :max_attempts, :now, :now
   FROM individual WHERE run_id = :run_id AND local_id = :local_id;
 
 -- next_claimable --
--- The oldest, highest-priority queued job of a running run (or a render job of any run): it decides
+-- The highest-priority queued job of a running run, the costliest of those, then the oldest (or a render job of any run): it decides
 -- the batch's run and kind, and whether it is a suspect (its lease ran out on a worker not heard from
 -- since), which is claimed alone so that it cannot take innocent jobs down with it. :only_run (or
 -- NULL for any run) keeps an in-process evolve (voxevo evolve) to its own run.
@@ -17,16 +17,17 @@ SELECT j.run_id, j.kind, j.dt_scale,
   FROM job j JOIN run r ON r.id = j.run_id
  WHERE j.status = 'queued' AND (r.status = 'running' OR j.kind = 'render')
    AND (:only_run IS NULL OR j.run_id = :only_run)
- ORDER BY j.priority DESC, j.id LIMIT 1;
+ ORDER BY j.priority DESC, j.cost DESC, j.id LIMIT 1;
 
 -- claim_jobs --
--- Lease up to :limit queued jobs of one run, kind, time-step scale and suspicion to a worker.
+-- Lease up to :limit queued jobs of one run, kind, time-step scale and suspicion to a worker, in
+-- next_claimable's order (NULL costs sort last in SQLite's descending order).
 UPDATE job SET status = 'leased', worker_id = :worker_id, lease_token = :lease_token,
        lease_until = :lease_until, attempts = attempts + 1, updated_at = :now
  WHERE id IN (SELECT q.id FROM job q
                WHERE q.status = 'queued' AND q.run_id = :run_id AND q.kind = :kind AND q.dt_scale = :dt_scale
                  AND EXISTS (SELECT 1 FROM lease_expiry e WHERE e.job_id = q.id) = :suspect
-               ORDER BY q.priority DESC, q.id LIMIT :limit)
+               ORDER BY q.priority DESC, q.cost DESC, q.id LIMIT :limit)
 RETURNING id;
 
 -- worker_alive --

@@ -36,3 +36,22 @@ def test_real_engine_local_run_checks_its_best_at_half_step():
     assert run.best is not None and run.robustness
     rec = next(iter(run.robustness.values()))
     assert rec["fitness_half"] is None or math.isfinite(rec["fitness_half"])
+
+
+def test_estimated_cost_is_the_engines_work_under_the_reference_rule():
+    # evosoro's palette (stiff voxels: a ten times shorter step) with the reference step rule: the
+    # estimate from the body's own materials is the engine's steps times voxels, for every body
+    from evolution.decode import decode, evaluation_cost
+    from evolution.loop import next_generation
+    from evolution.population import Evaluated
+
+    cfg = small_config(**{**TINY, "population": 6, "sim": {"dt_frac": 0.9, "dt_rule": "reference"}})
+    population = initial_population(cfg)
+    results = evaluate_batch(cfg, [i.genome for i in population])
+    children = next_generation(cfg, 0, [Evaluated(i, r.status, r.fitness, r.objectives or {}, r.metrics or {})
+                                        for i, r in zip(population, results, strict=True)], len(population)).children
+    for ind in [*population, *children]:
+        assert ind.cost == evaluation_cost(cfg, decode(cfg, ind.genome))
+    assert len({r.metrics["steps"] for r in results}) > 1  # bodies with and without stiff voxels
+    for ind, r in zip(population, results, strict=True):
+        assert ind.cost == r.metrics["n_voxels"] * r.metrics["steps"]

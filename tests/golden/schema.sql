@@ -68,7 +68,7 @@ CREATE TABLE job (
     error         TEXT,
     created_at    REAL    NOT NULL,
     updated_at    REAL    NOT NULL
-, failures INTEGER NOT NULL DEFAULT 0, expiries INTEGER NOT NULL DEFAULT 0);
+, failures INTEGER NOT NULL DEFAULT 0, expiries INTEGER NOT NULL DEFAULT 0, cost REAL);
 
 CREATE TABLE lease_expiry (
     job_id     INTEGER NOT NULL REFERENCES job (id) ON DELETE CASCADE,

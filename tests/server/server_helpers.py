@@ -12,7 +12,9 @@ TABLES = ("run", "individual", "parent", "candidate", "job")
 
 def settings_for(tmp_path: Path, **overrides) -> ServerSettings:
     """Settings on a fresh database, with the physics-free stand-in for evolution unless overridden."""
-    values = {"db": tmp_path / "voxevo.sqlite", "evolution": "server.noop_evolution", "sweep_s": 0.1}
+    # waiting claims held short: a fuzzed wait_s must not hold a test for seconds
+    values = {"db": tmp_path / "voxevo.sqlite", "evolution": "server.noop_evolution", "sweep_s": 0.1,
+              "max_claim_wait_s": 0.2}
     return ServerSettings(**(values | overrides))
 
 

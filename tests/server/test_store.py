@@ -39,6 +39,17 @@ def _run_with_jobs(store: Store, n: int, max_attempts: int = 3) -> int:
     return store.create_run("t", {"seed": 1}, 1, 0, individuals, max_attempts)
 
 
+def test_claims_take_the_costliest_jobs_first_and_unknown_costs_last(tmp_path):
+    s = Store.open(tmp_path / "c.sqlite")
+    costs = [5.0, None, 50.0, 20.0, 50.0]
+    individuals = [NewIndividual(Individual(i, {"w": [i]}, (), "random", 0, 0), None, c) for i, c in enumerate(costs)]
+    s.create_run("t", {"seed": 1}, 1, 0, individuals, 3)
+    order = []
+    while claimed := s.claim("w", 2, lease_s=60)[1]:
+        order.append({(c.local_id, c.job.cost) for c in claimed})
+    assert order == [{(2, 50.0), (4, 50.0)}, {(3, 20.0), (0, 5.0)}, {(1, None)}]
+
+
 def test_migrations_match_golden_schema(tmp_path):
     conn = connect(tmp_path / "m.sqlite")
     latest = migration_files()[-1][0]

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
+import time
 
 from fastapi import APIRouter, Depends
+from fastapi.concurrency import run_in_threadpool
 
 from evolution.result import EvalResult
 from evolution.status import EvalStatus
@@ -51,15 +54,34 @@ router = APIRouter(
     responses=responses(401, 403, 413, 422),
 )
 
+CLAIM_POLL_S = 0.005  # how often a waiting claim looks at the queue signal (memory only)
+CLAIM_RECHECK_S = 0.5  # how often it looks at the queue itself (jobs another process queued)
+
 _LOST = responses(404) | {
     409: responses(409)[409] | {"description": "the worker no longer holds this lease; nothing was written"}
 }
 
 
 @router.post("/claim")
-def claim_jobs(body: JobClaim, store: StoreDep, settings: SettingsDep) -> JobsClaimed:
-    """Lease up to `limit` queued jobs (of one run and kind) to a worker; an empty list when none."""
-    token, claimed = store.claim(body.worker_id, min(body.limit, settings.max_claim), settings.lease_s)
+async def claim_jobs(
+    body: JobClaim, store: StoreDep, settings: SettingsDep, orchestrator: OrchestratorDep
+) -> JobsClaimed:
+    """Lease up to `limit` queued jobs (of one run and kind) to a worker; an empty list when none.
+
+    With `wait_s`, an empty queue holds the request open for up to that long (at most the server's
+    max_claim_wait_s) and answers as soon as jobs are queued: a worker hears of a new generation
+    at once instead of at its next poll. The wait holds no thread and no database lock.
+    """
+    limit = min(body.limit, settings.max_claim)
+    deadline = time.monotonic() + min(body.wait_s, settings.max_claim_wait_s)
+    while True:
+        seen = orchestrator.queued.version
+        token, claimed = await run_in_threadpool(store.claim, body.worker_id, limit, settings.lease_s)
+        if claimed or time.monotonic() >= deadline:
+            break
+        recheck = min(deadline, time.monotonic() + CLAIM_RECHECK_S)
+        while orchestrator.queued.version == seen and time.monotonic() < recheck:
+            await asyncio.sleep(CLAIM_POLL_S)
     configs: dict[str, dict] = {}
     data = [
         job_public(c, token, configs.setdefault(c.config_json, json.loads(c.config_json))) for c in claimed
@@ -77,10 +99,12 @@ def heartbeat(body: HeartbeatIn, store: StoreDep, settings: SettingsDep) -> Hear
 
 
 @router.post("/release")
-def release_jobs(body: ReleaseIn, store: StoreDep) -> ReleaseOut:
+def release_jobs(body: ReleaseIn, store: StoreDep, orchestrator: OrchestratorDep) -> ReleaseOut:
     """Give held jobs back to the queue unevaluated (a worker shutting down)."""
     refs = [LeaseRef(ref.job_id, ref.lease_token) for ref in body.leases]
-    return ReleaseOut(released=store.release(body.worker_id, refs))
+    released = store.release(body.worker_id, refs)
+    orchestrator.queued.bump()
+    return ReleaseOut(released=released)
 
 
 @router.post("/{job_id}/result", responses=_LOST)
@@ -95,6 +119,7 @@ def post_result(job_id: JobId, body: JobResultIn, store: StoreDep, orchestrator:
 def post_failure(job_id: JobId, body: JobFailureIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAck:
     """Record a failed attempt: the job is queued again, or fails for good at max_attempts."""
     job = store.fail(job_id, body.worker_id, body.lease_token, body.error)
+    orchestrator.queued.bump()  # the job may be queued again
     orchestrator.advance(store, job.run_id)
     return JobAck(job_id=job_id, status=store.get_job(job_id).status)
 
@@ -104,6 +129,8 @@ def post_reports(body: JobReportsIn, store: StoreDep, orchestrator: Orchestrator
     """Record results and failures of several held jobs in one transaction; a lost lease refuses its entry."""
     items = [(LeaseRef(r.job_id, r.lease_token), _report(r)) for r in body.reports]
     answers = store.report_many(body.worker_id, items)
+    if any(isinstance(outcome, str) for _, outcome in items):
+        orchestrator.queued.bump()  # failed attempts may be queued again
     orchestrator.after_reports(store, [job for _, _, job in answers if job is not None])
     data = [
         JobAnswer(job_id=job_id, accepted=refusal is None, detail=refusal) for job_id, refusal, _ in answers
