@@ -88,7 +88,14 @@ def service_timeline(db: Path, run_id: int) -> dict[str, Any]:
     evaluations = [j for j in jobs if j["kind"] == "evaluate" and j["evaluated_at"] is not None]
     if not evaluations:
         raise RuntimeError(f"run {run_id} has no evaluated individual")
-    starts = [j["evaluated_at"] - (j["eval_wall_s"] or 0.0) for j in evaluations]
+    # a worker reports a claim's jobs together, each with the claim's wall shared out: a claim's
+    # evaluations began its summed wall before the report
+    claims: dict[tuple, float] = {}
+    for j in evaluations:
+        key = (j["worker_id"], j["evaluated_at"])
+        claims[key] = claims.get(key, 0.0) + (j["eval_wall_s"] or 0.0)
+    for j in evaluations:
+        j["started_at"] = j["evaluated_at"] - claims[(j["worker_id"], j["evaluated_at"])]
     generations = []
     for g in sorted({j["born"] for j in evaluations}):
         own = [j for j in evaluations if j["born"] == g]
@@ -96,13 +103,13 @@ def service_timeline(db: Path, run_id: int) -> dict[str, Any]:
             "generation": g,
             "evaluations": len(own),
             "created_at": min(j["created_at"] for j in own),
-            "first_start": min(j["evaluated_at"] - (j["eval_wall_s"] or 0.0) for j in own),
+            "first_start": min(j["started_at"] for j in own),
             "last_end": max(j["evaluated_at"] for j in own),
             "busy_s": sum(j["eval_wall_s"] or 0.0 for j in own),
         })
     return {
         "jobs": jobs,
-        "first_start": min(starts),
+        "first_start": min(j["started_at"] for j in evaluations),
         "finished_at": run["finished_at"] or max(j["done_at"] for j in jobs),
         "generations": generations,
         "workers": sorted({j["worker_id"] for j in evaluations if j["worker_id"]}),
