@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -91,12 +92,30 @@ class QueueSignal:
             self._version += 1
 
 
+class WorkerRegistry:
+    """When this process last heard a claim from each worker: how many workers share the queue."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._seen: dict[str, float] = {}
+
+    def active(self, worker_id: str, within_s: float) -> int:
+        """Note a claim from `worker_id` now; returns how many workers claimed within `within_s`."""
+        now = time.monotonic()
+        with self._lock:
+            self._seen[worker_id] = now
+            for gone in [w for w, at in self._seen.items() if now - at > within_s]:
+                del self._seen[gone]
+            return len(self._seen)
+
+
 class Orchestrator:
     """Turns evolution's pure functions into stored generations and queued jobs."""
 
     def __init__(self, settings: ServerSettings, evolution: Evolution | None = None) -> None:
         self.settings = settings
         self.queued = QueueSignal()  # waiting claims (server.api.routes.jobs) watch it
+        self.workers = WorkerRegistry()  # claims share the queue among the workers heard from
         self._evolution = evolution
         self._turns: dict[int, _RunTurn] = {}
         self._turns_lock = threading.Lock()

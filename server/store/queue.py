@@ -147,11 +147,16 @@ class QueueStore(StoreBase):
     # -- leases ---------------------------------------------------------------------------------------
 
     def claim(
-        self, worker_id: str, limit: int, lease_s: float, only_run: int | None = None
+        self, worker_id: str, limit: int, lease_s: float, only_run: int | None = None, workers: int = 1
     ) -> tuple[str, list[ClaimedJob]]:
         """Lease up to `limit` queued jobs of one run, kind and dt scale (the costliest first, then
-        the oldest); of run
-        `only_run` alone when given (an in-process `voxevo evolve` serves its own run only).
+        the oldest); of run `only_run` alone when given (an in-process `voxevo evolve` serves its own run only).
+
+        With `workers` > 1 (workers heard from lately, this one included) a claim takes no more than
+        its share of the group's queued work: the jobs, costliest first, while their estimated cost
+        stays within the work over `workers` (or, where a cost is unknown, the count over `workers`),
+        one job at least. Early claims stay large and a generation's last ones shrink to single
+        jobs, so no worker sits on a batch while another idles.
 
         Returns:
             The lease token and the claimed jobs with their payload data (empty when the queue is).
@@ -163,20 +168,34 @@ class QueueStore(StoreBase):
             head = self._one("next_claimable", only_run=only_run)
             if head is None:
                 return token, []
+            group = {"run_id": head["run_id"], "kind": head["kind"], "dt_scale": head["dt_scale"],
+                     "suspect": head["suspect"]}
+            if head["suspect"]:
+                limit = 1
+            elif workers > 1 and limit > 1:
+                limit = self._share(group, limit, workers)
             self._all(
-                "claim_jobs",
-                worker_id=worker_id,
-                lease_token=token,
-                lease_until=now + lease_s,
-                now=now,
-                run_id=head["run_id"],
-                kind=head["kind"],
-                dt_scale=head["dt_scale"],
-                suspect=head["suspect"],
-                limit=1 if head["suspect"] else limit,
+                "claim_jobs", worker_id=worker_id, lease_token=token, lease_until=now + lease_s, now=now,
+                limit=limit, **group,
             )
             rows = self._all("claimed_payloads", lease_token=token)
         return token, [ClaimedJob.from_row(r) for r in rows]
+
+    def _share(self, group: dict, limit: int, workers: int) -> int:
+        """How many of a group's queued jobs one of `workers` workers takes (claim)."""
+        rows = self._all("claim_share", limit=limit, **group)
+        if not rows:
+            return 1
+        queued, work, known = rows[0]["queued"], rows[0]["work"], rows[0]["known"]
+        if known < queued or not work:  # a cost unknown: share the count
+            return max(1, min(limit, -(-queued // workers)))
+        share, taken, k = work / workers, 0.0, 0
+        for row in rows:
+            if k and taken + row["cost"] > share:
+                break
+            taken += row["cost"]
+            k += 1
+        return k
 
     def heartbeat(self, worker_id: str, leases: Sequence[LeaseRef], lease_s: float) -> list[int]:
         """Extend the leases this worker still holds.

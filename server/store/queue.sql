@@ -30,6 +30,15 @@ UPDATE job SET status = 'leased', worker_id = :worker_id, lease_token = :lease_t
                ORDER BY q.priority DESC, q.cost DESC, q.id LIMIT :limit)
 RETURNING id;
 
+-- claim_share --
+-- The queued jobs a claim would take, in claim order (up to :limit), with the whole group's count
+-- and estimated work: a claim takes no more than its share when several workers are about.
+SELECT q.cost, count(*) OVER () AS queued, sum(q.cost) OVER () AS work, count(q.cost) OVER () AS known
+  FROM job q
+ WHERE q.status = 'queued' AND q.run_id = :run_id AND q.kind = :kind AND q.dt_scale = :dt_scale
+   AND EXISTS (SELECT 1 FROM lease_expiry e WHERE e.job_id = q.id) = :suspect
+ ORDER BY q.priority DESC, q.cost DESC, q.id LIMIT :limit;
+
 -- worker_alive --
 -- A worker that claims is alive: the leases that ran out on it were no sign of a deadly genome.
 DELETE FROM lease_expiry WHERE worker_id = :worker_id;

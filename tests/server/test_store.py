@@ -50,6 +50,25 @@ def test_claims_take_the_costliest_jobs_first_and_unknown_costs_last(tmp_path):
     assert order == [{(2, 50.0), (4, 50.0)}, {(3, 20.0), (0, 5.0)}, {(1, None)}]
 
 
+def test_with_several_workers_a_claim_takes_its_share_of_the_work(tmp_path):
+    s = Store.open(tmp_path / "c.sqlite")
+    costs = [10.0, 10.0, 10.0] + [1.0] * 13  # 43 in all: a share of 21.5 for each of 2 workers
+    individuals = [NewIndividual(Individual(i, {"w": [i]}, (), "random", 0, 0), None, c) for i, c in enumerate(costs)]
+    s.create_run("t", {"seed": 1}, 1, 0, individuals, 3)
+    sizes = []
+    while claimed := s.claim("w", 4, lease_s=60, workers=2)[1]:
+        sizes.append(sum(c.job.cost for c in claimed))
+    # the shares of what is left: 20 of 43, 11 of 23, 4 of 12 (the limit), 4 of 8, 2 of 4, 1 of 2, 1 of 1
+    assert sizes == [20.0, 11.0, 4.0, 4.0, 2.0, 1.0, 1.0]
+    assert [len(s.claim("w", 4, lease_s=60, workers=1)[1])] == [0]
+    unknown = [NewIndividual(Individual(i, {"w": [i]}, (), "random", 0, 0)) for i in range(7)]
+    s.create_run("u", {"seed": 1}, 1, 0, unknown, 3)
+    counts = []
+    while claimed := s.claim("w", 8, lease_s=60, workers=3)[1]:
+        counts.append(len(claimed))
+    assert counts == [3, 2, 1, 1]  # no costs: the count shared, ceil(7 / 3), ceil(4 / 3), ...
+
+
 def test_migrations_match_golden_schema(tmp_path):
     conn = connect(tmp_path / "m.sqlite")
     latest = migration_files()[-1][0]

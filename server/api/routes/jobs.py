@@ -76,7 +76,11 @@ async def claim_jobs(
     deadline = time.monotonic() + min(body.wait_s, settings.max_claim_wait_s)
     while True:
         seen = orchestrator.queued.version
-        token, claimed = await run_in_threadpool(store.claim, body.worker_id, limit, settings.lease_s)
+        # a waiting worker claims every CLAIM_RECHECK_S at least, a busy one between its jobs
+        workers = orchestrator.workers.active(body.worker_id, settings.lease_s)
+        token, claimed = await run_in_threadpool(
+            store.claim, body.worker_id, limit, settings.lease_s, None, workers
+        )
         if claimed or time.monotonic() >= deadline:
             break
         recheck = min(deadline, time.monotonic() + CLAIM_RECHECK_S)
@@ -90,9 +94,12 @@ async def claim_jobs(
 
 
 @router.post("/heartbeat")
-def heartbeat(body: HeartbeatIn, store: StoreDep, settings: SettingsDep) -> HeartbeatOut:
+def heartbeat(
+    body: HeartbeatIn, store: StoreDep, settings: SettingsDep, orchestrator: OrchestratorDep
+) -> HeartbeatOut:
     """Extend the worker's leases; lists the ones it has lost."""
     refs = [LeaseRef(ref.job_id, ref.lease_token) for ref in body.leases]
+    orchestrator.workers.active(body.worker_id, settings.lease_s)  # a busy worker still shares the queue
     held = store.heartbeat(body.worker_id, refs, settings.lease_s)
     lost = [ref.job_id for ref in refs if ref.job_id not in set(held)]
     return HeartbeatOut(held=held, lost=lost, lease_s=settings.lease_s)
