@@ -52,22 +52,31 @@ def _holder(db, job_id: int) -> str | None:
     return found[0][0] if found else None
 
 
+def _held_by(db, pid: int) -> list[int]:
+    """The ids of the jobs leased to the worker process `pid` (worker ids end in -PID)."""
+    leased = rows(db, "SELECT id, worker_id FROM job WHERE status = 'leased' ORDER BY id")
+    return [job_id for job_id, worker in leased if (worker or "").endswith(f"-{pid}")]
+
+
 def test_the_same_job_killed_with_three_workers_is_still_evaluated(tmp_path, cleanup):
     clean = _clean_lineage(tmp_path, cleanup, CONFIG)
     server = Server(tmp_path / "kill.sqlite", lease_s=LEASE_S).start()
     cleanup.append(server)
     run_id = server.submit(CONFIG)
-    for n in range(3):  # each worker takes job 1 (first in line) and is killed while evaluating it
+    first = None  # the job first in line (the costliest); it stays first after each expiry
+    for n in range(3):  # each worker takes that job and is killed while evaluating it
         doomed = start_worker(server.url, tmp_path / f"doomed{n}.log", batch=1, fake_eval_s=60)
         cleanup.append(doomed)
-        wait_until(lambda d=doomed: (_holder(server.db, 1) or "").endswith(f"-{d.pid}"), 30, "the claim")
+        held = wait_until(lambda d=doomed: _held_by(server.db, d.pid), 30, "the claim")
+        assert first is None or held == [first]
+        first = held[0]
         os.kill(doomed.pid, signal.SIGKILL)
         doomed.wait(10)
-        wait_until(lambda: _holder(server.db, 1) is None, 10, "the lease to run out")
+        wait_until(lambda: _holder(server.db, first) is None, 10, "the lease to run out")
     rescuer = start_worker(server.url, tmp_path / "rescuer.log", batch=2, fake_eval_s=0.01)
     cleanup.append(rescuer)
     assert server.wait_done(run_id, 120)["status"] == "done"
-    assert rows(server.db, "SELECT status, attempts, expiries, failures FROM job WHERE id = 1") == [
+    assert rows(server.db, "SELECT status, attempts, expiries, failures FROM job WHERE id = ?", first) == [
         ("done", 4, 3, 0)
     ]
     _assert_nothing_lost(server.db, run_id, clean)

@@ -206,7 +206,7 @@ def test_running_run_progress_updates_live(page, service):
     sync_api.expect(generation).to_have_text("2 / 6", timeout=10_000)
     sync_api.expect(page.locator("#progress-text")).not_to_have_text(before)
     assert page.locator("#best .design").count() > 0
-    assert page.locator("#generations tbody tr").count() == 3
+    sync_api.expect(page.locator("#generations tbody tr")).to_have_count(3)  # a fetch of its own: waited for
 
     page.goto(service["url"] + "/")  # and on the runs page
     row = page.locator(f'tr[data-run="{run_id}"] .progress-text')
