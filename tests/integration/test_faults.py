@@ -72,7 +72,7 @@ def test_the_same_job_killed_with_three_workers_is_still_evaluated(tmp_path, cle
         first = held[0]
         os.kill(doomed.pid, signal.SIGKILL)
         doomed.wait(10)
-        wait_until(lambda: _holder(server.db, first) is None, 10, "the lease to run out")
+        wait_until(lambda j=first: _holder(server.db, j) is None, 10, "the lease to run out")
     rescuer = start_worker(server.url, tmp_path / "rescuer.log", batch=2, fake_eval_s=0.01)
     cleanup.append(rescuer)
     assert server.wait_done(run_id, 120)["status"] == "done"

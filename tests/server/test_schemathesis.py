@@ -71,3 +71,11 @@ def test_every_answer_is_documented_and_no_5xx(case):
     if case.operation.label.endswith("/scene.vxa") and response.status_code == 501:
         excluded.append(not_a_server_error)  # documented: the physics-free stand-in has no scenes
     case.validate_response(response, excluded_checks=excluded)
+
+
+def test_every_operation_has_its_own_test_item(request):
+    # pytest-xdist's --dist loadfile runs only the first of schemathesis's items (seen with xdist 3 and
+    # schemathesis 4.32): the suite runs under --dist load, where every worker collects all of them
+    names = {item.name for item in request.session.items if item.name.startswith("test_every_answer")}
+    assert names == {f"test_every_answer_is_documented_and_no_5xx[{op.ok().label}]"
+                     for op in schema.get_all_operations()}
