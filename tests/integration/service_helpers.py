@@ -150,6 +150,19 @@ def rows(db: Path, sql: str, *params: Any) -> list[tuple]:
         conn.close()
 
 
+def done_jobs(db: Path) -> int:
+    """Jobs done so far; 0 while the database or its tables are not there yet (a server starting up
+    creates the file before its migration has made the tables)."""
+    if not db.exists():
+        return 0
+    try:
+        return rows(db, "SELECT count(*) FROM job WHERE status = 'done'")[0][0]
+    except sqlite3.OperationalError as exc:
+        if "no such table" in str(exc):
+            return 0
+        raise
+
+
 def lineage_table(db: Path, run_id: int) -> list[tuple]:
     """What must not depend on the workers: ids, births, parents, variations, genomes, results."""
     return rows(

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 import httpx
-from service_helpers import ROOT, _env, rows, stop_process, wait_until
+from service_helpers import ROOT, _env, done_jobs, rows, stop_process, wait_until
 
 TINY_YAML = ("population: 4\ngenerations: 1\nseed: 2\ngrid: {x: 4, y: 4, z: 4}\n"
              "task: {sim_time: 0.3, settle_time: 0.1}\n")
@@ -82,8 +82,7 @@ def test_ctrl_c_says_which_commands_carry_the_run_on(tmp_path):
     proc = subprocess.Popen(_up(str(config), "--db", str(db), "--workers", "1", "--fake-eval", "0.2"),
                             cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        wait_until(lambda: db.exists() and rows(db, "SELECT count(*) FROM job WHERE status = 'done'")[0][0] > 0,
-                   60, "a first result")
+        wait_until(lambda: done_jobs(db) > 0, 60, "a first result")
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
     finally:
