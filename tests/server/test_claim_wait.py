@@ -68,3 +68,19 @@ def test_a_waiting_claim_gets_the_next_generation_when_the_last_result_is_in(ser
     got = out["answer"]["data"]  # what breeding queued: the new best's re-evaluation goes first
     assert got and min(j["id"] for j in got) > max(j["id"] for j in jobs) and out["at"] - reported < 5.0
     assert {j["payload"]["kind"] for j in got} == {"robustness"} and got[0]["run_id"] == run.json()["id"]
+
+
+def test_a_claim_whose_worker_went_away_while_waiting_leases_nothing(server):
+    with pytest.raises(httpx.ReadTimeout):  # the worker gives up (or dies) while its claim waits
+        httpx.post(f"{server.url}/jobs/claim", json={"worker_id": "gone", "limit": 8, "wait_s": 5.0}, timeout=0.5)
+    time.sleep(0.2)
+    run = httpx.post(f"{server.url}/runs", json={"config_yaml": "population: 3\ngenerations: 1\n"}, timeout=10)
+    assert run.status_code == 201
+    time.sleep(1.0)  # the abandoned claim has looked again by now (the queue signal moved)
+    progress = httpx.get(f"{server.url}/runs/{run.json()['id']}", timeout=5).json()["progress"]
+    assert progress["jobs_leased"] == 0
+    got = []  # all still there for a live worker (in shares: the gone worker counts for a lease period)
+    claim = {"worker_id": "w", "limit": 8}
+    while jobs := httpx.post(f"{server.url}/jobs/claim", json=claim, timeout=10).json()["data"]:
+        got += jobs
+    assert len(got) == 3

@@ -6,7 +6,7 @@ import asyncio
 import json
 import time
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 
 from evolution.result import EvalResult
@@ -64,7 +64,7 @@ _LOST = responses(404) | {
 
 @router.post("/claim")
 async def claim_jobs(
-    body: JobClaim, store: StoreDep, settings: SettingsDep, orchestrator: OrchestratorDep
+    body: JobClaim, request: Request, store: StoreDep, settings: SettingsDep, orchestrator: OrchestratorDep
 ) -> JobsClaimed:
     """Lease up to `limit` queued jobs (of one run and kind) to a worker; an empty list when none.
 
@@ -86,6 +86,8 @@ async def claim_jobs(
         recheck = min(deadline, time.monotonic() + CLAIM_RECHECK_S)
         while orchestrator.queued.version == seen and time.monotonic() < recheck:
             await asyncio.sleep(CLAIM_POLL_S)
+        if await request.is_disconnected():  # a worker gone while it waited takes no lease with it
+            break
     configs: dict[str, dict] = {}
     data = [
         job_public(c, token, configs.setdefault(c.config_json, json.loads(c.config_json))) for c in claimed
