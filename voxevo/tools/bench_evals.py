@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from voxevo.commands.common import CliError
+from voxevo.tools.bench_common import set_threads
 
 STANDARD_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "evosoro_walker.yaml"
 DEFAULT_EVALS = 36  # the issue's side-by-side measurement
@@ -134,15 +135,11 @@ def flops_per_voxel_step(links_per_voxel: float) -> float:
 
 def run_evals(config: dict[str, Any], genomes: list[dict[str, Any]], threads: int) -> dict[str, Any]:
     """Runs the genomes through the workers' batch path on `threads` Numba threads; returns the figures."""
-    import numba
-
     from evolution.config import load_run_config
     from evolution.decode import decode
     from worker.runner import Task, physics_evaluator, run_batch
 
-    if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
-        raise ValueError(f"{threads} threads: give 1 to {numba.config.NUMBA_NUM_THREADS} (NUMBA_NUM_THREADS)")
-    numba.set_num_threads(threads)
+    set_threads(threads)
     evaluator = physics_evaluator()
     tasks = [Task(k, f"bench-{k}", config, g) for k, g in enumerate(genomes)]
     t0 = time.perf_counter()

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from voxevo.commands.common import CliError
+from voxevo.tools.bench_common import set_threads
 from voxevo.tools.bench_evals import STANDARD_CONFIG, standard_config
 
 DEFAULT_GENERATIONS = 6
@@ -36,8 +37,7 @@ def run_service(config: dict[str, Any], db: Path, workers: int, batch: int) -> d
     """Evolve `config` as `voxevo up` does (engine compiled first); returns when the run has ended.
 
     Returns:
-        run_id, status, workers_started_at (epoch s), and start_up_s (the workers' start to the first
-        evaluation's start is not known here; see service_timeline).
+        run_id, status and workers_started_at (epoch s, when the workers were started).
     """
     from server.local import LocalServer
     from voxevo.commands.up import FINISHED, WarmUp, start_workers, stop_workers
@@ -112,20 +112,15 @@ def service_timeline(db: Path, run_id: int) -> dict[str, Any]:
         "first_start": min(j["started_at"] for j in evaluations),
         "finished_at": run["finished_at"] or max(j["done_at"] for j in jobs),
         "generations": generations,
-        "workers": sorted({j["worker_id"] for j in evaluations if j["worker_id"]}),
     }
 
 
 def run_batch_path(config: dict[str, Any], jobs: list[dict[str, Any]], threads: int) -> dict[str, Any]:
     """Runs the jobs' genomes through the workers' batch path, one call per time-step scale, on
     `threads` Numba threads; returns the wall, the voxel-steps and the fitness mismatches."""
-    import numba
-
     from worker.runner import Task, physics_evaluator, run_batch
 
-    if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
-        raise ValueError(f"{threads} threads: give 1 to {numba.config.NUMBA_NUM_THREADS} (NUMBA_NUM_THREADS)")
-    numba.set_num_threads(threads)
+    set_threads(threads)
     evaluator = physics_evaluator()
     done = [j for j in jobs if j["job_status"] == "done"]
     tasks = [Task(k, f"bench-{k}", config, json.loads(j["genome_json"]), float(j["dt_scale"]))
