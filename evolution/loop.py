@@ -63,12 +63,12 @@ def _child(cfg: RunConfig, parent: Individual, rng: np.random.Generator, ind_id:
     if parent.phenotype_key is None:
         genome, variation, pheno = mutate(cfg, parent_genome, rng)
     else:  # bred here, or stored with its key: no need to decode the parent again
-        genome, variation, found = mutate_known(cfg, parent_genome, rng, parent.phenotype_key)
-        # unchanged: the parent's body (decoded again only when its cost is not known)
-        pheno = found if found is not None or parent.cost is not None else decode(cfg, parent_genome)
-    if pheno is None:
-        return Individual(ind_id, genome.to_dict(), (parent.id,), variation, born, parent.age + 1,
-                          phenotype_key=parent.phenotype_key, cost=parent.cost)
+        genome, variation, pheno = mutate_known(cfg, parent_genome, rng, parent.phenotype_key)
+        if pheno is None:  # the parent came back unchanged: its body, decoded only for an unknown cost
+            if parent.cost is not None:
+                return Individual(ind_id, genome.to_dict(), (parent.id,), variation, born, parent.age + 1,
+                                  phenotype_key=parent.phenotype_key, cost=parent.cost)
+            pheno = decode(cfg, parent_genome)
     return Individual(ind_id, genome.to_dict(), (parent.id,), variation, born, parent.age + 1,
                       phenotype_key=pheno.key(), cost=evaluation_cost(cfg, pheno))
 

@@ -70,11 +70,12 @@ class _RunTurn:
 
 
 class QueueSignal:
-    """A counter that moves whenever this process may have queued jobs (a generation bred, a lease
-    requeued, a job released or asked for): a waiting claim looks at the queue again when it moves.
+    """A counter that moves whenever this process may have queued evaluations (a run created, a
+    generation bred, a lease requeued, a job released or failed): a waiting claim looks at the queue
+    again when it moves.
 
-    It is only a hint. A claim also looks again every few tenths of a second by itself, for what
-    another process writes into the same database file.
+    It is only a hint. A claim also looks again every half second by itself (CLAIM_RECHECK_S), which
+    finds what another process writes into the same database file and the render jobs users ask for.
     """
 
     def __init__(self) -> None:
@@ -223,13 +224,14 @@ class Orchestrator:
             individuals,
             self.settings.max_attempts,
         )
+        self.queued.bump()  # generation 0's jobs are queued
         self.advance(store, run_id)
         return run_id
 
     @staticmethod
     def _new(ind: Individual) -> NewIndividual:
-        """Breeding's individual as the store takes it, with the phenotype key and cost breeding computed."""
-        return NewIndividual(ind, ind.phenotype_key, ind.cost)
+        """Breeding's individual as the store takes it, with the phenotype key breeding computed."""
+        return NewIndividual(ind, ind.phenotype_key)
 
     # -- breeding -------------------------------------------------------------------------------------
 
@@ -268,9 +270,9 @@ class Orchestrator:
                     run_id, RunStatus.FAILED, [RunStatus.RUNNING], error=f"breeding failed: {exc}"
                 )
                 return
-            self.queued.bump()
             if not bred:
                 break
+            self.queued.bump()  # the new generation's jobs are queued
         store.finish_if_complete(run_id)
 
     def _breed(self, inp: BreedInput) -> BreedPlan:

@@ -158,12 +158,11 @@ class Candidate:
 
 @dataclass(frozen=True)
 class NewIndividual:
-    """An individual about to be stored: evolution's Individual, its phenotype key (None: never
-    reused) and its estimated evaluation cost in voxel-steps (None: not known; it orders the queue)."""
+    """An individual about to be stored: evolution's Individual (its `cost`, the estimated evaluation
+    work in voxel-steps, orders the queue) and its phenotype key (None: never reused)."""
 
     individual: Individual
     phenotype_key: str | None = None
-    cost: float | None = None
 
 
 @dataclass(frozen=True)
@@ -326,7 +325,7 @@ class RunStore(QueueStore):
         self._add_candidate(run_id, generation, ind.id, ind.age)
         if not self._reuse(run_id, row_id, new.phenotype_key):
             self._queue(run_id, ind.id, JobKind.EVALUATE, 1.0, EVALUATION_PRIORITY, max_attempts, now,
-                        cost=new.cost)
+                        cost=ind.cost)
 
     def _reuse(self, run_id: int, row_id: int, key: str | None) -> bool:
         """Copy (or wait for) the evaluation of an identical phenotype; False when there is none."""

@@ -42,7 +42,7 @@ def _run_with_jobs(store: Store, n: int, max_attempts: int = 3) -> int:
 def test_claims_take_the_costliest_jobs_first_and_unknown_costs_last(tmp_path):
     s = Store.open(tmp_path / "c.sqlite")
     costs = [5.0, None, 50.0, 20.0, 50.0]
-    individuals = [NewIndividual(Individual(i, {"w": [i]}, (), "random", 0, 0), None, c) for i, c in enumerate(costs)]
+    individuals = [NewIndividual(Individual(i, {"w": [i]}, (), "random", 0, 0, cost=c)) for i, c in enumerate(costs)]
     s.create_run("t", {"seed": 1}, 1, 0, individuals, 3)
     order = []
     while claimed := s.claim("w", 2, lease_s=60)[1]:
@@ -53,7 +53,7 @@ def test_claims_take_the_costliest_jobs_first_and_unknown_costs_last(tmp_path):
 def test_with_several_workers_a_claim_takes_its_share_of_the_work(tmp_path):
     s = Store.open(tmp_path / "c.sqlite")
     costs = [10.0, 10.0, 10.0] + [1.0] * 13  # 43 in all: a share of 21.5 for each of 2 workers
-    individuals = [NewIndividual(Individual(i, {"w": [i]}, (), "random", 0, 0), None, c) for i, c in enumerate(costs)]
+    individuals = [NewIndividual(Individual(i, {"w": [i]}, (), "random", 0, 0, cost=c)) for i, c in enumerate(costs)]
     s.create_run("t", {"seed": 1}, 1, 0, individuals, 3)
     sizes = []
     while claimed := s.claim("w", 4, lease_s=60, workers=2)[1]:
