@@ -20,7 +20,8 @@ def figures(tmp_path_factory):
 def test_the_batch_path_finds_every_fitness_the_service_stored(figures):
     rc, res = figures
     assert rc == 0 and res["mismatches"] == []
-    # generation 0 (15) and 1 (16 new at most), and the re-evaluations of new bests (at least one)
+    # at most 15 + 16 bodies (generations 0 and 1; identical ones share an evaluation) and as many
+    # re-evaluations of new bests; this seed's run has at least 17 in all
     assert res["generations"] == 2 and 17 <= res["evaluations"] <= 31 + 31
 
 
