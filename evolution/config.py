@@ -30,6 +30,11 @@ EVOSORO_ACTIVATIONS: tuple[ActivationName, ...] = (
 # Objective names and whether each is maximised.
 OBJECTIVE_MAXIMISE = {"fitness": True, "age": False, "num_voxels": False, "energy": False, "fragility": False}
 ObjectiveName = Literal["fitness", "age", "num_voxels", "energy", "fragility"]
+AlgorithmName = Literal["afpo", "nsga2", "mu_plus_lambda", "random", "map_elites"]
+# Morphology descriptors a MAP-Elites archive can be laid over (evolution.descriptors defines each).
+DescriptorName = Literal["fill", "muscle_fraction", "stiff_fraction", "elongation", "height"]
+MAX_ARCHIVE_BINS = 100  # cells along one descriptor axis
+MAX_ARCHIVE_CELLS = 10_000  # cells of a whole archive
 FRAGILITY_THRESHOLD = 0.2  # relative fitness change at half the time step that flags a design as fragile
 INT64_MAX = 2**63 - 1  # what SQLite (and the service) can store
 
@@ -195,12 +200,54 @@ class MutationConfig(_Frozen):
     max_init_attempts: PositiveInt = Field(
         1000, le=10_000,
         description="redraws of a random genome of generation 0 until its body is valid")
+    output_functions: bool = Field(
+        True,
+        description="whether activation-function mutations may change output nodes too (evosoro's rule); "
+                    "false keeps every output's activation, so no output turns one-signed")
 
     @property
     def initial_mutations(self) -> int:
         """Mutations applied to each random genome of generation 0."""
         return (self.init_add_node + self.init_remove_node + self.init_add_link + self.init_remove_link
                 + self.init_mutate_function + self.init_mutate_weight)
+
+
+class DirectConfig(_Frozen):
+    """The direct encoding (encoding: direct): one material per cell, mutated per cell."""
+
+    mutation_rate: float | None = Field(
+        None, gt=0.0, le=1.0,
+        description="probability that a mutation redraws each cell's material; none: one over the number of "
+                    "cells, so a child differs from its parent in about one cell [per cell]")
+    empty_probability: float = Field(
+        0.2, ge=0.0, lt=1.0,
+        description="probability that a cell of a random genome (or a redrawn cell) is empty; the others "
+                    "draw one of the four materials with equal chance")
+
+
+class MapElitesConfig(_Frozen):
+    """MAP-Elites (algorithm: map_elites): a grid archive over two morphology descriptors."""
+
+    descriptors: tuple[DescriptorName, DescriptorName] = Field(
+        ("fill", "muscle_fraction"),
+        description="the two morphology descriptors the archive's axes measure: fill (filled fraction of "
+                    "the lattice), muscle_fraction, stiff_fraction (of the body's voxels), elongation "
+                    "(1 - shortest / longest extent), height (vertical extent over the lattice's)")
+    bins: tuple[PositiveInt, PositiveInt] = Field(
+        (10, 10),
+        description=f"archive cells along each descriptor axis (at most {MAX_ARCHIVE_BINS} each, "
+                    f"{MAX_ARCHIVE_CELLS} in all) [cells]")
+
+    @model_validator(mode="after")
+    def _check_shape(self) -> MapElitesConfig:
+        if self.descriptors[0] == self.descriptors[1]:
+            raise ValueError(f"descriptors: the two axes must differ, got {self.descriptors[0]!r} twice")
+        for axis, n in enumerate(self.bins):
+            if n > MAX_ARCHIVE_BINS:
+                raise ValueError(f"bins.{axis}: {n} cells is over the limit {MAX_ARCHIVE_BINS}")
+        if self.bins[0] * self.bins[1] > MAX_ARCHIVE_CELLS:
+            raise ValueError(f"bins: {self.bins[0]} x {self.bins[1]} cells is over the limit {MAX_ARCHIVE_CELLS}")
+        return self
 
 
 class TaskConfig(_Frozen):
@@ -263,22 +310,30 @@ class RunConfig(_Frozen):
     palette: PaletteConfig = Field(PaletteConfig(), description="the four materials")
     cppn: CppnConfig = Field(CppnConfig(), description="CPPN activation functions")
     decoder: DecoderConfig = Field(DecoderConfig(), description="how CPPN outputs become a body")
-    algorithm: Literal["afpo", "nsga2", "mu_plus_lambda"] = Field(
+    algorithm: AlgorithmName = Field(
         "afpo",
-        description="the breeding scheme: age-fitness Pareto optimisation, NSGA-II or (mu + lambda)")
+        description="the breeding scheme: age-fitness Pareto optimisation, NSGA-II, (mu + lambda), random "
+                    "search (population new random bodies each generation) or MAP-Elites (map_elites)")
+    encoding: Literal["cppn", "direct"] = Field(
+        "cppn",
+        description="the genome: a CPPN over the lattice, or direct (one material per cell, Cheney et al. "
+                    "2013's baseline)")
+    direct: DirectConfig = Field(DirectConfig(), description="the direct encoding's settings")
+    map_elites: MapElitesConfig = Field(MapElitesConfig(), description="MAP-Elites' archive")
     population: PositiveInt = Field(
         15, le=1_000_000,
         description="individuals kept per generation [individuals]")
     newcomers: NonNegativeInt = Field(
         1, le=1_000_000,
-        description="random individuals added per generation, AFPO only [individuals]")
+        description="random individuals added per generation, AFPO and MAP-Elites only [individuals]")
     generations: NonNegativeInt = Field(
         1000, le=100_000_000,
         description="breeding steps after generation 0 [generations]")
     max_evaluations: PositiveInt | None = Field(
         None, le=INT64_MAX,
-        description="stop breeding once this many individuals are evaluated; none: no such limit "
-                    "[evaluations]")
+        description="stop breeding once this many fresh evaluations are spent: each distinct body "
+                    "simulated counts once (an identical body reuses its result and counts nothing), so "
+                    "methods compare at equal cost; none: no such limit [evaluations]")
     objectives: tuple[ObjectiveName, ...] = Field(
         ("fitness", "age"),
         description="what selection weighs; fitness first (AFPO needs age)")
@@ -306,6 +361,9 @@ class RunConfig(_Frozen):
             raise ValueError("objectives: each objective may appear only once")
         if self.algorithm == "afpo" and "age" not in self.objectives:
             raise ValueError("objectives: AFPO needs 'age' among its objectives")
+        if self.max_evaluations is not None and self.max_evaluations < self.population:
+            raise ValueError(f"max_evaluations: {self.max_evaluations} is below one generation "
+                             f"(population {self.population})")
         if "fragility" in self.objectives and self.fragility_selection != "objective":
             raise ValueError("objectives: 'fragility' needs fragility_selection: objective")
         if self.fragility_selection == "objective" and "fragility" not in self.objectives:

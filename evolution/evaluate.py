@@ -7,8 +7,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from evolution.config import FRAGILITY_THRESHOLD, RunConfig
-from evolution.decode import Phenotype, decode
+from evolution.decode import MUSCLE_NEG, MUSCLE_POS, SOFT, STIFF, Phenotype, decode
 from evolution.result import EvalResult
 from evolution.status import EvalStatus
 
@@ -62,8 +64,6 @@ def robustness_checks(generation: int, candidates: Sequence[Any], prior_best: fl
 
 def _safe_decode(cfg: RunConfig, genome: dict[str, Any]) -> Phenotype:
     """Decodes; a malformed genome becomes an invalid phenotype whose reason says so."""
-    import numpy as np
-
     try:
         return decode(cfg, genome)
     except (ValueError, KeyError, TypeError) as exc:
@@ -71,7 +71,12 @@ def _safe_decode(cfg: RunConfig, genome: dict[str, Any]) -> Phenotype:
 
 
 def _body_metrics(pheno: Phenotype) -> dict[str, Any]:
-    return {"n_voxels": pheno.n_voxels, "n_muscle": pheno.n_muscle, "phenotype": pheno.key()}
+    """The body's voxel counts, in all and per material, its fill of the lattice, and its key."""
+    counts = np.bincount(pheno.grid.ravel().astype(np.int64), minlength=MUSCLE_NEG + 1)
+    return {"n_voxels": pheno.n_voxels, "n_muscle": pheno.n_muscle,
+            "n_soft": int(counts[SOFT]), "n_stiff": int(counts[STIFF]),
+            "n_muscle_pos": int(counts[MUSCLE_POS]), "n_muscle_neg": int(counts[MUSCLE_NEG]),
+            "fill": pheno.n_voxels / pheno.grid.size, "phenotype": pheno.key()}
 
 
 def _invalid(pheno: Phenotype, status: EvalStatus, reason: str) -> EvalResult:

@@ -87,7 +87,9 @@ def next_generation(cfg: RunConfig, generation: int, candidates: Sequence[Evalua
 
     Returns:
         Breeding(population, carried, children). With AFPO, each survivor has one child and
-        cfg.newcomers random individuals (age 0) follow; the others breed cfg.population children.
+        cfg.newcomers random individuals (age 0) follow; random search draws cfg.population new random
+        individuals (its population, the fittest so far, has no children); the others breed
+        cfg.population children.
         All draws come from generation_rng(cfg, generation).
     """
     rng = generation_rng(cfg, generation)
@@ -95,6 +97,10 @@ def next_generation(cfg: RunConfig, generation: int, candidates: Sequence[Evalua
     population = select_survivors(cfg, ordered, rng)
     carried = [e.individual.aged() for e in population]
     children = []
+    if cfg.algorithm == "random":  # random search: the population is only the best so far, never a parent
+        for _ in range(cfg.population):
+            children.append(_random_individual(cfg, rng, next_id + len(children), generation + 1))
+        return Breeding(population, carried, children)
     for parent in choose_parents(cfg, population, rng):
         children.append(_child(cfg, parent.individual, rng, next_id + len(children), generation + 1))
     if cfg.algorithm == "afpo":

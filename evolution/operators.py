@@ -25,12 +25,14 @@ class OperatorSettings:
     hidden_activations: tuple[str, ...]
     weight_sigma: float = 0.5
     add_link_weight: float = 0.1
+    output_functions: bool = True
 
     @staticmethod
     def from_config(cfg: RunConfig) -> OperatorSettings:
         """Takes the settings from a run config."""
         m = cfg.mutation
-        return OperatorSettings(tuple(cfg.cppn.hidden_activations), m.weight_sigma, m.add_link_weight)
+        return OperatorSettings(tuple(cfg.cppn.hidden_activations), m.weight_sigma, m.add_link_weight,
+                                m.output_functions)
 
 
 def _edges_dict(genome: CppnGenome) -> dict[tuple[int, int], float]:
@@ -130,8 +132,12 @@ def remove_link(genome: CppnGenome, rng: np.random.Generator, s: OperatorSetting
 
 
 def mutate_function(genome: CppnGenome, rng: np.random.Generator, s: OperatorSettings) -> Mutation | None:
-    """Gives a random non-input node (outputs included, as evosoro) a different hidden-set activation."""
-    n = genome.nodes[rng.integers(len(genome.nodes))]
+    """Gives a random non-input node (outputs included, as evosoro, unless `s.output_functions` is off) a
+    different hidden-set activation."""
+    nodes = genome.nodes if s.output_functions else genome.hidden
+    if not nodes:
+        return None
+    n = nodes[rng.integers(len(nodes))]
     choices = [a for a in s.hidden_activations if a != n.activation]
     if not choices:
         return None

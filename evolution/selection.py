@@ -143,7 +143,7 @@ def select_survivors(cfg: RunConfig, candidates: Sequence[Evaluated],
         return afpo_select(candidates, cfg.objectives, n, rng)
     if cfg.algorithm == "nsga2":
         return nsga2_select(candidates, cfg.objectives, n)
-    return mu_plus_lambda_select(candidates, n)
+    return mu_plus_lambda_select(candidates, n)  # also random search's record of the best so far
 
 
 def _nsga2_tournament_keys(population: Sequence[Evaluated],
