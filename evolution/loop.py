@@ -10,8 +10,7 @@ from typing import Any
 import numpy as np
 
 from evolution.config import RunConfig
-from evolution.decode import decode, evaluation_cost
-from evolution.genome import CppnGenome
+from evolution.decode import decode, evaluation_cost, load_genome
 from evolution.operators import mutate, mutate_known, random_genome
 from evolution.population import Evaluated, Individual
 from evolution.selection import best_of, choose_parents, select_survivors
@@ -34,14 +33,17 @@ class Breeding:
         population: the selected population of the generation, in id order.
         carried: the survivors aged by one (same ids), candidates for the next generation.
         children: new individuals (fresh ids), which need evaluation.
+        archive: MAP-Elites only: the generation's archive (its elites are the population), else None.
     """
 
     population: list[Evaluated]
     carried: list[Individual]
     children: list[Individual]
+    archive: Archive | None = None
 
 
 def _random_individual(cfg: RunConfig, rng: np.random.Generator, ind_id: int, born: int) -> Individual:
+    """A random valid individual of cfg.encoding (a CPPN or a direct genome), age 0."""
     genome, pheno = random_genome(cfg, rng)
     return Individual(ind_id, genome.to_dict(), (), "random", born, 0, phenotype_key=pheno.key(),
                       cost=evaluation_cost(cfg, pheno))
@@ -58,8 +60,9 @@ def initial_population(cfg: RunConfig) -> list[Individual]:
 
 def _child(cfg: RunConfig, parent: Individual, rng: np.random.Generator, ind_id: int,
            born: int) -> Individual:
-    """Mutates a parent (neutral-mutation rejection); the child inherits the parent's aged age."""
-    parent_genome = CppnGenome.from_dict(parent.genome)
+    """Mutates a parent (neutral-mutation rejection; a CPPN's operators or a direct genome's cells, by
+    the genome's own format); the child inherits the parent's aged age."""
+    parent_genome = load_genome(parent.genome)
     if parent.phenotype_key is None:
         genome, variation, pheno = mutate(cfg, parent_genome, rng)
     else:  # bred here, or stored with its key: no need to decode the parent again
@@ -88,12 +91,14 @@ def next_generation(cfg: RunConfig, generation: int, candidates: Sequence[Evalua
     Returns:
         Breeding(population, carried, children). With AFPO, each survivor has one child and
         cfg.newcomers random individuals (age 0) follow; random search draws cfg.population new random
-        individuals (its population, the fittest so far, has no children); the others breed
-        cfg.population children.
+        individuals (its population, the fittest so far, has no children); MAP-Elites' population is
+        its archive's elites (_map_elites_generation); the others breed cfg.population children.
         All draws come from generation_rng(cfg, generation).
     """
     rng = generation_rng(cfg, generation)
     ordered = sorted(candidates, key=lambda e: e.id)
+    if cfg.algorithm == "map_elites":
+        return _map_elites_generation(cfg, generation, ordered, next_id, rng)
     population = select_survivors(cfg, ordered, rng)
     carried = [e.individual.aged() for e in population]
     children = []
@@ -107,6 +112,25 @@ def next_generation(cfg: RunConfig, generation: int, candidates: Sequence[Evalua
         for _ in range(cfg.newcomers):
             children.append(_random_individual(cfg, rng, next_id + len(children), generation + 1))
     return Breeding(population, carried, children)
+
+
+def _map_elites_generation(cfg: RunConfig, generation: int, ordered: Sequence[Evaluated], next_id: int,
+                           rng: np.random.Generator) -> Breeding:
+    """MAP-Elites: the population is the archive built from every candidate (evolution.map_elites),
+    its elites in id order (the size varies); cfg.population children are mutants of elites drawn
+    uniformly, then cfg.newcomers random individuals follow. An empty archive (no candidate has a
+    fitness) has no parents: its cfg.population children are random individuals too."""
+    archive = build_archive(cfg, ordered)
+    by_id = {e.id: e for e in ordered}
+    population = [by_id[i] for i in archive.ids]
+    carried = [e.individual.aged() for e in population]
+    children = []
+    if population:
+        for k in rng.integers(len(population), size=cfg.population).tolist():
+            children.append(_child(cfg, population[k].individual, rng, next_id + len(children), generation + 1))
+    for _ in range(cfg.newcomers + (0 if population else cfg.population)):
+        children.append(_random_individual(cfg, rng, next_id + len(children), generation + 1))
+    return Breeding(population, carried, children, archive)
 
 
 EvaluateFn = Callable[..., list[Any]]  # (cfg, genomes, dt_scale=1.0) -> list[EvalResult]

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from voxevo.commands.common import CliError
-from voxevo.tools import bench_evals, bench_service
+from voxevo.tools import bench_evals, bench_search, bench_service
 from voxevo.tools.bench_common import (
     VOXEL_SIZE,
     batch_scenes,
@@ -32,7 +32,7 @@ BATCH_SCENES = ("batch", "batch-collide")
 ALL_SCENES = SINGLE_SCENES + BATCH_SCENES
 PRECISIONS = ("float64",)  # the engine keeps its state in float64 only
 # Modes of `voxevo bench NAME ...`: modules with `add_bench_command(bench_subparsers)` (voxevo/tools/).
-BENCH_MODULES: tuple = (bench_evals, bench_service)
+BENCH_MODULES: tuple = (bench_evals, bench_service, bench_search)
 
 
 # --- measurement ---------------------------------------------------------------------------------

@@ -1,0 +1,142 @@
+"""Tests of `voxevo bench search`: the methods, the equal budget, the records and the figures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.evolution.evo_helpers import fake_evaluate
+from voxevo.cli import main
+from voxevo.commands.common import CliError
+from voxevo.tools import bench_search as bs
+
+BASE = """\
+name: tiny
+seed: 1
+grid: {x: 4, y: 4, z: 4}
+population: 5
+objectives: [fitness, age]
+task: {sim_time: 0.5, settle_time: 0.1}
+"""
+
+
+@pytest.fixture()
+def base(tmp_path: Path) -> Path:
+    path = tmp_path / "base.yaml"
+    path.write_text(BASE)
+    return path
+
+
+def test_methods_are_changes_of_the_base_or_files_that_share_its_task(base: Path, tmp_path: Path):
+    other = tmp_path / "mine.yaml"
+    other.write_text(BASE.replace("population: 5", "population: 7"))
+    methods = bs.parse_methods(base, f"afpo,random,direct,{other}")
+    assert [m.label for m in methods] == ["afpo", "random", "direct", "mine"]
+    by = {m.label: m.config for m in methods}
+    assert by["random"]["algorithm"] == "random" and by["random"]["encoding"] == "cppn"
+    assert by["direct"]["encoding"] == "direct" and by["direct"]["algorithm"] == "afpo"
+    assert by["mine"]["population"] == 7
+    # the record key follows the config as written, so a default RunConfig gains later keeps records
+    assert "encoding" not in methods[0].source and methods[2].source["encoding"] == "direct"
+
+
+def test_bad_methods_are_refused_naming_the_problem(base: Path, tmp_path: Path):
+    with pytest.raises(CliError, match="'walk' is neither a method"):
+        bs.parse_methods(base, "afpo,walk")
+    moved = tmp_path / "moved.yaml"
+    moved.write_text(BASE.replace("sim_time: 0.5", "sim_time: 0.8"))
+    with pytest.raises(CliError, match="its task differs"):
+        bs.parse_methods(base, f"afpo,{moved}")
+    with pytest.raises(CliError, match="appears twice"):
+        bs.parse_methods(base, "random,random")
+
+
+def test_a_run_spends_exactly_its_budget_of_distinct_bodies(base: Path):
+    method = bs.parse_methods(base, "random")[0]
+    rec = bs.run_method(method, seed=2, budget=13, evaluate=fake_evaluate)
+    assert rec["fresh"] == 13 and len(rec["curve"]) == 13
+    curve = [c for c in rec["curve"] if c is not None]
+    assert curve == sorted(curve) and rec["best"] == pytest.approx(curve[-1], abs=1e-6)
+    champ = rec["champion"]
+    assert champ["fitness"] == pytest.approx(rec["best"])
+    # the champion's body, decoded again, is the one the record describes
+    from evolution.config import load_run_config
+    from evolution.decode import decode
+
+    cfg = load_run_config(bs.run_config(method, 2, 13))
+    body = decode(cfg, champ["genome"])
+    counts = np.bincount(body.grid.ravel(), minlength=5)
+    assert [champ["n_soft"], champ["n_stiff"], champ["n_muscle_pos"], champ["n_muscle_neg"]] == counts[1:].tolist()
+    assert champ["fill"] == pytest.approx(body.n_voxels / 64)
+    # the fake scores the same at half the step, so nothing is fragile
+    assert champ["fitness_half"] == pytest.approx(champ["fitness"]) and not champ["fragile"]
+    # the same seed gives the same record
+    again = bs.run_method(method, seed=2, budget=13, evaluate=fake_evaluate)
+    assert again["curve"] == rec["curve"] and again["champion"]["id"] == champ["id"]
+
+
+def test_the_fresh_evaluations_are_the_first_of_each_body_in_id_order(base: Path):
+    from evolution.config import load_run_config
+    from evolution.loop import run_local
+
+    method = bs.parse_methods(base, "afpo")[0]
+    cfg = load_run_config(bs.run_config(method, 4, 30))
+    run = run_local(cfg, evaluate=fake_evaluate)
+    fresh = bs.fresh_evaluations(list(run.individuals.values()))
+    keys = [e.individual.phenotype_key for e in fresh]
+    assert len(set(keys)) == len(keys) == run.distinct
+    first = {}
+    for e in sorted(run.individuals.values(), key=lambda e: e.id):
+        first.setdefault(e.individual.phenotype_key, e.id)
+    assert [e.id for e in fresh] == sorted(first.values())
+
+
+def _record(label: str, seed: int, best: float, fill: float = 1.0) -> dict:
+    body = {"n_voxels": 8, "n_soft": 1, "n_stiff": 2, "n_muscle_pos": 3, "n_muscle_neg": 2}
+    return {"label": label, "seed": seed, "best": best, "curve": [best / 2, best], "wall_s": 1.0,
+            "champion": {**body, "fill": fill, "fragile": False, "fitness_half": best, "fitness": best}}
+
+
+def test_summary_counts_wins_per_seed_and_the_ratio_of_means(base: Path):
+    methods = bs.parse_methods(base, "afpo,random")
+    records = {"afpo": {s: _record("afpo", s, b) for s, b in zip((1, 2, 3), (3.0, 1.0, 5.0), strict=True)},
+               "random": {s: _record("random", s, b, 0.5) for s, b in zip((1, 2, 3), (2.0, 2.0, 2.0),
+                                                                          strict=True)}}
+    summary = bs.summarise(methods, records, [1, 2, 3], "random")
+    afpo, rnd = summary["methods"]
+    assert afpo["wins"] == 2 and rnd["wins"] is None
+    assert afpo["ratio"] == pytest.approx(3.0 / 2.0) and afpo["full_lattice"] == 3 and rnd["full_lattice"] == 0
+    assert afpo["sd"] == pytest.approx(2.0)
+    assert 0.0 < afpo["p_greater"] < 1.0
+    text = bs.format_summary(summary, 2)
+    assert "2/3" in text and "1.50" in text
+
+
+def test_rank_test_is_small_when_every_value_is_larger():
+    assert bs.rank_test([5, 6, 7, 8, 9], [1, 2, 3, 4, 4.5]) == pytest.approx(1 / 252)  # 1 / C(10, 5)
+    assert bs.rank_test([1, 2, 3, 4, 4.5], [5, 6, 7, 8, 9]) == pytest.approx(1.0)
+
+
+def test_the_command_runs_resumes_and_refuses_a_budget_below_a_generation(base: Path, tmp_path: Path,
+                                                                          monkeypatch, capsys):
+    import evolution.evaluate
+
+    monkeypatch.setattr(evolution.evaluate, "evaluate_batch", fake_evaluate)
+    out = tmp_path / "out"
+    args = ["bench", "search", str(base), "--methods", "afpo,random", "--seeds", "2", "--evaluations", "10",
+            "--jobs", "1", "--threads", "1", "--out", str(out)]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "afpo" in text and "random" in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["budget"] == 10 and [r["label"] for r in summary["methods"]] == ["afpo", "random"]
+    assert (out / "curves.png").read_bytes()[:4] == b"\x89PNG"
+    stamp = (out / "afpo-seed1.json").stat().st_mtime_ns
+    assert main(args) == 0  # every record kept: nothing runs again
+    assert (out / "afpo-seed1.json").stat().st_mtime_ns == stamp
+    capsys.readouterr()
+    assert main([*args[:7], "--evaluations", "4", *args[9:]]) == 2
+    assert "--evaluations: 4 is below one generation of afpo (population 5)" in capsys.readouterr().err
