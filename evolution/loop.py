@@ -11,6 +11,7 @@ import numpy as np
 
 from evolution.config import RunConfig
 from evolution.decode import decode, evaluation_cost, load_genome
+from evolution.map_elites import Archive, build_archive
 from evolution.operators import mutate, mutate_known, random_genome
 from evolution.population import Evaluated, Individual
 from evolution.selection import best_of, choose_parents, select_survivors
