@@ -368,6 +368,9 @@ class RunConfig(_Frozen):
             raise ValueError("objectives: 'fragility' needs fragility_selection: objective")
         if self.fragility_selection == "objective" and "fragility" not in self.objectives:
             raise ValueError("objectives: fragility_selection 'objective' needs 'fragility' in objectives")
+        if self.encoding == "direct" and self.decoder.phase_offset:
+            raise ValueError("decoder.phase_offset: a phase output needs encoding: cppn (a direct genome has "
+                             "no phase per cell)")
         return self
 
     @property

@@ -1,4 +1,4 @@
-"""Provides decoding of CPPN outputs into a material grid, the validity rules and phenotype keys."""
+"""Provides decoding of a genome (CPPN or direct) into a material grid, the validity rules and phenotype keys."""
 
 from __future__ import annotations
 
@@ -11,7 +11,10 @@ import numpy as np
 
 from evolution.config import DecoderConfig, RunConfig, reference_steps
 from evolution.cppn import compile_cppn, grid_inputs
+from evolution.direct import DirectGenome, is_direct
 from evolution.genome import CppnGenome, as_genome
+
+Genome = CppnGenome | DirectGenome
 
 # Grid values (evosoro's numbering): 0 empty, 1 soft, 2 stiff, 3 muscle+ (CTE > 0), 4 muscle- (counter-phase).
 EMPTY, SOFT, STIFF, MUSCLE_POS, MUSCLE_NEG = 0, 1, 2, 3, 4
@@ -135,40 +138,83 @@ def check_validity(grid: np.ndarray, decoder: DecoderConfig) -> str | None:
     return None
 
 
-def decode(cfg: RunConfig, genome: CppnGenome | dict[str, Any]) -> Phenotype:
+def genome_encoding(genome: Genome | dict[str, Any]) -> str:
+    """The encoding a genome (object or dict form) is written in: "direct" or "cppn"."""
+    return "direct" if is_direct(genome) else "cppn"
+
+
+def load_genome(genome: Genome | dict[str, Any]) -> Genome:
+    """Accepts a genome of either encoding, or its dict form, and returns the genome.
+
+    Raises:
+        ValueError: the dict is not a genome of its format (the message says what is wrong).
+    """
+    if isinstance(genome, CppnGenome | DirectGenome):
+        return genome
+    return DirectGenome.from_dict(genome) if is_direct(genome) else as_genome(genome)
+
+
+def decode(cfg: RunConfig, genome: Genome | dict[str, Any]) -> Phenotype:
     """Decodes a genome to a body and checks it.
 
+    A CPPN is evaluated on the lattice and its outputs become materials (cfg.decoder.kind); a direct
+    genome is the grid itself. Either way the largest component is kept (cfg.decoder) and the same
+    validity rules and phenotype key apply.
+
     Args:
-        cfg: the run config (grid size and decoder).
-        genome: a CppnGenome or its dict form.
+        cfg: the run config (grid size, encoding and decoder).
+        genome: a CppnGenome or DirectGenome, or its dict form, of the run's encoding.
 
     Returns:
         The Phenotype; invalid ones carry the reason and are never simulated.
+
+    Raises:
+        ValueError: the genome is malformed, of the other encoding than cfg.encoding, or does not fit
+            the config (a CPPN's outputs, a direct genome's shape).
     """
-    genome = as_genome(genome)
+    encoding = genome_encoding(genome)
+    if encoding != cfg.encoding:
+        raise ValueError(f"a {encoding} genome, but the run's encoding is {cfg.encoding}")
+    genome = load_genome(genome)
     shape = cfg.grid.shape
-    names = output_names(cfg.decoder)
-    if genome.output_names != names:
-        raise ValueError(f"genome outputs {genome.output_names} do not match the decoder's {names}")
-    values = compile_cppn(genome).evaluate(grid_inputs(shape))
-    out = {name: v.reshape(shape) for name, v in zip(names, values, strict=True)}
-    if not np.isfinite(values).all():
-        return Phenotype(np.zeros(shape, np.int8), None, False, "CPPN output is not finite")
-    tree = decision_tree if cfg.decoder.kind == "evosoro" else argmax_materials
-    grid = tree(out).astype(np.int8)
+    phase_out = None  # the CPPN's phase output, when the decoder reads one
+    if isinstance(genome, DirectGenome):
+        if genome.shape != shape:
+            raise ValueError(f"direct genome of shape {list(genome.shape)}, but the grid is {list(shape)}")
+        grid = genome.grid.copy()
+    else:
+        decoded = _cppn_grid(cfg, genome)
+        if decoded is None:
+            return Phenotype(np.zeros(shape, np.int8), None, False, "CPPN output is not finite")
+        grid, phase_out = decoded
     if cfg.decoder.keep_largest_component:
         grid = np.where(largest_component(grid > 0), grid, EMPTY).astype(np.int8)
     phase = None
-    if cfg.decoder.phase_offset:
+    if phase_out is not None:
         # a sigmoid output in (-1, 1) maps to (-0.5, 0.5) of a period; other output activations can
         # exceed that range, and the phase is periodic, so wrap into [-0.5, 0.5). Muscles only.
-        wrapped = np.mod(0.5 * out["phase"] + 0.5, 1.0) - 0.5
+        wrapped = np.mod(0.5 * phase_out + 0.5, 1.0) - 0.5
         phase = np.where(grid >= MUSCLE_POS, wrapped, 0.0)
     reason = check_validity(grid, cfg.decoder)
     return Phenotype(grid, phase, reason is None, reason)
 
 
-def decode_genome(cfg: RunConfig, genome: CppnGenome | dict[str, Any]) -> np.ndarray:
+def _cppn_grid(cfg: RunConfig, genome: CppnGenome) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """The CPPN's material grid and its raw phase output (None when the decoder reads no phase); None
+    when an output is not finite."""
+    shape = cfg.grid.shape
+    names = output_names(cfg.decoder)
+    if genome.output_names != names:
+        raise ValueError(f"genome outputs {genome.output_names} do not match the decoder's {names}")
+    values = compile_cppn(genome).evaluate(grid_inputs(shape))
+    if not np.isfinite(values).all():
+        return None
+    out = {name: v.reshape(shape) for name, v in zip(names, values, strict=True)}
+    tree = decision_tree if cfg.decoder.kind == "evosoro" else argmax_materials
+    return tree(out).astype(np.int8), out.get("phase")
+
+
+def decode_genome(cfg: RunConfig, genome: Genome | dict[str, Any]) -> np.ndarray:
     """Returns the decoded (X, Y, Z) int8 material grid (largest component only), valid or not."""
     return decode(cfg, genome).grid
 
@@ -192,7 +238,7 @@ def evaluation_cost(cfg: RunConfig, pheno: Phenotype) -> float:
     return float(pheno.n_voxels * steps)
 
 
-def phenotype_key(cfg: RunConfig, genome: CppnGenome | dict[str, Any]) -> str:
+def phenotype_key(cfg: RunConfig, genome: Genome | dict[str, Any]) -> str:
     """Returns a hash of the decoded grid and phase; equal keys may share one evaluation when the
     task is deterministic (every task here is)."""
     return decode(cfg, genome).key()

@@ -1,7 +1,9 @@
 """Provides the six CPPN mutation operators, neutral-mutation rejection and random initial genomes.
 
 Every operator is a pure function `(genome, rng, settings) -> (child, detail) | None`; None means the
-operator does not apply to this genome (e.g. remove_node without hidden nodes).
+operator does not apply to this genome (e.g. remove_node without hidden nodes). Rejection and the
+random draw serve both encodings: a direct genome (cfg.encoding "direct") is drawn and mutated by
+evolution.direct's cell operators inside the same loops.
 """
 
 from __future__ import annotations
@@ -11,8 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from evolution import direct
 from evolution.config import MutationConfig, RunConfig
-from evolution.decode import Phenotype, decode, output_names
+from evolution.decode import Genome, Phenotype, decode, output_names
+from evolution.direct import DirectGenome
 from evolution.genome import N_INPUTS, CppnGenome, Edge, Node
 
 Mutation = tuple[CppnGenome, str]
@@ -191,17 +195,24 @@ def mutate_once(genome: CppnGenome, rng: np.random.Generator, s: OperatorSetting
     return prune(result[0]), result[1]
 
 
-def mutate(cfg: RunConfig, genome: CppnGenome, rng: np.random.Generator,
-           parent: Phenotype | None = None) -> tuple[CppnGenome, str, Phenotype]:
+def mutate_direct_once(cfg: RunConfig, genome: DirectGenome, rng: np.random.Generator) -> tuple[DirectGenome, str]:
+    """One direct-encoding mutation: each cell redrawn with cfg.direct's rate (one at least)."""
+    rate = direct.cell_rate(cfg.direct.mutation_rate, genome.n_cells)
+    return direct.mutate_cells(genome, rng, rate, cfg.direct.empty_probability)
+
+
+def mutate(cfg: RunConfig, genome: Genome, rng: np.random.Generator,
+           parent: Phenotype | None = None) -> tuple[Genome, str, Phenotype]:
     """Mutates with neutral-mutation rejection (evolution-reference.md section 5.3).
 
-    Each attempt starts again from the parent and draws a fresh operator; the first child whose body
-    differs from the parent's and is valid is returned. After `cfg.mutation.max_attempts` attempts the
-    parent's genome comes back unchanged, with variation "unchanged(...)".
+    Each attempt starts again from the parent and draws a fresh mutation (a CPPN: one operator of the
+    six; a direct genome: mutate_direct_once); the first child whose body differs from the parent's
+    and is valid is returned. After `cfg.mutation.max_attempts` attempts the parent's genome comes
+    back unchanged, with variation "unchanged(...)".
 
     Args:
         cfg: run config (operator settings, grid and decoder).
-        genome: the parent genome.
+        genome: the parent genome, of cfg.encoding.
         rng: the generator every draw comes from.
         parent: the parent's phenotype if already decoded.
 
@@ -213,8 +224,8 @@ def mutate(cfg: RunConfig, genome: CppnGenome, rng: np.random.Generator,
     return child, variation, parent if pheno is None else pheno
 
 
-def mutate_known(cfg: RunConfig, genome: CppnGenome, rng: np.random.Generator,
-                 parent_key: str) -> tuple[CppnGenome, str, Phenotype | None]:
+def mutate_known(cfg: RunConfig, genome: Genome, rng: np.random.Generator,
+                 parent_key: str) -> tuple[Genome, str, Phenotype | None]:
     """`mutate` for a parent whose phenotype key is known (the same draws; the parent is not decoded).
 
     Returns:
@@ -224,12 +235,16 @@ def mutate_known(cfg: RunConfig, genome: CppnGenome, rng: np.random.Generator,
     return _mutate(cfg, genome, rng, parent_key)
 
 
-def _mutate(cfg: RunConfig, genome: CppnGenome, rng: np.random.Generator,
-            parent_key: str) -> tuple[CppnGenome, str, Phenotype | None]:
+def _mutate(cfg: RunConfig, genome: Genome, rng: np.random.Generator,
+            parent_key: str) -> tuple[Genome, str, Phenotype | None]:
     """The attempts of `mutate`; the phenotype is None when the parent comes back unchanged."""
     s = OperatorSettings.from_config(cfg)
     for _ in range(cfg.mutation.max_attempts):
-        result = mutate_once(genome, rng, s)
+        result: tuple[Genome, str] | None
+        if isinstance(genome, DirectGenome):
+            result = mutate_direct_once(cfg, genome, rng)
+        else:
+            result = mutate_once(genome, rng, s)
         if result is None:
             continue
         pheno = decode(cfg, result[0])
@@ -266,8 +281,9 @@ def _big_mutation(cfg: RunConfig, rng: np.random.Generator, s: OperatorSettings)
     return prune(genome)
 
 
-def random_genome(cfg: RunConfig, rng: np.random.Generator) -> tuple[CppnGenome, Phenotype]:
-    """Draws a random genome (evosoro's one big mutation of the base network), redrawn until valid.
+def random_genome(cfg: RunConfig, rng: np.random.Generator) -> tuple[Genome, Phenotype]:
+    """Draws a random genome of cfg.encoding, redrawn until its body is valid: a CPPN is evosoro's one
+    big mutation of the base network; a direct genome draws every cell (evolution.direct.random_cells).
 
     Raises:
         RuntimeError: no valid body within `cfg.mutation.max_init_attempts` draws (the validity rules
@@ -276,7 +292,11 @@ def random_genome(cfg: RunConfig, rng: np.random.Generator) -> tuple[CppnGenome,
     s = OperatorSettings.from_config(cfg)
     last = None
     for _ in range(cfg.mutation.max_init_attempts):
-        genome = _big_mutation(cfg, rng, s)
+        genome: Genome
+        if cfg.encoding == "direct":
+            genome = direct.random_cells(cfg.grid.shape, rng, cfg.direct.empty_probability)
+        else:
+            genome = _big_mutation(cfg, rng, s)
         pheno = decode(cfg, genome)
         if pheno.valid:
             return genome, pheno
