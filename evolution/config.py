@@ -146,7 +146,8 @@ class CppnConfig(_Frozen):
 
 
 class DecoderConfig(_Frozen):
-    """How CPPN outputs become a material grid, and which bodies are valid."""
+    """How CPPN outputs become a material grid, and which bodies are valid (of either encoding: a direct
+    genome is the grid itself, then the same largest-component and validity rules)."""
 
     kind: Literal["evosoro", "argmax"] = Field(
         "evosoro",
@@ -154,7 +155,8 @@ class DecoderConfig(_Frozen):
                     "largest material output wins")
     phase_offset: bool = Field(
         False,
-        description="one more CPPN output: a per-voxel actuation phase (fraction of a period)")
+        description="one more CPPN output: a per-voxel actuation phase (fraction of a period); encoding: cppn "
+                    "only")
     keep_largest_component: bool = Field(
         True,
         description="keep only the largest face-connected piece of the body")
