@@ -164,7 +164,7 @@ def evaluate_batch(cfg: RunConfig, genomes: Sequence[dict[str, Any]], dt_scale: 
 
     Args:
         cfg: the run config.
-        genomes: genome dicts (CppnGenome.to_dict()).
+        genomes: genome dicts (CppnGenome.to_dict() or DirectGenome.to_dict()).
         dt_scale: multiplies each scene's dt_frac (0.5 for the half-step re-evaluation).
         simulate_batch: the batch simulator (default engine.batch.simulate_batch, imported lazily);
             tests pass a fake with the same signature.

@@ -17,7 +17,7 @@ class Individual:
 
     Attributes:
         id: unique within the run, assigned in creation order.
-        genome: the genome's JSON form (CppnGenome.to_dict()).
+        genome: the genome's JSON form (CppnGenome.to_dict() or DirectGenome.to_dict()).
         parent_ids: the parents' ids; () for a random individual.
         variation: what made it, e.g. "random" or "mutate_weight(3->7, 0.23)".
         born: the generation it was created for.
