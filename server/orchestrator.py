@@ -286,12 +286,15 @@ class Orchestrator:
         # the new bests of this generation, decided at its boundary (not as results arrive) so the
         # choice does not depend on the order workers finish: the local loop's rule too
         robust = robustness_checks(g, candidates, inp.prior_best) if cfg.reevaluate_best else []
+        elites = breeding.archive.elites if breeding.archive is not None else ()  # MAP-Elites' archive
         return BreedPlan(
             population=[e.individual.id for e in breeding.population],
             carried=[(ind.id, ind.age) for ind in breeding.carried],
             children=[] if final else [self._new(ind) for ind in breeding.children],
             robustness=robust,
             final=final,
+            cells={e.id: e.cell for e in elites},
+            bodies={e.id: e.body.to_dict() for e in elites},
         )
 
     @staticmethod

@@ -212,6 +212,41 @@ class GenerationsPublic(BaseModel):
     count: int
 
 
+class ArchiveCellPublic(BaseModel):
+    """One filled cell of a MAP-Elites archive and the elite that holds it."""
+
+    cell: int = Field(description="the flat cell index, row-major: index[0] * bins[1] + index[1]")
+    index: list[int] = Field(description="the cell's position along each descriptor axis, from 0")
+    individual_id: int = Field(description="the elite's stored id (GET /individuals/{id})")
+    local_id: int = Field(description="the id evolution gave it within its run")
+    born: int
+    fitness: float
+    descriptors: dict[str, float] = Field(description="the elite's value of each axis' descriptor, by name")
+    n_voxels: int | None = Field(description="voxels of its body (what breeding measured)")
+    n_soft: int | None
+    n_stiff: int | None
+    n_muscle_pos: int | None
+    n_muscle_neg: int | None
+
+
+class ArchivePublic(BaseModel):
+    """A MAP-Elites run's latest archive: the grid over two morphology descriptors and its elites."""
+
+    run_id: int
+    generation: int | None = Field(
+        description="the generation whose selection this archive is; None before generation 0 is bred")
+    descriptors: list[str] = Field(description="the descriptor along each axis (evolution.descriptors)")
+    bins: list[int] = Field(description="cells along each axis")
+    ranges: list[list[float]] = Field(description="(low, high) of each axis' descriptor values")
+    cells: int = Field(description="cells of the whole grid, bins[0] * bins[1]")
+    filled: int = Field(description="cells holding an elite")
+    coverage: float = Field(description="filled / cells")
+    qd_score: float = Field(description="the sum of the elites' fitnesses (0 for an empty archive)")
+    fitness_unit: str = Field(description="what fitness is measured in, e.g. voxel lengths")
+    data: list[ArchiveCellPublic] = Field(description="one entry per filled cell, by cell")
+    count: int
+
+
 # -- individuals -------------------------------------------------------------------------------------
 
 

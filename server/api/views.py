@@ -9,6 +9,8 @@ from collections.abc import Sequence
 
 from evolution.status import EvalStatus
 from server.schemas import (
+    ArchiveCellPublic,
+    ArchivePublic,
     GenerationStats,
     IndividualPublic,
     JobPayload,
@@ -17,7 +19,10 @@ from server.schemas import (
     RunProgress,
     RunPublic,
 )
-from server.store import PENDING, ClaimedJob, JobStatus, Run, Store, StoredIndividual
+from server.store import PENDING, ArchiveElite, ClaimedJob, JobStatus, Run, Store, StoredIndividual
+
+NEWCOMER_ALGORITHMS = ("afpo", "map_elites")  # those that add config.newcomers random individuals a generation
+MATERIAL_COUNTS = ("n_soft", "n_stiff", "n_muscle_pos", "n_muscle_neg")
 
 
 def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
@@ -57,12 +62,13 @@ def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
 
 def _children_per_generation(config: dict) -> int:
     """How many individuals each breeding step adds (0 when the config does not say): the population,
-    plus the newcomers with AFPO (evolution.loop.next_generation). Generation 0 has no newcomers, so
-    estimating the rest from its size (as this did) made the total grow: 170 -> 186 for quickstart."""
+    plus the newcomers with AFPO and MAP-Elites (evolution.loop.next_generation). Generation 0 has no
+    newcomers, so estimating the rest from its size (as this did) made the total grow: 170 -> 186 for
+    quickstart."""
     population = config.get("population")
     if not isinstance(population, int):
         return 0
-    newcomers = config.get("newcomers", 0) if config.get("algorithm") == "afpo" else 0
+    newcomers = config.get("newcomers", 0) if config.get("algorithm") in NEWCOMER_ALGORITHMS else 0
     return population + (newcomers if isinstance(newcomers, int) else 0)
 
 
@@ -167,4 +173,49 @@ def job_public(claimed: ClaimedJob, token: str, config: dict) -> JobPublic:
         payload=JobPayload(
             config=config, genome=claimed.genome, dt_scale=job.dt_scale, kind=job.kind, render=claimed.render
         ),
+    )
+
+
+def archive_public(run: Run, generation: int | None, elites: Sequence[ArchiveElite]) -> ArchivePublic:
+    """A MAP-Elites run's stored archive, with its axes (the run's config and evolution.descriptors'
+    ranges), coverage and QD score."""
+    from evolution.descriptors import descriptor_range
+    from evolution.tasks import run_unit
+
+    archive = run.config.get("map_elites") or {}
+    names = [str(n) for n in archive.get("descriptors", ())]
+    bins = [int(b) for b in archive.get("bins", ())]
+    data = [_archive_cell(e, names, bins) for e in elites]
+    n_cells = bins[0] * bins[1] if len(bins) == 2 else 0
+    return ArchivePublic(
+        run_id=run.id,
+        generation=generation,
+        descriptors=names,
+        bins=bins,
+        ranges=[list(descriptor_range(n)) for n in names],
+        cells=n_cells,
+        filled=len(data),
+        coverage=len(data) / n_cells if n_cells else 0.0,
+        qd_score=sum(c.fitness for c in data),
+        fitness_unit=run_unit(run.config),
+        data=data,
+        count=len(data),
+    )
+
+
+def _archive_cell(elite: ArchiveElite, names: list[str], bins: list[int]) -> ArchiveCellPublic:
+    ind = elite.individual
+    body = elite.body or {}
+    values = body.get("descriptors", {})
+    counts = body.get("counts", {})
+    return ArchiveCellPublic(
+        cell=elite.cell,
+        index=list(divmod(elite.cell, bins[1])),
+        individual_id=ind.id,
+        local_id=ind.local_id,
+        born=ind.born,
+        fitness=float(ind.fitness or 0.0),
+        descriptors={n: float(values[n]) for n in names if n in values},
+        n_voxels=counts.get("n_voxels"),
+        **{k: counts.get(k) for k in MATERIAL_COUNTS},
     )

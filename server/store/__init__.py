@@ -21,6 +21,7 @@ from server.store.renders import (
     Video,
 )
 from server.store.runs import (
+    ArchiveElite,
     Breeder,
     BreedInput,
     BreedPlan,
@@ -49,6 +50,7 @@ __all__ = [
     "RENDER_KINDS",
     "RENDER_PRIORITY",
     "SILENT_WORKERS_TO_FAIL",
+    "ArchiveElite",
     "BreedInput",
     "BreedPlan",
     "Breeder",

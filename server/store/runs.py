@@ -6,7 +6,7 @@ import json
 import sqlite3
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from evolution.population import Individual
@@ -169,7 +169,9 @@ class NewIndividual:
 class BreedPlan:
     """What the orchestrator decided for a finished generation, in run-local ids.
 
-    With `final` set, the run's last population is recorded and no child is stored.
+    With `final` set, the run's last population is recorded and no child is stored. A MAP-Elites
+    generation's population is its archive: `cells` gives each elite's cell and `bodies` what breeding
+    measured of its body (evolution.map_elites.BodyMeasure.to_dict()); both are empty otherwise.
     """
 
     population: list[int]
@@ -177,6 +179,22 @@ class BreedPlan:
     children: list[NewIndividual]
     robustness: list[int]
     final: bool
+    cells: dict[int, int] = field(default_factory=dict)
+    bodies: dict[int, dict[str, Any]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ArchiveElite:
+    """One filled cell of a stored MAP-Elites archive: the elite and what breeding measured of its body."""
+
+    cell: int
+    individual: StoredIndividual
+    body: dict[str, Any] | None  # {"descriptors": {name: value}, "counts": {n_voxels, n_soft, ...}}
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> ArchiveElite:
+        """Map an `archive_elites` row."""
+        return cls(row["cell"], StoredIndividual.from_row(row), loads(row["body_json"]))
 
 
 @dataclass(frozen=True)
@@ -379,6 +397,24 @@ class RunStore(QueueStore):
         """Return a generation's candidates in run-local id order."""
         return [Candidate.from_row(r) for r in self._all("candidates", run_id=run_id, generation=generation)]
 
+    def archive(self, run_id: int) -> tuple[int | None, list[ArchiveElite]]:
+        """Return a run's latest stored MAP-Elites archive: its generation and elites by cell, read in
+        one snapshot; (None, []) before the first one is bred (or for another algorithm's run).
+
+        Raises:
+            NotFound: no such run.
+        """
+        self.get_run(run_id)
+        self.conn.execute("BEGIN")  # deferred and read-only: the generation and its elites agree
+        try:
+            generation = self._scalar("archive_generation", run_id=run_id)
+            if generation is None:
+                return None, []
+            rows = self._all("archive_elites", run_id=run_id, generation=generation)
+            return int(generation), [ArchiveElite.from_row(r) for r in rows]
+        finally:
+            self.conn.execute("COMMIT")
+
     def generation_rows(self, run_id: int) -> list[sqlite3.Row]:
         """Return (status, fitness, generation, selected) for every candidate of a run."""
         self.get_run(run_id)
@@ -506,7 +542,10 @@ class RunStore(QueueStore):
         """Store a breeding plan (inside the caller's write transaction)."""
         g = run.generation
         for local_id in plan.population:
-            self._exec("select_candidate", run_id=run.id, generation=g, local_id=local_id)
+            self._exec("select_candidate", run_id=run.id, generation=g, local_id=local_id,
+                       cell=plan.cells.get(local_id))
+        for local_id, body in plan.bodies.items():
+            self._exec("set_body", run_id=run.id, local_id=local_id, body_json=dumps(body))
         for local_id in plan.robustness:
             self._queue(
                 run.id,

@@ -87,10 +87,27 @@ INSERT INTO candidate (run_id, generation, individual_id, age)
 SELECT :run_id, :generation, id, :age FROM individual WHERE run_id = :run_id AND local_id = :local_id;
 
 -- select_candidate --
--- Mark a candidate as part of the generation's selected population.
-UPDATE candidate SET selected = 1
+-- Mark a candidate as part of the generation's selected population, with its MAP-Elites archive cell
+-- (NULL for the other algorithms).
+UPDATE candidate SET selected = 1, cell = :cell
  WHERE run_id = :run_id AND generation = :generation
    AND individual_id = (SELECT id FROM individual WHERE run_id = :run_id AND local_id = :local_id);
+
+-- set_body --
+-- What MAP-Elites' breeding measured of an individual's body, written when it first enters an archive.
+UPDATE individual SET body_json = :body_json
+ WHERE run_id = :run_id AND local_id = :local_id AND body_json IS NULL;
+
+-- archive_generation --
+-- The latest generation of a run whose archive is stored (NULL when none is).
+SELECT max(generation) FROM candidate WHERE run_id = :run_id AND cell IS NOT NULL;
+
+-- archive_elites --
+-- A generation's archive: its elites with their cells, by cell.
+SELECT i.*, c.cell AS cell
+  FROM candidate c JOIN individual i ON i.id = c.individual_id
+ WHERE c.run_id = :run_id AND c.generation = :generation AND c.cell IS NOT NULL
+ ORDER BY c.cell;
 
 -- candidates --
 -- A generation's candidates in run-local id order, with their age in that generation.

@@ -1,3 +1,5 @@
+CREATE UNIQUE INDEX candidate_cell ON candidate (run_id, generation, cell) WHERE cell IS NOT NULL;
+
 CREATE INDEX individual_phenotype ON individual (run_id, phenotype_key);
 
 CREATE INDEX individual_reused ON individual (reused_from);
@@ -21,7 +23,7 @@ CREATE TABLE candidate (
     generation    INTEGER NOT NULL,
     individual_id INTEGER NOT NULL REFERENCES individual (id) ON DELETE CASCADE,
     age           INTEGER NOT NULL,
-    selected      INTEGER NOT NULL DEFAULT 0,
+    selected      INTEGER NOT NULL DEFAULT 0, cell INTEGER,
     PRIMARY KEY (run_id, generation, individual_id)
 );
 
@@ -47,7 +49,7 @@ CREATE TABLE individual (
     worker_id       TEXT,
     eval_wall_s     REAL,
     evaluated_at    REAL,
-    created_at      REAL    NOT NULL,
+    created_at      REAL    NOT NULL, body_json TEXT,
     UNIQUE (run_id, local_id)
 );
 

@@ -1,4 +1,4 @@
-"""Routes for runs: create from YAML or JSON, list, status and progress, control, best, generations."""
+"""Routes for runs: create from YAML or JSON, list, status and progress, control, best, generations, archive."""
 
 from __future__ import annotations
 
@@ -16,10 +16,11 @@ from server.api.deps import (
     TokenDep,
     bounded_path_ids,
 )
-from server.api.views import generation_stats, individual_public, run_public
+from server.api.views import archive_public, generation_stats, individual_public, run_public
 from server.errors import format_validation, responses
 from server.schemas import (
     ID_MAX,
+    ArchivePublic,
     BadInput,
     GenerationsPublic,
     IndividualsPublic,
@@ -162,6 +163,21 @@ def generations(run_id: RunId, store: StoreDep) -> GenerationsPublic:
     """Per-generation statistics: best, median, mean, evaluated, invalid, diverged, failed."""
     stats = generation_stats(store.generation_rows(run_id))
     return GenerationsPublic(data=stats, count=len(stats))
+
+
+@router.get("/{run_id}/archive", responses=responses(404, 409))
+def archive(run_id: RunId, store: StoreDep) -> ArchivePublic:
+    """The latest MAP-Elites archive of the run: its descriptor axes (names, bins, ranges), the generation
+    it was selected in, coverage, QD score, and each filled cell's elite with its fitness, descriptor
+    values and voxel counts. 409 for a run of another algorithm (it has no archive)."""
+    run = store.get_run(run_id)
+    algorithm = run.config.get("algorithm")
+    if algorithm != "map_elites":
+        raise HTTPException(
+            409, f"algorithm: run {run_id} uses {algorithm or 'no named algorithm'}, not map_elites; it has no archive"
+        )
+    generation, elites = store.archive(run_id)
+    return archive_public(run, generation, elites)
 
 
 @router.get(
