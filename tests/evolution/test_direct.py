@@ -9,6 +9,8 @@ import math
 import numpy as np
 import pytest
 from evo_helpers import components, fake_evaluate, small_config
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from evolution.config import ConfigError
 from evolution.decode import decode, load_genome
@@ -133,6 +135,24 @@ def test_a_phase_output_with_the_direct_encoding_is_refused():
     with pytest.raises(ConfigError, match="decoder.phase_offset: a phase output needs encoding: cppn"):
         small_config(encoding="direct", decoder={"phase_offset": True})
     assert small_config(encoding="cppn", decoder={"phase_offset": True}).decoder.phase_offset
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.tuples(st.integers(1, 5), st.integers(1, 5), st.integers(1, 5)), st.floats(0.0, 0.95),
+       st.floats(1e-3, 1.0), st.integers(0, 2**32 - 1))
+def test_any_drawn_or_mutated_genome_round_trips_and_decodes_to_one_body_or_a_reason(shape, empty, rate, seed):
+    cfg = small_config(encoding="direct", grid=dict(zip("xyz", shape, strict=True)))
+    rng = np.random.default_rng(seed)
+    parent = random_cells(shape, rng, empty)
+    child, _ = mutate_cells(parent, rng, rate, empty)
+    assert np.count_nonzero(child.grid != parent.grid) >= 1
+    for g in (parent, child):
+        assert DirectGenome.from_json(g.to_json()) == g
+        body = decode(cfg, g.to_dict())
+        filled = body.grid > 0
+        assert np.all(body.grid[filled] == g.grid[filled])  # cells kept as given, others emptied
+        assert body.valid == (body.reason is None)
+        assert len(components(filled)) <= 1 and (body.valid or body.reason)
 
 
 # --- random genomes -------------------------------------------------------------------------------
