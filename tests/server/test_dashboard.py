@@ -43,10 +43,16 @@ CONFIG = {
     "seed": 3,
     "task": {"sim_time": 0.3, "settle_time": 0.1},
 }
+# A MAP-Elites run of the same size, its archive a 6 x 5 grid over fill and muscle fraction.
+ELITES_CONFIG = CONFIG | {"algorithm": "map_elites", "newcomers": 2, "generations": 4,
+                          "map_elites": {"descriptors": ["fill", "muscle_fraction"], "bins": [6, 5]}}
+# archive.js's fitness colours (viridis at five stops), interpolated linearly in RGB as it does
+FITNESS_STOPS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
 LOOPBACK = "127.0.0.1"
-# The API answers 404 for a video nobody asked for, and 401 for a write without the token: the browser
-# logs each as "Failed to load resource". Only these, on these paths, are expected.
-EXPECTED_FAILURES = ("/video", "/pause")
+# The API answers 404 for a video nobody asked for (and for a replay nobody recorded: an archive
+# elite's page), and 401 for a write without the token: the browser logs each as "Failed to load
+# resource". Only these, on these paths, are expected.
+EXPECTED_FAILURES = ("/video", "/trajectory", "/pause")
 
 
 def fake_fitness(genome: dict) -> float:
@@ -117,6 +123,8 @@ def service(tmp_path_factory):
     finish(client, finished)
     champion = client.get(f"/runs/{finished}/best", params={"k": 1}).json()["data"][0]
     ack = record_replay(client, champion["id"])
+    elites = client.post("/runs", json={"config": ELITES_CONFIG, "name": "elites"}).json()["id"]
+    finish(client, elites)
     running = client.post("/runs", json={"config": CONFIG | {"generations": 6}, "name": "live"}).json()["id"]
     assert advance(client, running) == 1  # generation 0 evaluated: generation 1 is bred and waits
     assert client.get(f"/runs/{running}").json()["status"] == "running"
@@ -127,6 +135,7 @@ def service(tmp_path_factory):
         "running": running,
         "champion": champion,
         "frames": ack["frames"],
+        "elites": elites,
     }
     client.close()
     server.stop()
@@ -280,3 +289,62 @@ def test_docs_are_served_from_local_assets(page, service):
     sync_api.expect(page.locator(".swagger-ui .info .title")).to_contain_text("voxevo", timeout=15_000)
     assert page.locator(".opblock").count() > 10
 
+
+
+def fitness_colour(fitness: float, lo: float, hi: float) -> np.ndarray:
+    """The colour the heatmap must give a fitness: its place between the archive's lowest and highest
+    fitness on the five stops (the top colour when all are equal)."""
+    t = (fitness - lo) / (hi - lo) if hi > lo else 1.0
+    pos = t * (len(FITNESS_STOPS) - 1)
+    i = min(int(pos), len(FITNESS_STOPS) - 2)
+    return np.round(FITNESS_STOPS[i] + (FITNESS_STOPS[i + 1] - FITNESS_STOPS[i]) * (pos - i))
+
+
+def test_map_elites_archive_is_a_heatmap_whose_cells_open_their_designs(page, service):
+    client, run_id = service["client"], service["elites"]
+    archive = client.get(f"/runs/{run_id}/archive").json()
+    assert archive["generation"] == ELITES_CONFIG["generations"] and archive["filled"] >= 3
+    page.goto(f"{service['url']}/ui/runs/{run_id}")
+    heat = page.locator("#archive svg")
+    sync_api.expect(page.locator("#archive .elite")).to_have_count(archive["filled"])
+    text = heat.text_content()
+    for label in ("fill [0, 1]", "muscle_fraction [0, 1]", "fitness (voxel lengths)"):
+        assert label in text
+    sync_api.expect(page.locator("#archive-facts")).to_contain_text(
+        f"{archive['filled']} of 30 cells filled")
+
+    shot = canvas_pixels(page, "#archive svg")
+    origin = heat.bounding_box()
+    frame = page.locator("#archive .frame").bounding_box()
+
+    def pixel_at(box_x: float, box_y: float) -> np.ndarray:
+        return shot[int(box_y - origin["y"]), int(box_x - origin["x"])]
+
+    fits = [c["fitness"] for c in archive["data"]]
+    lo, hi = min(fits), max(fits)
+    ranked = sorted(archive["data"], key=lambda c: c["fitness"])
+    for cell in (ranked[0], ranked[len(ranked) // 2], ranked[-1]):  # lowest, a middle one, highest
+        box = page.locator(f'#archive .elite[data-cell="{cell["cell"]}"] rect').bounding_box()
+        i, j = cell["index"]  # across: the first descriptor; up: the second
+        assert box["x"] == pytest.approx(frame["x"] + i * frame["width"] / 6, abs=1)
+        assert box["y"] == pytest.approx(frame["y"] + (4 - j) * frame["height"] / 5, abs=1)
+        got = pixel_at(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        want = fitness_colour(cell["fitness"], lo, hi)
+        assert np.abs(got - want).max() <= 3, (cell, got, want)
+    filled = {tuple(c["index"]) for c in archive["data"]}
+    empty = next((i, j) for i in range(6) for j in range(5) if (i, j) not in filled)
+    blank = pixel_at(frame["x"] + (empty[0] + 0.5) * frame["width"] / 6,
+                     frame["y"] + (4 - empty[1] + 0.5) * frame["height"] / 5)
+    assert blank.min() >= 250, f"empty cell {empty} is drawn: {blank}"  # the card's white
+
+    best = ranked[-1]
+    page.locator(f'#archive .elite[data-cell="{best["cell"]}"] rect').click()
+    page.wait_for_url(f"**/ui/individuals/{best['individual_id']}")
+    sync_api.expect(page.locator("#title")).to_have_text(f"Individual #{best['individual_id']}")
+
+
+def test_other_algorithms_show_no_archive(page, service):
+    page.goto(f"{service['url']}/ui/runs/{service['finished']}")
+    sync_api.expect(page.locator("#status .badge")).to_have_text("done")
+    sync_api.expect(page.locator("#generations tbody tr")).to_have_count(4)
+    assert page.locator("#archive-card").is_hidden()

@@ -1,5 +1,6 @@
-// One run: status and controls, fitness over generations, its best designs, generation statistics and
-// its config. Polled while the run can still change.
+// One run: status and controls, fitness over generations, a MAP-Elites run's archive, its best designs,
+// generation statistics and its config. Polled while the run can still change.
+import { archiveFacts, archiveHeatmap } from "./archive.js";
 import {
   api, badge, chartLegend, el, fact, fitnessChart, fmt, paletteOf, percent, poll, setupToken, showError,
   thumbnail,
@@ -85,6 +86,13 @@ function designs(best) {
   document.getElementById("best").replaceChildren(...cards);
 }
 
+function archive(found) {
+  document.getElementById("archive-card").hidden = false;
+  document.getElementById("no-archive").hidden = found.generation !== null;
+  document.getElementById("archive-facts").replaceChildren(found.generation === null ? "" : archiveFacts(found));
+  document.getElementById("archive").replaceChildren(found.generation === null ? "" : archiveHeatmap(found));
+}
+
 async function refresh() {
   const run = await api(`/runs/${runId}`);
   palette = palette || paletteOf(run.config);
@@ -92,12 +100,15 @@ async function refresh() {
   config(run);
   const key = `${run.updated_at}:${run.progress.evaluations_done}:${run.status}`;
   if (key !== lastKey) {
-    const [stats, best] = await Promise.all([
+    const elites = run.config && run.config.algorithm === "map_elites";
+    const [stats, best, found] = await Promise.all([
       api(`/runs/${runId}/generations`),
       api(`/runs/${runId}/best?k=8`),
+      elites ? api(`/runs/${runId}/archive`) : null,
     ]);
     generations(stats.data);
     designs(best.data);
+    if (found) archive(found);
     lastKey = key;
   }
   return LIVE.has(run.status);
