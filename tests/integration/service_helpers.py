@@ -173,6 +173,18 @@ def lineage_table(db: Path, run_id: int) -> list[tuple]:
     )
 
 
+def archive_table(db: Path, run_id: int) -> list[tuple]:
+    """Every stored MAP-Elites archive of a run: (generation, cell, elite's local id, its fitness and
+    measured body), by generation and cell."""
+    return rows(
+        db,
+        "SELECT c.generation, c.cell, i.local_id, i.fitness, i.body_json FROM candidate c "
+        "JOIN individual i ON i.id = c.individual_id WHERE c.run_id = ? AND c.cell IS NOT NULL "
+        "ORDER BY c.generation, c.cell",
+        run_id,
+    )
+
+
 def assert_each_evaluated_once(db: Path, run_id: int) -> None:
     """Every individual has a result; each simulated one by exactly one finished job, none twice."""
     pending = rows(db, "SELECT count(*) FROM individual WHERE run_id = ? AND status = 'pending'", run_id)

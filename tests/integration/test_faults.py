@@ -1,7 +1,9 @@
-"""Fault injection: workers killed -9 and servers killed and restarted, aimed and at (seeded) random.
+"""Fault injection: workers killed -9 and servers killed and restarted, aimed and at (seeded) random,
+and a MAP-Elites run paused, killed and resumed.
 
 Whatever the faults, the database must end with every individual evaluated exactly once (none lost to
-"failed", none evaluated twice) and the same lineage as a clean run of the same config.
+"failed", none evaluated twice) and the same lineage as a clean run of the same config (for
+MAP-Elites, the same archives too).
 """
 
 from __future__ import annotations
@@ -11,9 +13,11 @@ import random
 import signal
 import time
 
+import httpx
 import pytest
 from service_helpers import (
     Server,
+    archive_table,
     assert_each_evaluated_once,
     lineage_table,
     rows,
@@ -23,6 +27,9 @@ from service_helpers import (
 )
 
 CONFIG = {"population": 6, "generations": 3, "grid": {"x": 4, "y": 4, "z": 4}, "seed": 5}
+# MAP-Elites on the same lattice: 5 mutants and 2 newcomers a generation, a 6 x 5 archive
+ELITES = CONFIG | {"algorithm": "map_elites", "population": 5, "newcomers": 2, "generations": 6,
+                   "map_elites": {"descriptors": ["fill", "muscle_fraction"], "bins": [6, 5]}}
 LEASE_S = 1.0
 
 
@@ -36,6 +43,10 @@ def _clean_lineage(tmp_path, cleanup, config: dict) -> list[tuple]:
     stop_process(worker)
     server.stop()
     return lineage_table(server.db, run_id)
+
+
+def _generation(server: Server, run_id: int) -> int:
+    return server.run(run_id)["progress"]["generation"]
 
 
 def _assert_nothing_lost(db, run_id: int, clean: list[tuple]) -> None:
@@ -110,6 +121,48 @@ def test_three_server_outages_longer_than_the_lease_cost_no_evaluation(tmp_path,
     cleanup.append(fast)
     assert server.wait_done(run_id, 120)["status"] == "done"
     _assert_nothing_lost(db, run_id, clean)
+
+
+def test_a_map_elites_run_paused_killed_and_resumed_loses_nothing(tmp_path, cleanup):
+    """A worker killed -9 holding leases, the run paused, the server killed while it is paused: after a
+    restart the stored archive is served as it was, and once resumed the run ends with the lineage and
+    every generation's archive of an uninterrupted run."""
+    clean = _clean_lineage(tmp_path, cleanup, ELITES)
+    clean_archives = archive_table(tmp_path / "clean.sqlite", 1)
+    assert {g for g, *_ in clean_archives} == set(range(ELITES["generations"] + 1))
+    db = tmp_path / "elites.sqlite"
+    server = Server(db, lease_s=LEASE_S).start()
+    cleanup.append(server)
+    run_id = server.submit(ELITES)
+    steady = start_worker(server.url, tmp_path / "steady.log", batch=2, fake_eval_s=0.1)
+    cleanup.append(steady)
+    wait_until(lambda: _generation(server, run_id) >= 2, 60, "generation 2")
+    assert stop_process(steady) == 0  # it reports its batch and leaves
+    doomed = start_worker(server.url, tmp_path / "doomed.log", batch=3, fake_eval_s=60)
+    cleanup.append(doomed)
+    held = wait_until(lambda: _held_by(db, doomed.pid), 30, "the doomed worker's claim")
+    paused = httpx.post(f"{server.url}/runs/{run_id}/pause", timeout=10.0).json()
+    assert paused["status"] == "paused"
+    os.kill(doomed.pid, signal.SIGKILL)  # dies holding its leases
+    doomed.wait(10)
+    stored = archive_table(db, run_id)
+    server.kill()  # and the server, while the run is paused
+    server = Server(db, port=server.port, lease_s=LEASE_S).start()
+    cleanup.append(server)
+    assert server.run(run_id)["status"] == "paused"
+    last = max(g for g, *_ in stored)
+    served = httpx.get(f"{server.url}/runs/{run_id}/archive", timeout=10.0).json()
+    assert served["generation"] == last
+    assert [(c["cell"], c["local_id"], c["fitness"]) for c in served["data"]] == [
+        (cell, local, fitness) for g, cell, local, fitness, _ in clean_archives if g == last]
+    assert stored == [row for row in clean_archives if row[0] <= last]  # nothing stored differs so far
+    wait_until(lambda: all(_holder(db, j) is None for j in held), 10, "the dead worker's leases to run out")
+    assert httpx.post(f"{server.url}/runs/{run_id}/resume", timeout=10.0).json()["status"] == "running"
+    rescuer = start_worker(server.url, tmp_path / "rescuer.log", batch=2, fake_eval_s=0.01)
+    cleanup.append(rescuer)
+    assert server.wait_done(run_id, 120)["status"] == "done"
+    _assert_nothing_lost(db, run_id, clean)
+    assert archive_table(db, run_id) == clean_archives
 
 
 @pytest.mark.slow
