@@ -140,3 +140,19 @@ def test_the_command_runs_resumes_and_refuses_a_budget_below_a_generation(base: 
     capsys.readouterr()
     assert main([*args[:7], "--evaluations", "4", *args[9:]]) == 2
     assert "--evaluations: 4 is below one generation of afpo (population 5)" in capsys.readouterr().err
+
+
+def test_a_larger_budget_serves_a_smaller_one_as_a_run_stopped_there(base: Path, tmp_path: Path):
+    method = bs.parse_methods(base, "afpo")[0]
+    long = bs.run_method(method, seed=5, budget=24, evaluate=fake_evaluate)
+    short = bs.run_method(method, seed=5, budget=9, evaluate=fake_evaluate)
+    out = tmp_path / "records"
+    out.mkdir()
+    (out / "afpo-seed5.json").write_text(json.dumps(long))
+    cut = bs.stored_record(out, method, 5, 9)
+    assert cut is not None and cut["curve"] == short["curve"] and cut["best"] == short["best"]
+    for key in ("id", "n_voxels", "n_soft", "n_stiff", "n_muscle_pos", "n_muscle_neg"):
+        assert cut["champion"][key] == short["champion"][key]
+    assert cut["champion"]["fill"] == pytest.approx(short["champion"]["fill"])
+    assert bs.stored_record(out, method, 5, 25) is None  # a larger budget than the record's runs again
+    assert bs.stored_record(out, method, 6, 9) is None  # another seed too

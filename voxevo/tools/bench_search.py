@@ -112,9 +112,11 @@ def run_config(method: Method, seed: int, budget: int) -> dict[str, Any]:
     return data
 
 
-def record_key(config: dict[str, Any], budget: int) -> str:
-    """What a stored record was computed from: the run's config and the budget."""
-    text = json.dumps({"format": RECORD_FORMAT, "config": config, "budget": budget}, sort_keys=True)
+def record_key(method: Method, seed: int) -> str:
+    """What a stored run record was computed from: the method's config as written and the seed. The
+    budget is not in it: the first N fresh evaluations of a run do not depend on when it stops, so a
+    record of a larger budget serves a smaller one (truncated_record)."""
+    text = json.dumps({"format": RECORD_FORMAT, "config": method.source, "seed": seed}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -184,6 +186,11 @@ def run_method(method: Method, seed: int, budget: int, evaluate: Callable[..., l
     fresh = fresh_evaluations(list(run.individuals.values()))[:budget]
     fits = [None if e.is_worst else float(e.fitness) for e in fresh]
     curve = best_so_far(fits)
+    improvements = []  # each new best: [evaluations so far, id, fitness, body counts]
+    for k, (e, f) in enumerate(zip(fresh, fits, strict=True)):
+        if f is not None and curve[k] == f and (k == 0 or curve[k - 1] != f):
+            body = body_counts(cfg, e.individual.genome)
+            improvements.append([k + 1, e.id, f, *(body[key] for key in BODY_KEYS)])
     scored = [e for e in fresh if not e.is_worst]
     champion = None
     if scored:
@@ -196,9 +203,31 @@ def run_method(method: Method, seed: int, budget: int, evaluate: Callable[..., l
                     "fragile": is_fragile(float(best.fitness), half_fitness, cfg.fragility_threshold),
                     "genome": best.individual.genome}
     return {"format": RECORD_FORMAT, "label": method.label, "seed": seed, "budget": budget,
-            "key": record_key(data, budget), "best": curve[-1] if curve else None,
+            "key": record_key(method, seed), "best": curve[-1] if curve else None,
             "curve": [None if c is None else round(c, 6) for c in curve], "fresh": len(fresh),
-            "generations": len(run.generations), "champion": champion, "wall_s": wall}
+            "generations": len(run.generations), "cells": cfg.n_cells, "champion": champion,
+            "improvements": improvements,
+            "wall_s": wall}
+
+
+def truncated_record(rec: dict[str, Any], budget: int) -> dict[str, Any]:
+    """A run record cut to its first `budget` fresh evaluations: the curve, the best and the champion
+    then (its half-step fitness is measured only for the record's own champion, else None)."""
+    if budget >= rec["budget"]:
+        return rec
+    curve = rec["curve"][:budget]
+    found = [imp for imp in rec.get("improvements") or [] if imp[0] <= budget]
+    champion = None
+    if found:
+        _, ind_id, fitness, *body = found[-1]
+        counts = dict(zip(BODY_KEYS, body, strict=True))
+        champion = {"id": ind_id, "fitness": fitness, **counts, "fill": counts["n_voxels"] / rec["cells"],
+                    "fitness_half": None, "fragile": None}
+        if rec["champion"] is not None and rec["champion"]["id"] == ind_id:
+            champion = rec["champion"]
+    return {**rec, "budget": budget, "curve": curve, "best": found[-1][2] if found else None,
+            "fresh": min(rec["fresh"], budget), "champion": champion,
+            "improvements": found}
 
 
 def _record_path(out: Path, label: str, seed: int) -> Path:
@@ -212,8 +241,9 @@ def stored_record(out: Path, method: Method, seed: int, budget: int) -> dict[str
         rec = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    ok = isinstance(rec, dict) and rec.get("key") == record_key(run_config(method, seed, budget), budget)
-    return rec if ok else None
+    ok = (isinstance(rec, dict) and rec.get("key") == record_key(method, seed)
+          and rec.get("budget", 0) >= budget)
+    return truncated_record(rec, budget) if ok else None
 
 
 def _worker(method: Method, seed: int, budget: int, threads: int) -> dict[str, Any]:
@@ -301,7 +331,7 @@ def summarise(methods: Sequence[Method], records: dict[str, dict[int, dict[str, 
             "p_greater": None if m.label == baseline else rank_test(bests, base_bests),
             "champion_fill": [c["fill"] for c in champs],
             "champion_bodies": [{k: c[k] for k in BODY_KEYS} for c in champs],
-            "full_lattice": sum(1 for c in champs if c["fill"] >= 1.0),
+            "full_lattice": sum(1 for c in champs if c["fill"] is not None and c["fill"] >= 1.0),
             "fragile": sum(1 for c in champs if c["fragile"]),
             "half_step": [c["fitness_half"] for c in champs],
             "wall_s": sum(r["wall_s"] for r in recs),
@@ -324,11 +354,14 @@ def format_summary(summary: dict[str, Any], budget: int) -> str:
                      f"{_num(r['min']):>8}{_num(r['max']):>8}{ratio:>8}{wins:>6}{p:>8}  {per_seed}")
     lines.append("champions (fill of the lattice; soft/stiff/muscle+/muscle- voxels; fitness at half the step):")
     for r in summary["methods"]:
+        shown = zip(r["champion_fill"], r["champion_bodies"], r["half_step"], strict=True)
         bodies = ", ".join(
-            f"{100 * f:.0f}% {b['n_soft']}/{b['n_stiff']}/{b['n_muscle_pos']}/{b['n_muscle_neg']} "
-            f"({_num(h)})" for f, b, h in zip(r["champion_fill"], r["champion_bodies"], r["half_step"], strict=True))
+            f"{_num(None if f is None else 100 * f, 0)}% "
+            f"{b['n_soft']}/{b['n_stiff']}/{b['n_muscle_pos']}/{b['n_muscle_neg']} ({_num(h)})"
+            for f, b, h in shown)
         lines.append(f"  {r['label']:<14} full lattice {r['full_lattice']}/{len(r['champion_fill'])}, "
-                     f"fragile {r['fragile']}, {r['wall_s'] / 60:.0f} min: {bodies}")
+                     f"fragile {r['fragile']} of {sum(h is not None for h in r['half_step'])} re-simulated, "
+                     f"{r['wall_s'] / 60:.0f} min: {bodies}")
     return "\n".join(lines)
 
 
