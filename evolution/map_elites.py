@@ -186,4 +186,4 @@ def build_archive(cfg: RunConfig, candidates: Sequence[Evaluated]) -> Archive:
         current = held.get(cell)
         if current is None or fitness > current.fitness:  # strictly better replaces
             held[cell] = Elite(e.id, cell, fitness, body)
-    return Archive(tuple(names), (int(bins[0]), int(bins[1])), tuple(held[c] for c in sorted(held)))
+    return Archive((names[0], names[1]), (int(bins[0]), int(bins[1])), tuple(held[c] for c in sorted(held)))
