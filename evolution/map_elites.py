@@ -6,22 +6,21 @@ stateless: evolution.loop.next_generation builds it afresh each generation from 
 previous archive's elites, carried over, and the new children), so a stored generation is all the
 service needs to resume a run, and its kill/resume and identical-body reuse work unchanged.
 
-The archive follows pyribs' `ribs.archives.GridArchive` (0.12) exactly, and tests/evolution/
-test_map_elites.py checks it against pyribs on the same candidates:
+The archive is pyribs' `ribs.archives.GridArchive` (0.12), rebuilt each generation:
 
-- a cell is `ravel_multi_index(clip(int((bins * (m - low) + 1e-6) / (high - low)), 0, bins - 1))`
-  per axis (GridArchive.index_of with its default epsilon 1e-6, which keeps a value such as fill 0.3
-  in the cell it names);
-- a candidate enters an empty cell, and replaces an occupied cell's elite only when its fitness is
-  strictly greater (GridArchive.add_single with the default threshold_min -inf and learning_rate 1:
-  `cur_threshold < objective`). Candidates are added in id order, so of equal fitnesses in one cell
-  the oldest stays, and an elite carried over keeps its cell against a child that only ties it.
+- a cell is GridArchive.index_of's (its default epsilon 1e-6 keeps a value such as fill 0.3 in the
+  cell it names);
+- candidates are added one at a time in id order with GridArchive.add_single (threshold_min -inf,
+  learning_rate 1): a candidate enters an empty cell, and replaces an occupied cell's elite only
+  when its fitness is strictly greater, so of equal fitnesses in one cell the oldest stays and an
+  elite carried over keeps its cell against a child that only ties it. The solution each cell holds
+  is the individual's id.
 
-pyribs' archive is not imported here: `import ribs` loads Numba (through numpy_groupies, which its
-GridArchive's batch `add` compiles), and the server breeds with this module, which must never load
-Numba (ARCHITECTURE.md). Its emitters do not apply either: they sample and adapt continuous
-solution vectors (Gaussian, CMA-ES), while our genomes are graphs (a CPPN) or material grids, so the
-variation is evolution.operators' own mutation of an elite drawn uniformly from the archive.
+pyribs is imported when a MAP-Elites generation is built, not before: `import ribs` loads Numba (its
+archives use numpy_groupies), and the server, which breeds with this module, must start without it
+(docs/architecture.md). Its emitters do not apply: they sample and adapt continuous solution vectors
+(Gaussian, CMA-ES), while our genomes are graphs (a CPPN) or material grids, so the variation is
+evolution.operators' own mutation of an elite drawn uniformly from the archive.
 """
 
 from __future__ import annotations
@@ -32,16 +31,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from evolution.config import RunConfig
 from evolution.decode import decode
 from evolution.descriptors import describe, descriptor_range, material_counts
 from evolution.population import Evaluated, Individual
 
-__all__ = ["ARCHIVE_EPSILON", "Archive", "BodyMeasure", "Elite", "build_archive", "cell_index", "measure"]
+__all__ = ["Archive", "BodyMeasure", "Elite", "build_archive", "measure"]
 
-ARCHIVE_EPSILON = 1e-6  # pyribs GridArchive's default epsilon (index_of)
 MEASURE_CACHE = 65_536  # bodies whose measures are kept, by phenotype key (an archive holds <= 10,000)
 
 
@@ -112,26 +108,6 @@ class Archive:
         return sorted(e.id for e in self.elites)
 
 
-def cell_index(measures: np.ndarray, bins: Sequence[int], ranges: Sequence[tuple[float, float]]) -> np.ndarray:
-    """The archive cell of each row of measures, as pyribs' GridArchive.index_of computes it.
-
-    Args:
-        measures: (n, n_axes) descriptor values.
-        bins: cells along each axis.
-        ranges: (low, high) of each axis; values outside are clipped into the edge cells.
-
-    Returns:
-        (n,) int64 flat cell indices, C order over the axes.
-    """
-    m = np.asarray(measures, dtype=np.float64).reshape(-1, len(bins))
-    dims = np.asarray(bins, dtype=np.int64)
-    low = np.asarray([r[0] for r in ranges], dtype=np.float64)
-    size = np.asarray([r[1] - r[0] for r in ranges], dtype=np.float64)
-    grid = ((dims * (m - low) + ARCHIVE_EPSILON) / size).astype(np.int32)
-    grid = np.clip(grid, 0, dims - 1)
-    return np.ravel_multi_index(tuple(grid.T), tuple(int(b) for b in bins)).astype(np.int64)
-
-
 _measured: dict[str, BodyMeasure] = {}
 _measured_lock = threading.Lock()
 
@@ -173,17 +149,18 @@ def build_archive(cfg: RunConfig, candidates: Sequence[Evaluated]) -> Archive:
     Returns:
         The Archive, its elites ordered by cell.
     """
+    from ribs.archives import GridArchive  # loads Numba: only when a MAP-Elites generation is built
+
     names = cfg.map_elites.descriptors
     bins = cfg.map_elites.bins
     entering = sorted((e for e in candidates if not e.is_worst and math.isfinite(e.fitness or 0.0)),
                       key=lambda e: e.id)
-    bodies = [measure(cfg, e.individual) for e in entering]
-    values = np.array([[b.descriptors[n] for n in names] for b in bodies], dtype=np.float64).reshape(-1, 2)
-    cells = cell_index(values, bins, [descriptor_range(n) for n in names])
-    held: dict[int, Elite] = {}
-    for e, body, cell in zip(entering, bodies, cells.tolist(), strict=True):
-        fitness = float(e.fitness)  # type: ignore[arg-type]
-        current = held.get(cell)
-        if current is None or fitness > current.fitness:  # strictly better replaces
-            held[cell] = Elite(e.id, cell, fitness, body)
-    return Archive((names[0], names[1]), (int(bins[0]), int(bins[1])), tuple(held[c] for c in sorted(held)))
+    bodies = {e.id: measure(cfg, e.individual) for e in entering}
+    grid = GridArchive(solution_dim=1, dims=list(bins), ranges=[descriptor_range(n) for n in names])
+    for e in entering:
+        grid.add_single([e.id], float(e.fitness), [bodies[e.id].descriptors[n] for n in names])  # type: ignore[arg-type]
+    data = grid.data()
+    held = sorted(zip(data["index"].tolist(), data["solution"][:, 0].tolist(), data["objective"].tolist(),
+                      strict=True))
+    elites = tuple(Elite(int(ind), int(cell), float(fit), bodies[int(ind)]) for cell, ind, fit in held)
+    return Archive((names[0], names[1]), (int(bins[0]), int(bins[1])), elites)

@@ -1,4 +1,4 @@
-"""Tests MAP-Elites: the archive against an independent per-cell brute force and against pyribs, the
+"""Tests MAP-Elites: the archive (pyribs') against an independent per-cell brute force, the
 breeding contract, reproducibility, coverage and bad configs; a fast fake evaluator throughout."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from evo_helpers import fake_evaluate, small_config
 from evolution.config import ConfigError, load_run_config
 from evolution.decode import decode
 from evolution.loop import initial_population, next_generation, run_local
-from evolution.map_elites import build_archive, cell_index
+from evolution.map_elites import build_archive
 from evolution.population import Evaluated
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -144,30 +144,6 @@ def test_the_evaluation_budget_ends_the_run():
     assert len(run.generations) < 51
 
 
-def test_the_archive_is_pyribs_grid_archive():
-    """Same cells (index_of) and same elites (add_single in id order) as pyribs on awkward measures:
-    values on cell boundaries, at the range's ends, outside it, and fitness ties."""
-    from ribs.archives import GridArchive  # loads Numba: only the test compares with it
-
-    rng = np.random.default_rng(0)
-    bins = (10, 7)
-    edges = np.concatenate([np.arange(11) / 10, np.arange(8) / 7, [0.3, 0.7, 1.0, 1.2, -0.1]])
-    measures = np.column_stack([rng.choice(edges, 400), rng.choice(edges, 400)])
-    measures[:200] = rng.random((200, 2))
-    fitness = rng.integers(0, 5, 400).astype(float)  # many ties
-    ranges = [(0.0, 1.0), (0.0, 1.0)]
-    ribs = GridArchive(solution_dim=1, dims=list(bins), ranges=ranges)
-    np.testing.assert_array_equal(cell_index(measures, bins, ranges), ribs.index_of(measures))
-    for i in range(len(measures)):
-        ribs.add_single([i], fitness[i], measures[i])
-    theirs = dict(zip(ribs.data("index").tolist(), ribs.data("solution")[:, 0].astype(int).tolist(), strict=True))
-    mine: dict[int, int] = {}
-    for i, cell in enumerate(cell_index(measures, bins, ranges).tolist()):
-        if cell not in mine or fitness[i] > fitness[mine[cell]]:
-            mine[cell] = i
-    assert mine == theirs
-
-
 def test_bad_archive_configs_name_the_field():
     with pytest.raises(ConfigError, match=r"map_elites\.descriptors\.0"):
         _config(map_elites={"descriptors": ["volume", "fill"]})
@@ -182,23 +158,29 @@ def test_bad_archive_configs_name_the_field():
     assert load_run_config({"algorithm": "map_elites"}).map_elites.bins == (10, 10)
 
 
-def test_breeding_a_map_elites_generation_loads_no_numba():
-    """The server breeds with this code and must never load Numba (pyribs would: see evolution.map_elites)."""
+def test_pyribs_and_with_it_numba_load_only_when_a_map_elites_generation_is_built():
+    """The server breeds with this code and starts without Numba: importing evolution and breeding any
+    other algorithm loads neither pyribs nor Numba; a MAP-Elites generation loads pyribs (its archive),
+    never the engine."""
     code = (
         "import sys\n"
+        "import evolution.map_elites\n"
         "from evolution.config import load_run_config\n"
         "from evolution.loop import initial_population, next_generation\n"
         "from evolution.population import Evaluated\n"
-        "cfg = load_run_config({'algorithm': 'map_elites', 'population': 4, 'grid': {'x': 4, 'y': 4, 'z': 4}})\n"
-        "cands = [Evaluated(i, 'ok', float(i.id)) for i in initial_population(cfg)]\n"
-        "b = next_generation(cfg, 0, cands, 4)\n"
+        "def loaded():\n"
+        "    return sorted({m.split('.')[0] for m in sys.modules} & {'numba', 'ribs', 'engine'})\n"
+        "for algorithm in ('afpo', 'map_elites'):\n"
+        "    cfg = load_run_config({'algorithm': algorithm, 'population': 4, 'grid': {'x': 4, 'y': 4, 'z': 4}})\n"
+        "    cands = [Evaluated(i, 'ok', float(i.id)) for i in initial_population(cfg)]\n"
+        "    b = next_generation(cfg, 0, cands, 4)\n"
+        "    print(algorithm, loaded())\n"
         "assert b.archive.elites and len(b.children) == 5\n"
-        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'ribs', 'engine')))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
                          check=False)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "[]"
+    assert out.stdout.splitlines() == ["afpo []", "map_elites ['numba', 'ribs']"]
 
 
 def test_build_archive_measures_the_decoded_body():
