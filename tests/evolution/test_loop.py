@@ -121,3 +121,40 @@ def test_write_run_stores_lineage_and_summary(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["best_id"] == run.best.id and summary["generations"] == 3
     assert "genome" in json.loads((tmp_path / "best.json").read_text())["individual"]
+
+
+def test_random_search_draws_new_bodies_and_keeps_only_a_record_of_the_best():
+    cfg = small_config(algorithm="random", objectives=["fitness"], generations=6, newcomers=3)
+    run = run_local(cfg, evaluate=fake_evaluate)
+    inds = sorted(run.individuals.values(), key=lambda e: e.id)
+    # every individual is a fresh random body (no parents), population per generation, no newcomers
+    assert all(e.individual.parent_ids == () and e.individual.variation == "random" for e in inds)
+    assert len(inds) == cfg.population * (cfg.generations + 1)
+    # the population is the fittest `population` seen so far
+    fits = sorted((e.fitness for e in inds), reverse=True)[: cfg.population]
+    assert sorted((e.fitness for e in run.population), reverse=True) == fits
+    # its draws are those of the generator alone: they do not depend on the fitness
+    flipped = run_local(cfg, evaluate=functools.partial(_negated, fake_evaluate))
+    assert [e.individual.genome for e in sorted(flipped.individuals.values(), key=lambda e: e.id)] == \
+        [e.individual.genome for e in inds]
+
+
+def _negated(evaluate, cfg, genomes, dt_scale=1.0):
+    return [dataclasses.replace(r, fitness=None if r.fitness is None else -r.fitness,
+                                objectives={**r.objectives, "fitness": -(r.fitness or 0.0)})
+            for r in evaluate(cfg, genomes, dt_scale)]
+
+
+def test_output_functions_off_keeps_every_output_activation():
+    from evolution.genome import CppnGenome
+
+    fixed = small_config(mutation={"output_functions": False}, generations=4)
+    run = run_local(fixed, evaluate=fake_evaluate)
+    outputs = {n.activation for e in run.individuals.values()
+               for n in CppnGenome.from_dict(e.individual.genome).outputs}
+    assert outputs == {fixed.cppn.output_activation}
+    # evosoro's rule lets function mutations reach the outputs: its random genomes' outputs change
+    free = small_config(generations=0, population=12)
+    changed = {n.activation for ind in initial_population(free)
+               for n in CppnGenome.from_dict(ind.genome).outputs}
+    assert changed - {free.cppn.output_activation}

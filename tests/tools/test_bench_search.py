@@ -156,3 +156,16 @@ def test_a_larger_budget_serves_a_smaller_one_as_a_run_stopped_there(base: Path,
     assert cut["champion"]["fill"] == pytest.approx(short["champion"]["fill"])
     assert bs.stored_record(out, method, 5, 25) is None  # a larger budget than the record's runs again
     assert bs.stored_record(out, method, 6, 9) is None  # another seed too
+
+
+def test_prior_statistics_count_the_random_bodies(base: Path, tmp_path: Path, capsys):
+    full = tmp_path / "full.yaml"
+    full.write_text(BASE + "decoder: {min_fill: 1.0, min_muscle: 0.1}\n")
+    st = bs.prior_statistics(full, draws=12, seed=1)
+    assert st["full_lattice"] == 1.0 and st["mean_fill"] == 1.0  # only full bodies are valid here
+    st = bs.prior_statistics(base, draws=40, seed=1)
+    assert 1 <= st["distinct"] <= 40 and st["commonest_two"] >= 2 / 40
+    assert st["both_muscles"] + st["one_material"] <= 1.0
+    assert st == bs.prior_statistics(base, draws=40, seed=1)  # seeded
+    assert main(["bench", "prior", str(base), "--draws", "0"]) == 2
+    assert "--draws: 0" in capsys.readouterr().err

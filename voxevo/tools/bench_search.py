@@ -436,8 +436,68 @@ def cmd_search(args) -> int:
     return 0
 
 
+def prior_statistics(config: Path, draws: int, seed: int) -> dict[str, Any]:
+    """What a config's random bodies look like (no simulation): `draws` random genomes drawn as its
+    generation 0 and newcomers are (evolution.operators.random_genome), decoded and counted."""
+    from collections import Counter
+
+    import numpy as np
+
+    from evolution.config import load_run_config
+    from evolution.operators import random_genome
+
+    cfg = load_run_config(config)
+    rng = np.random.default_rng(seed)
+    keys: Counter[str] = Counter()
+    full = both = stiff = single = 0
+    fills, muscle = [], []
+    for _ in range(draws):
+        _, body = random_genome(cfg, rng)
+        keys[body.key()] += 1
+        counts = np.bincount(body.grid.ravel().astype(np.int64), minlength=5)
+        full += body.n_voxels == body.grid.size
+        both += bool(counts[3] and counts[4])
+        stiff += bool(counts[2])
+        single += int(np.count_nonzero(counts[1:])) == 1
+        fills.append(body.n_voxels / body.grid.size)
+        muscle.append(body.n_muscle / body.n_voxels)
+    return {"config": str(config), "draws": draws, "seed": seed, "distinct": len(keys),
+            "commonest_two": sum(n for _, n in keys.most_common(2)) / draws, "full_lattice": full / draws,
+            "both_muscles": both / draws, "one_material": single / draws, "any_stiff": stiff / draws,
+            "mean_fill": float(np.mean(fills)), "mean_muscle_fraction": float(np.mean(muscle))}
+
+
+def format_prior(st: dict[str, Any]) -> str:
+    """The prior's statistics on one line each."""
+    pct = lambda x: f"{100 * x:.0f} %"  # noqa: E731
+    return "\n".join([
+        f"{st['config']}: {st['draws']} random bodies (seed {st['seed']}), {st['distinct']} distinct; "
+        f"the commonest two are {pct(st['commonest_two'])} of the draws",
+        f"  fill the whole lattice {pct(st['full_lattice'])}, one material only {pct(st['one_material'])}, "
+        f"both muscle types {pct(st['both_muscles'])}, any stiff voxel {pct(st['any_stiff'])}",
+        f"  mean fill {pct(st['mean_fill'])}, mean muscle fraction {pct(st['mean_muscle_fraction'])}"])
+
+
+def cmd_prior(args) -> int:
+    """Prints the statistics of each config's random bodies."""
+    if args.draws < 1:
+        raise CliError(f"--draws: {args.draws}; at least 1")
+    for config in args.configs:
+        _load(config)  # a clear error for a bad file
+        print(format_prior(prior_statistics(config, args.draws, args.seed)))
+    return 0
+
+
 def add_bench_command(modes) -> None:
-    """Registers `voxevo bench search`."""
+    """Registers `voxevo bench search` and `voxevo bench prior`."""
+    r = modes.add_parser(
+        "prior", help="what a config's random bodies look like (no simulation)",
+        description="Draws random genomes as a run's generation 0 does, decodes them and prints how many "
+                    "are distinct, fill the lattice, hold one material, both muscles or stiff voxels.")
+    r.add_argument("configs", type=Path, nargs="+", help="run configs")
+    r.add_argument("--draws", type=int, default=400, help="random bodies per config (default 400)")
+    r.add_argument("--seed", type=int, default=5, help="seed of the draws (default 5)")
+    r.set_defaults(func=cmd_prior)
     q = modes.add_parser(
         "search", help="search methods at an equal budget of fresh evaluations, over seeds",
         description="Runs each method once per seed at the same number of fresh evaluations and compares "
