@@ -169,3 +169,24 @@ def test_prior_statistics_count_the_random_bodies(base: Path, tmp_path: Path, ca
     assert st == bs.prior_statistics(base, draws=40, seed=1)  # seeded
     assert main(["bench", "prior", str(base), "--draws", "0"]) == 2
     assert "--draws: 0" in capsys.readouterr().err
+
+
+def test_a_map_elites_record_keeps_its_archive(base: Path):
+    method = bs.parse_methods(base, "map_elites")[0]
+    rec = bs.run_method(method, seed=3, budget=20, evaluate=fake_evaluate)
+    archive = rec["archive"]
+    assert archive["descriptors"] == ["fill", "muscle_fraction"] and archive["elites"]
+    cells = [e["cell"] for e in archive["elites"]]
+    assert len(set(cells)) == len(cells)  # one elite per cell
+    assert archive["coverage"] == pytest.approx(len(cells) / 100)
+    assert archive["qd_score"] == pytest.approx(sum(e["fitness"] for e in archive["elites"]))
+    # the fittest body found is an elite (nothing beats it in its cell); the archive's last generation
+    # may go past the budget, so its best is at least the record's
+    assert max(e["fitness"] for e in archive["elites"]) >= rec["best"]
+    summary = bs.summarise([method], {"map_elites": {3: rec}}, [3], "map_elites")
+    figures = summary["methods"][0]["archives"][0]
+    fills = [e["fill"] for e in archive["elites"]]
+    assert figures["seed"] == 3 and figures["min_fill"] == min(fills) and figures["under_half"] == sum(
+        f < 0.5 for f in fills)
+    assert "archive of seed 3" in bs.format_summary(summary, 20)
+    assert bs.truncated_record(rec, 10)["archive"] is None  # measured only at the record's own budget

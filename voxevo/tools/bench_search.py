@@ -203,11 +203,25 @@ def run_method(method: Method, seed: int, budget: int, evaluate: Callable[..., l
                     "fragile": is_fragile(float(best.fitness), half_fitness, cfg.fragility_threshold),
                     "genome": best.individual.genome}
     return {"format": RECORD_FORMAT, "label": method.label, "seed": seed, "budget": budget,
+            "archive": final_archive(cfg, run.population) if cfg.algorithm == "map_elites" else None,
             "key": record_key(method, seed), "best": curve[-1] if curve else None,
             "curve": [None if c is None else round(c, 6) for c in curve], "fresh": len(fresh),
             "generations": len(run.generations), "cells": cfg.n_cells, "champion": champion,
             "improvements": improvements,
             "wall_s": wall}
+
+
+def final_archive(cfg: Any, population: Sequence[Any]) -> dict[str, Any]:
+    """A MAP-Elites run's archive at its end (its last generation's elites, the budget's last
+    generation included): coverage, QD score and each elite's fitness, descriptors and body."""
+    from evolution.map_elites import build_archive
+
+    archive = build_archive(cfg, population)
+    names = archive.descriptors
+    return {"descriptors": list(names), "bins": list(archive.bins), "coverage": archive.coverage,
+            "qd_score": archive.qd_score,
+            "elites": [{"cell": e.cell, "fitness": e.fitness, **{n: e.body.descriptors[n] for n in names},
+                        "fill": e.body.descriptors["fill"], **e.body.counts} for e in archive.elites]}
 
 
 def truncated_record(rec: dict[str, Any], budget: int) -> dict[str, Any]:
@@ -226,7 +240,7 @@ def truncated_record(rec: dict[str, Any], budget: int) -> dict[str, Any]:
         if rec["champion"] is not None and rec["champion"]["id"] == ind_id:
             champion = rec["champion"]
     return {**rec, "budget": budget, "curve": curve, "best": found[-1][2] if found else None,
-            "fresh": min(rec["fresh"], budget), "champion": champion,
+            "fresh": min(rec["fresh"], budget), "champion": champion, "archive": None,
             "improvements": found}
 
 
@@ -335,8 +349,18 @@ def summarise(methods: Sequence[Method], records: dict[str, dict[int, dict[str, 
             "fragile": sum(1 for c in champs if c["fragile"]),
             "half_step": [c["fitness_half"] for c in champs],
             "wall_s": sum(r["wall_s"] for r in recs),
+            "archives": [{"seed": r["seed"], **_archive_figures(r["archive"])} for r in recs if r.get("archive")],
         })
     return {"baseline": baseline, "methods": rows}
+
+
+def _archive_figures(archive: dict[str, Any]) -> dict[str, Any]:
+    """What a MAP-Elites archive holds along the fill axis."""
+    fills = [e["fill"] for e in archive["elites"]]
+    return {"coverage": archive["coverage"], "qd_score": archive["qd_score"], "elites": len(fills),
+            "min_fill": min(fills, default=None), "max_fill": max(fills, default=None),
+            "under_half": sum(f < 0.5 for f in fills), "full": sum(f >= 1.0 for f in fills),
+            "best": max((e["fitness"] for e in archive["elites"]), default=None)}
 
 
 def format_summary(summary: dict[str, Any], budget: int) -> str:
@@ -362,6 +386,12 @@ def format_summary(summary: dict[str, Any], budget: int) -> str:
         lines.append(f"  {r['label']:<14} full lattice {r['full_lattice']}/{len(r['champion_fill'])}, "
                      f"fragile {r['fragile']} of {sum(h is not None for h in r['half_step'])} re-simulated, "
                      f"{r['wall_s'] / 60:.0f} min: {bodies}")
+    for r in summary["methods"]:
+        for a in r.get("archives") or []:
+            lines.append(f"  {r['label']} archive of seed {a['seed']}: {a['elites']} elites "
+                         f"({100 * a['coverage']:.0f} % of the cells), fill {_num(a['min_fill'])}-"
+                         f"{_num(a['max_fill'])}, {a['under_half']} under half full, {a['full']} full, "
+                         f"QD score {a['qd_score']:.1f}")
     return "\n".join(lines)
 
 
