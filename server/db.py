@@ -99,17 +99,37 @@ def migration_files() -> list[tuple[int, str]]:
     return sorted(found)
 
 
+class SchemaVersionError(DatabaseFileError):
+    """A database whose schema is newer than this voxevo's migrations: it was written by a later
+    version, and this one must not write to it."""
+
+
 def migrate(conn: sqlite3.Connection) -> int:
     """Apply every migration newer than `PRAGMA user_version`, each in its own transaction.
 
+    Each migration reads the version again under the write lock (`BEGIN IMMEDIATE`), so two
+    processes opening a fresh database at the same instant do not both apply it: the second waits
+    for the lock, then finds the migration done.
+
     Returns:
         The schema version after migrating.
+
+    Raises:
+        SchemaVersionError: the database's schema is newer than the newest migration here.
     """
+    files = migration_files()
+    newest = files[-1][0] if files else 0
     version = conn.execute("PRAGMA user_version").fetchone()[0]
-    for number, sql in migration_files():
+    if version > newest:
+        raise SchemaVersionError(f"its schema is version {version}, newer than this voxevo's {newest}: it was "
+                                 "written by a later voxevo; upgrade voxevo, or give another database")
+    for number, sql in files:
         if number <= version:
             continue
         with transaction(conn):
+            version = conn.execute("PRAGMA user_version").fetchone()[0]  # under the write lock
+            if number <= version:
+                continue  # another connection applied it while this one waited
             for statement in _statements(sql):
                 conn.execute(statement)
             conn.execute(f"PRAGMA user_version = {number:d}")

@@ -9,7 +9,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any, Self
 
-from server.db import connect, migrate
+from server.db import SchemaVersionError, connect, migrate
 
 PARTS = ("runs", "queue", "renders")  # each part's named queries are in <part>.sql beside its module
 
@@ -64,9 +64,18 @@ class StoreBase:
 
     @classmethod
     def open(cls, path: str | Path) -> Self:
-        """Connect to (and migrate) the database at `path`."""
+        """Connect to (and migrate) the database at `path`.
+
+        Raises:
+            SchemaVersionError: the database's schema is newer than this voxevo's (the message names
+                the path and both versions); nothing was written to it.
+        """
         conn = connect(path)
-        migrate(conn)
+        try:
+            migrate(conn)
+        except SchemaVersionError as exc:
+            conn.close()
+            raise SchemaVersionError(f"{path}: {exc}") from None
         return cls(conn)
 
     def close(self) -> None:

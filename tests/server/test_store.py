@@ -79,6 +79,55 @@ def test_migrations_match_golden_schema(tmp_path):
     assert conn.execute("PRAGMA foreign_keys").fetchone()[0] == 1
 
 
+def test_a_database_of_a_newer_schema_is_refused_and_left_as_it_was(tmp_path, capsys):
+    from server.db import SchemaVersionError
+    from voxevo.cli import main
+
+    path = tmp_path / "newer.sqlite"
+    Store.open(path).close()
+    conn = connect(path)
+    conn.execute("PRAGMA user_version = 99")
+    conn.close()
+    before = path.read_bytes()
+    latest = migration_files()[-1][0]
+    with pytest.raises(SchemaVersionError, match=rf"newer\.sqlite: its schema is version 99, newer than this "
+                                                 rf"voxevo's {latest}"):
+        Store.open(path)
+    assert path.read_bytes() == before
+    assert main(["serve", "--db", str(path), "--port", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "version 99, newer than this voxevo's" in err[0]
+
+
+def test_two_connections_migrating_a_fresh_database_at_once_both_open_it(tmp_path):
+    """The migration race: each migration reads the version again under the write lock."""
+    latest = migration_files()[-1][0]
+    for attempt in range(8):
+        path = tmp_path / f"race{attempt}.sqlite"
+        barrier = threading.Barrier(2)
+        outcomes: list = []
+
+        def open_it(path=path, barrier=barrier, outcomes=outcomes):
+            conn = connect(path)
+            barrier.wait()
+            try:
+                outcomes.append(migrate(conn))
+            except Exception as exc:  # the race's loser used to fail: "table run already exists"
+                outcomes.append(exc)
+            finally:
+                conn.close()
+
+        threads = [threading.Thread(target=open_it) for _ in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert outcomes == [latest, latest]
+        conn = connect(path)
+        assert schema_sql(conn) == GOLDEN.read_text()
+        conn.close()
+
+
 def test_two_threads_claiming_never_get_the_same_job(tmp_path):
     path = tmp_path / "q.sqlite"
     setup = Store.open(path)

@@ -36,7 +36,7 @@ def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from server.app import create_app
-    from server.db import check_database_file
+    from server.db import DatabaseFileError, check_database_file
     from server.settings import ServerSettings
 
     overrides = {
@@ -60,6 +60,8 @@ def _serve(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     try:
         app = create_app(settings)
+    except DatabaseFileError as exc:  # e.g. a schema newer than this voxevo's
+        raise CliError(str(exc)) from None
     except (sqlite3.Error, OSError) as exc:
         raise CliError(f"{settings.db}: cannot open the database ({exc})") from None
     print(
