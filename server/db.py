@@ -99,6 +99,24 @@ def migration_files() -> list[tuple[int, str]]:
     return sorted(found)
 
 
+def check_writable(conn: sqlite3.Connection) -> None:
+    """Refuse a database this process cannot write (a read-only or immutable file, a read-only
+    mount): a write in a transaction that is rolled back, so nothing changes.
+
+    Raises:
+        DatabaseFileError: the database cannot be written; the message says why (SQLite's words).
+    """
+    try:
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            version = conn.execute("PRAGMA user_version").fetchone()[0]
+            conn.execute(f"PRAGMA user_version = {int(version):d}")
+        finally:
+            conn.execute("ROLLBACK")
+    except sqlite3.OperationalError as exc:
+        raise DatabaseFileError(f"the database cannot be written ({exc}); give a writable file") from None
+
+
 class SchemaVersionError(DatabaseFileError):
     """A database whose schema is newer than this voxevo's migrations: it was written by a later
     version, and this one must not write to it."""

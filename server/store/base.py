@@ -9,7 +9,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any, Self
 
-from server.db import SchemaVersionError, connect, migrate
+from server.db import DatabaseFileError, check_writable, connect, migrate
 
 PARTS = ("runs", "queue", "renders")  # each part's named queries are in <part>.sql beside its module
 
@@ -67,15 +67,17 @@ class StoreBase:
         """Connect to (and migrate) the database at `path`.
 
         Raises:
-            SchemaVersionError: the database's schema is newer than this voxevo's (the message names
-                the path and both versions); nothing was written to it.
+            DatabaseFileError: the database cannot be written, or (SchemaVersionError) its schema is
+                newer than this voxevo's (the message names the path and both versions); nothing was
+                written to it.
         """
         conn = connect(path)
         try:
+            check_writable(conn)
             migrate(conn)
-        except SchemaVersionError as exc:
+        except DatabaseFileError as exc:
             conn.close()
-            raise SchemaVersionError(f"{path}: {exc}") from None
+            raise type(exc)(f"{path}: {exc}") from None
         return cls(conn)
 
     def close(self) -> None:

@@ -99,6 +99,32 @@ def test_a_database_of_a_newer_schema_is_refused_and_left_as_it_was(tmp_path, ca
     assert len(err) == 1 and "version 99, newer than this voxevo's" in err[0]
 
 
+def test_a_database_that_cannot_be_written_is_refused_in_one_line(tmp_path, capsys):
+    import os
+    import subprocess
+
+    from server.db import DatabaseFileError
+    from voxevo.cli import main
+
+    path = tmp_path / "locked.sqlite"
+    Store.open(path).close()
+    if os.geteuid() == 0:  # root writes through a mode of 0444: make the file immutable instead
+        made = subprocess.run(["chattr", "+i", str(path)], capture_output=True, check=False)
+        if made.returncode != 0:
+            pytest.skip(f"cannot make a read-only file here (chattr: {made.stderr.decode().strip()})")
+    else:
+        path.chmod(0o444)
+    try:
+        with pytest.raises(DatabaseFileError, match=r"locked\.sqlite: the database cannot be written"):
+            Store.open(path)
+        assert main(["serve", "--db", str(path), "--port", "0"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "cannot be written" in err[0]
+    finally:
+        if os.geteuid() == 0:
+            subprocess.run(["chattr", "-i", str(path)], check=False)
+
+
 def test_two_connections_migrating_a_fresh_database_at_once_both_open_it(tmp_path):
     """The migration race: each migration reads the version again under the write lock."""
     latest = migration_files()[-1][0]
