@@ -255,3 +255,15 @@ def test_as_a_process(tmp_path):
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr, proc.stderr
         assert proc.stderr.startswith(f"voxevo {args[0]}: error: ")
+
+
+@pytest.mark.parametrize("url", ["127.0.0.1:8765", "localhost", "ftp://127.0.0.1:8765", "http://"])
+@pytest.mark.parametrize("command", [["runs"], ["worker"], ["status", "1"]])
+def test_a_server_url_without_scheme_or_host_is_one_error_line(url, command, capsys, monkeypatch):
+    monkeypatch.delenv("VOXEVO_SERVER", raising=False)
+    with pytest.raises(SystemExit) as exit_info:
+        main([*command, "--server", url])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument --server: {url!r} is not a server URL: it needs http:// or https:// and a host" in err
+    assert "Traceback" not in err
