@@ -190,3 +190,19 @@ def test_a_map_elites_record_keeps_its_archive(base: Path):
         f < 0.5 for f in fills)
     assert "archive of seed 3" in bs.format_summary(summary, 20)
     assert bs.truncated_record(rec, 10)["archive"] is None  # measured only at the record's own budget
+
+
+def test_report_only_runs_nothing_and_compares_the_seeds_each_method_has(base: Path, tmp_path: Path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    afpo, rnd = bs.parse_methods(base, "afpo,random")
+    for m, seed, best in ((afpo, 1, 3.0), (afpo, 3, 1.0), (rnd, 1, 2.0), (rnd, 2, 9.0), (rnd, 3, 2.0)):
+        rec = _record(m.label, seed, best) | {"key": bs.record_key(m, seed), "budget": 10, "fresh": 10,
+                                              "generations": 2, "cells": 64, "improvements": []}
+        (out / f"{m.label}-seed{seed}.json").write_text(json.dumps(rec))
+    assert main(["bench", "search", str(base), "--methods", "afpo,random", "--seeds", "3", "--evaluations", "10",
+                 "--out", str(out), "--report-only"]) == 0
+    captured = capsys.readouterr()
+    assert "1 runs not yet recorded" in captured.err and "afpo seed 2" in captured.err
+    afpo_row = json.loads((out / "summary.json").read_text())["methods"][0]
+    assert afpo_row["seeds"] == [1, 3] and afpo_row["wins"] == 1  # seed 1 won (3 > 2), seed 3 lost (1 < 2)

@@ -269,9 +269,10 @@ def _worker(method: Method, seed: int, budget: int, threads: int) -> dict[str, A
 
 
 def run_all(methods: Sequence[Method], seeds: Sequence[int], budget: int, out: Path, jobs: int, threads: int,
-            log: Callable[[str], None]) -> dict[str, dict[int, dict[str, Any]]]:
+            log: Callable[[str], None], run: bool = True) -> dict[str, dict[int, dict[str, Any]]]:
     """Runs every (method, seed) not already recorded in `out`, `jobs` at a time, seeds interleaved
-    so that an interrupted comparison holds every method at its first seeds; returns the records."""
+    so that an interrupted comparison holds every method at its first seeds; returns the records.
+    With `run` off, only the records already there (the report of a comparison still running)."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -285,6 +286,10 @@ def run_all(methods: Sequence[Method], seeds: Sequence[int], budget: int, out: P
                 todo.append((m, seed))
             else:
                 records[m.label][seed] = rec
+    if todo and not run:
+        log(f"{len(todo)} runs not yet recorded in {out}: "
+            + ", ".join(f"{m.label} seed {seed}" for m, seed in todo))
+        return records
     if todo:
         log(f"{len(todo)} runs to make ({sum(len(r) for r in records.values())} kept from {out}), "
             f"{jobs} at a time on {threads} thread(s) each")
@@ -330,8 +335,8 @@ def summarise(methods: Sequence[Method], records: dict[str, dict[int, dict[str, 
         recs = [records[m.label][s] for s in seeds if s in records[m.label]]
         bests = [r["best"] for r in recs if r["best"] is not None]
         base_bests = [base[s]["best"] for s in seeds if s in base and base[s]["best"] is not None]
-        wins = [int(r["best"] is not None and s in base and base[s]["best"] is not None
-                    and r["best"] > base[s]["best"]) for s, r in zip(seeds, recs, strict=False)]
+        wins = [int(r["best"] is not None and r["seed"] in base and base[r["seed"]]["best"] is not None
+                    and r["best"] > base[r["seed"]]["best"]) for r in recs]
         champs = [r["champion"] for r in recs if r["champion"] is not None]
         mean = float(np.mean(bests)) if bests else None
         base_mean = float(np.mean(base_bests)) if base_bests else None
@@ -453,7 +458,7 @@ def cmd_search(args) -> int:
     seeds = list(range(1, args.seeds + 1))
     out = args.out
     t0 = time.time()
-    records = run_all(methods, seeds, args.evaluations, out, jobs, threads, log)
+    records = run_all(methods, seeds, args.evaluations, out, jobs, threads, log, run=not args.report_only)
     summary = summarise(methods, records, seeds, baseline)
     summary.update(command=["voxevo", *sys.argv[1:]], config=str(args.config), budget=args.evaluations,
                    seeds=seeds, machine=machine_info(), date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
@@ -545,4 +550,6 @@ def add_bench_command(modes) -> None:
     q.add_argument("--out", type=Path, default=Path("runs/bench-search"),
                    help="folder of the run records (reused when the command runs again), summary.json and "
                         "curves.png (default runs/bench-search)")
+    q.add_argument("--report-only", action="store_true",
+                   help="run nothing: report the records already in --out (those missing are named)")
     q.set_defaults(func=cmd_search)
