@@ -206,3 +206,11 @@ def test_report_only_runs_nothing_and_compares_the_seeds_each_method_has(base: P
     assert "1 runs not yet recorded" in captured.err and "afpo seed 2" in captured.err
     afpo_row = json.loads((out / "summary.json").read_text())["methods"][0]
     assert afpo_row["seeds"] == [1, 3] and afpo_row["wins"] == 1  # seed 1 won (3 > 2), seed 3 lost (1 < 2)
+
+
+def test_seeds_are_a_count_or_a_list():
+    assert bs.parse_seeds("3") == [1, 2, 3]
+    assert bs.parse_seeds("4-5") == [4, 5] and bs.parse_seeds("1,3,2-3") == [1, 3, 2]
+    for bad in ("0", "5-4", "x", ","):
+        with pytest.raises(CliError, match="--seeds"):
+            bs.parse_seeds(bad)

@@ -432,6 +432,32 @@ def plot_curves(records: dict[str, dict[int, dict[str, Any]]], budget: int, path
     plt.close(fig)
 
 
+def parse_seeds(text: str) -> list[int]:
+    """--seeds: a count N (seeds 1..N) or a comma list of seeds and ranges ("1,3", "4-5").
+
+    Raises:
+        CliError: naming what is wrong.
+    """
+    try:
+        if text.strip().isdigit():
+            count = int(text)
+            if count < 1:
+                raise ValueError("at least 1")
+            return list(range(1, count + 1))
+        seeds: list[int] = []
+        for part in (p.strip() for p in text.split(",") if p.strip()):
+            low, _, high = part.partition("-")
+            first, last = int(low), int(high or low)
+            if first < 0 or last < first:
+                raise ValueError(f"{part!r} is not a range of seeds")
+            seeds.extend(s for s in range(first, last + 1) if s not in seeds)
+        if not seeds:
+            raise ValueError("no seed")
+        return seeds
+    except ValueError as exc:
+        raise CliError(f"--seeds: {text!r}: {exc}") from None
+
+
 def cmd_search(args) -> int:
     """Runs the comparison, prints it, writes summary.json and curves.png into --out."""
     from voxevo.tools.bench_common import machine_info
@@ -439,8 +465,7 @@ def cmd_search(args) -> int:
     def log(msg: str) -> None:
         print(f"voxevo bench search: {msg}", file=sys.stderr, flush=True)
 
-    if args.seeds < 1:
-        raise CliError(f"--seeds: {args.seeds}; at least 1")
+    seeds = parse_seeds(args.seeds)
     cores = os.cpu_count() or 1
     jobs = args.jobs or cores
     threads = args.threads or max(1, cores // jobs)
@@ -455,7 +480,6 @@ def cmd_search(args) -> int:
     baseline = args.baseline or ("random" if "random" in labels else labels[0])
     if baseline not in labels:
         raise CliError(f"--baseline: {baseline!r} is not among the methods {labels}")
-    seeds = list(range(1, args.seeds + 1))
     out = args.out
     t0 = time.time()
     records = run_all(methods, seeds, args.evaluations, out, jobs, threads, log, run=not args.report_only)
@@ -542,7 +566,9 @@ def add_bench_command(modes) -> None:
     q.add_argument("--methods", default="afpo,random,map_elites,direct",
                    help=f"comma list: {', '.join(METHOD_NAMES)} (applied to CONFIG) or YAML configs "
                         "(default afpo,random,map_elites,direct)")
-    q.add_argument("--seeds", type=int, default=5, help="runs per method, seeds 1..N (default 5)")
+    q.add_argument("--seeds", default="5",
+                   help="runs per method: N for seeds 1..N, or a list of seeds and ranges, e.g. 4-5 or 1,3 "
+                        "(default 5)")
     q.add_argument("--evaluations", type=int, default=1000, help="fresh evaluations per run (default 1000)")
     q.add_argument("--baseline", default=None, help="the method the others are compared with (default random)")
     q.add_argument("--jobs", type=int, default=None, help="runs at a time, one process each (default: cores)")
