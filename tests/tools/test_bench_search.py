@@ -134,6 +134,7 @@ def test_the_command_runs_resumes_and_refuses_a_budget_below_a_generation(base: 
     summary = json.loads((out / "summary.json").read_text())
     assert summary["budget"] == 10 and [r["label"] for r in summary["methods"]] == ["afpo", "random"]
     assert (out / "curves.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "champions.png").read_bytes()[:4] == b"\x89PNG"
     stamp = (out / "afpo-seed1.json").stat().st_mtime_ns
     assert main(args) == 0  # every record kept: nothing runs again
     assert (out / "afpo-seed1.json").stat().st_mtime_ns == stamp
@@ -214,3 +215,19 @@ def test_seeds_are_a_count_or_a_list():
     for bad in ("0", "5-4", "x", ","):
         with pytest.raises(CliError, match="--seeds"):
             bs.parse_seeds(bad)
+
+
+def test_a_body_picture_shows_the_body_in_its_materials_colours(base: Path):
+    from evolution.config import load_run_config
+    from evolution.direct import DirectGenome
+
+    cfg = load_run_config(bs.parse_methods(base, "direct")[0].config)
+    grid = np.zeros((4, 4, 4), dtype=np.int8)
+    grid[:, :, 0] = 3  # a slab of muscle+ (red in the default palette)
+    picture = bs.body_picture(cfg, DirectGenome(grid).to_dict(), size=120)
+    assert picture.shape == (120, 120, 3)
+    red = (picture[..., 0] > 150) & (picture[..., 1] < 90) & (picture[..., 2] < 90)
+    assert red.sum() > 300  # the slab is drawn, in its material's colour
+    grid[:, :, 0] = 4  # the same slab of muscle- (green): no red left
+    picture = bs.body_picture(cfg, DirectGenome(grid).to_dict(), size=120)
+    assert ((picture[..., 0] > 150) & (picture[..., 1] < 90) & (picture[..., 2] < 90)).sum() == 0

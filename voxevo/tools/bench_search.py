@@ -458,8 +458,55 @@ def parse_seeds(text: str) -> list[int]:
         raise CliError(f"--seeds: {text!r}: {exc}") from None
 
 
+def body_picture(cfg: Any, genome: dict[str, Any], size: int = 240) -> Any:
+    """A decoded body at rest, drawn as the replay renderer draws it: (size, size, 3) uint8."""
+    import numpy as np
+
+    from engine.render import Camera, Renderer
+    from evolution.decode import decode
+
+    grid = decode(cfg, genome).grid
+    cells = np.argwhere(grid > 0)
+    h = cfg.task.voxel_size
+    positions = (cells + 0.5) * h
+    orientations = np.tile([1.0, 0.0, 0.0, 0.0], (len(cells), 1))
+    colors = np.array([m.color for m in cfg.palette.materials()], dtype=float)[grid[tuple(cells.T)] - 1]
+    renderer = Renderer(h, colors, cells, width=size, height=size, camera=Camera(follow=False))
+    return renderer.render(positions, orientations, renderer.view_for(positions.mean(axis=0), positions))
+
+
+def plot_champions(methods: Sequence[Method], records: dict[str, dict[int, dict[str, Any]]], path: Path) -> None:
+    """Each run's champion at rest, a row per method, a column per seed, titled with its fitness and fill."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from evolution.config import load_run_config
+
+    rows = [(m, [records[m.label][s] for s in sorted(records[m.label])]) for m in methods]
+    rows = [(m, [r for r in recs if r.get("champion") and r["champion"].get("genome")]) for m, recs in rows]
+    rows = [(m, recs) for m, recs in rows if recs]
+    if not rows:
+        return
+    cols = max(len(recs) for _, recs in rows)
+    fig, axes = plt.subplots(len(rows), cols, figsize=(1.9 * cols, 2.1 * len(rows)), dpi=100, squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for i, (m, recs) in enumerate(rows):
+        cfg = load_run_config(m.config)
+        for j, rec in enumerate(recs):
+            champ = rec["champion"]
+            axes[i][j].imshow(body_picture(cfg, champ["genome"]))
+            axes[i][j].set_title(f"{m.label} s{rec['seed']}: {champ['fitness']:.1f}, "
+                                 f"{100 * champ['fill']:.0f} % fill", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def cmd_search(args) -> int:
-    """Runs the comparison, prints it, writes summary.json and curves.png into --out."""
+    """Runs the comparison, prints it, writes summary.json, curves.png and champions.png into --out."""
     from voxevo.tools.bench_common import machine_info
 
     def log(msg: str) -> None:
@@ -490,8 +537,9 @@ def cmd_search(args) -> int:
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     title = f"{args.config.name}, {len(seeds)} seeds, {args.evaluations} fresh evaluations"
     plot_curves({m.label: records[m.label] for m in methods}, args.evaluations, out / "curves.png", title)
+    plot_champions(methods, records, out / "champions.png")
     print(format_summary(summary, args.evaluations))
-    print(f"records, summary.json and curves.png in {out}")
+    print(f"records, summary.json, curves.png and champions.png in {out}")
     return 0
 
 
