@@ -533,8 +533,30 @@ def _format_errors(exc: ValidationError) -> list[str]:
     for err in exc.errors():
         loc = ".".join(str(part) for part in err["loc"])
         msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = f"unknown field{_did_you_mean(err['loc'])}"
         lines.append(f"{loc}: {msg}" if loc else msg)
     return lines
+
+
+def _did_you_mean(loc: tuple[Any, ...]) -> str:
+    """', did you mean X?' for a misspelt field at `loc` (the closest field of the model it sits in),
+    else ''."""
+    import difflib
+    import typing
+
+    model: Any = RunConfig
+    for part in loc[:-1]:
+        field = model.model_fields.get(part) if isinstance(part, str) else None
+        annotation = field.annotation if field is not None else None
+        if not (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
+            annotation = next((a for a in typing.get_args(annotation)
+                               if isinstance(a, type) and issubclass(a, BaseModel)), None)
+        if annotation is None:
+            return ""
+        model = annotation
+    close = difflib.get_close_matches(str(loc[-1]), list(model.model_fields), n=1, cutoff=0.6)
+    return f", did you mean {close[0]!r}?" if close else f" (the fields here: {', '.join(model.model_fields)})"
 
 
 def _read_source(source: Path | str | dict[str, Any]) -> tuple[Any, str | None]:

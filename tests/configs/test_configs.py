@@ -40,7 +40,7 @@ def test_errors_name_the_file_and_field_path(tmp_path):
     msg = str(info.value)
     assert str(bad) in msg
     assert "task.sim_time: Input should be greater than 0" in msg
-    assert "bogus: Extra inputs are not permitted" in msg
+    assert "bogus: unknown field (the fields here: name, seed, grid," in msg
     assert len(info.value.errors) == 2
 
 
@@ -49,7 +49,12 @@ def test_errors_name_the_file_and_field_path(tmp_path):
     [
         ({"population": 0}, "population: Input should be greater than 0"),
         ({"algorithm": "cmaes"}, "algorithm: Input should be"),
-        ({"grid": {"x": 4, "w": 1}}, "grid.w: Extra inputs"),
+        ({"grid": {"x": 4, "w": 1}}, "grid.w: unknown field (the fields here: x, y, z)"),
+        ({"populaton": 4}, "populaton: unknown field, did you mean 'population'?"),
+        ({"task": {"sim_tme": 4}}, "task.sim_tme: unknown field, did you mean 'sim_time'?"),
+        ({"palette": {"soft": {"name": "s", "youngs_modul": 1e6}}}, "palette.soft.youngs_modul: unknown field, "
+                                                                     "did you mean 'youngs_modulus'?"),
+        ({"map_elites": {"bin": [4, 4]}}, "map_elites.bin: unknown field, did you mean 'bins'?"),
         ({"objectives": ["age", "fitness"]}, "the first objective must be 'fitness'"),
         ({"algorithm": "afpo", "objectives": ["fitness"]}, "AFPO needs 'age'"),
         ({"task": {"sim_time": 1.0, "settle_time": 1.0}}, "task: settle_time (1.0) must be less than"),
