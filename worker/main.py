@@ -177,6 +177,8 @@ class WorkerLoop:
         self.rendered = 0  # render jobs done
         self._progress_at = time.monotonic()
         self._progress_count = 0
+        self._progress_done = (0, 0)  # (evaluations, renders) at the last progress line
+        self._idle_said = False
         self._heartbeat: Heartbeat | None = None
         self._claim_wait_s = CLAIM_WAIT_S  # 0 once a server refuses waiting claims (an older one)
 
@@ -224,15 +226,26 @@ class WorkerLoop:
         return self.batches
 
     def _progress(self) -> None:
-        """Every progress_every_s, one line: evaluations done, the rate since the last line, renders."""
+        """Every progress_every_s, one line: evaluations done, the rate since the last line, renders.
+        A worker that did nothing since its last line says once that it is idle, then keeps quiet
+        until work arrives."""
         every = self.options.progress_every_s
         now = time.monotonic()
         if every is None or now - self._progress_at < every:
+            return
+        done = (self.evaluated, self.rendered)
+        if done == self._progress_done:
+            if not self._idle_said:
+                log.info("idle: no jobs for %.0f s (%d evaluations done, %d renders); quiet until work arrives",
+                         now - self._progress_at, self.evaluated, self.rendered)
+                self._idle_said = True
+            self._progress_at = now
             return
         rate = (self.evaluated - self._progress_count) / (now - self._progress_at)
         log.info("%d evaluations done (%.2f/s over the last %.0f s), %d renders",
                  self.evaluated, rate, now - self._progress_at, self.rendered)
         self._progress_at, self._progress_count = now, self.evaluated
+        self._progress_done, self._idle_said = done, False
 
     def _parent_alive(self) -> bool:
         parent = self.options.parent_pid

@@ -66,3 +66,25 @@ def test_client_backs_off_while_the_server_is_unreachable(tmp_path):
     with pytest.raises(ServiceError, match="ConnectError"):
         client.request("GET", "/health", retry_for_s=1.0)
     assert 0.5 < time.monotonic() - start < 5.0
+
+
+def test_an_idle_worker_says_so_once_then_keeps_quiet_until_work_arrives(caplog):
+    import logging
+
+    loop = WorkerLoop(WorkerOptions("http://127.0.0.1:9", progress_every_s=1.0), evaluator=fake_evaluator(0.0))
+    caplog.set_level(logging.INFO, logger="voxevo.worker")
+
+    def tick(evaluated: int) -> list[str]:
+        loop.evaluated = evaluated
+        loop._progress_at -= 2.0  # as if two seconds had passed
+        caplog.clear()
+        loop._progress()
+        return [r.getMessage() for r in caplog.records]
+
+    assert tick(3)[0].startswith("3 evaluations done")
+    idle = tick(3)
+    assert len(idle) == 1 and idle[0].startswith("idle: no jobs for 2 s (3 evaluations done")
+    assert tick(3) == [] and tick(3) == []  # quiet while nothing happens
+    assert tick(5)[0].startswith("5 evaluations done")  # work again: the usual line
+    assert tick(5)[0].startswith("idle:")  # and idle again says so once more
+    loop.client.close()
