@@ -267,3 +267,13 @@ def test_a_server_url_without_scheme_or_host_is_one_error_line(url, command, cap
     err = capsys.readouterr().err
     assert f"argument --server: {url!r} is not a server URL: it needs http:// or https:// and a host" in err
     assert "Traceback" not in err
+
+
+def test_up_refuses_a_bad_config_before_it_makes_a_database(tmp_path, capsys):
+    bad = tmp_path / "typo.yaml"
+    bad.write_text("populaton: 3\n")
+    db = tmp_path / "runs" / "up.sqlite"
+    assert main(["up", str(bad), "--db", str(db)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"voxevo up: error: {bad}: populaton: unknown field, did you mean 'population'?"]
+    assert not db.exists() and not db.parent.exists()

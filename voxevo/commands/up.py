@@ -166,6 +166,22 @@ def _watch(client: Any, run_id: int, stop: threading.Event) -> dict[str, Any]:
             return run
 
 
+def check_config(path: Path) -> None:
+    """Refuses a config that the server would refuse (a bad field, a cost over the default limits),
+    in the server's words, before anything is written.
+
+    Raises:
+        CliError: naming the file and each bad field.
+    """
+    from evolution.config import ConfigError, check_limits, load_run_config
+
+    try:
+        check_limits(load_run_config(path))
+    except ConfigError as exc:
+        message = str(exc)
+        raise CliError(message if message.startswith(str(path)) else f"{path}: {message}") from None
+
+
 def run_up(config: Path | None, db: Path, workers: int, batch: int, k: int, fake_eval_s: float | None,
            serve: bool = False, backend: str = "cpu") -> int:
     """`voxevo up`: evolve one run locally from start to end and print the best designs.
@@ -185,6 +201,7 @@ def run_up(config: Path | None, db: Path, workers: int, batch: int, k: int, fake
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise CliError(f"{path}: {exc.strerror}") from None
+    check_config(path)  # before the server makes a database for a run that cannot start
     port = DEFAULT_PORT if serve and port_free(DEFAULT_PORT) else None
     server = LocalServer(db, port=port)
     server.start()
