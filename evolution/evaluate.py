@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from evolution.config import FRAGILITY_THRESHOLD, RunConfig
-from evolution.decode import MUSCLE_NEG, MUSCLE_POS, SOFT, STIFF, Phenotype, decode
+from evolution.decode import Phenotype, decode
 from evolution.result import EvalResult
 from evolution.status import EvalStatus
 
@@ -72,10 +72,9 @@ def _safe_decode(cfg: RunConfig, genome: dict[str, Any]) -> Phenotype:
 
 def _body_metrics(pheno: Phenotype) -> dict[str, Any]:
     """The body's voxel counts, in all and per material, its fill of the lattice, and its key."""
-    counts = np.bincount(pheno.grid.ravel().astype(np.int64), minlength=MUSCLE_NEG + 1)
-    return {"n_voxels": pheno.n_voxels, "n_muscle": pheno.n_muscle,
-            "n_soft": int(counts[SOFT]), "n_stiff": int(counts[STIFF]),
-            "n_muscle_pos": int(counts[MUSCLE_POS]), "n_muscle_neg": int(counts[MUSCLE_NEG]),
+    from evolution.descriptors import material_counts
+
+    return {**material_counts(pheno.grid), "n_muscle": pheno.n_muscle,
             "fill": pheno.n_voxels / pheno.grid.size, "phenotype": pheno.key()}
 
 

@@ -146,15 +146,12 @@ def best_so_far(fitnesses: Sequence[float | None]) -> list[float | None]:
 
 def body_counts(cfg: Any, genome: dict[str, Any]) -> dict[str, Any]:
     """A genome's body: its voxels in all and per material, and its fill of the lattice."""
-    import numpy as np
-
     from evolution.decode import decode
+    from evolution.descriptors import material_counts
 
     grid = decode(cfg, genome).grid
-    counts = np.bincount(grid.ravel().astype(np.int64), minlength=5)
-    n = int(np.count_nonzero(grid))
-    return {"n_voxels": n, "n_soft": int(counts[1]), "n_stiff": int(counts[2]), "n_muscle_pos": int(counts[3]),
-            "n_muscle_neg": int(counts[4]), "fill": n / grid.size}
+    counts = material_counts(grid)
+    return {**counts, "fill": counts["n_voxels"] / grid.size}
 
 
 def run_method(method: Method, seed: int, budget: int, evaluate: Callable[..., list[Any]] | None = None
