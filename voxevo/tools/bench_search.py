@@ -548,6 +548,7 @@ def prior_statistics(config: Path, draws: int, seed: int) -> dict[str, Any]:
     import numpy as np
 
     from evolution.config import load_run_config
+    from evolution.descriptors import material_counts
     from evolution.operators import random_genome
 
     cfg = load_run_config(config)
@@ -558,11 +559,11 @@ def prior_statistics(config: Path, draws: int, seed: int) -> dict[str, Any]:
     for _ in range(draws):
         _, body = random_genome(cfg, rng)
         keys[body.key()] += 1
-        counts = np.bincount(body.grid.ravel().astype(np.int64), minlength=5)
+        counts = material_counts(body.grid)
         full += body.n_voxels == body.grid.size
-        both += bool(counts[3] and counts[4])
-        stiff += bool(counts[2])
-        single += int(np.count_nonzero(counts[1:])) == 1
+        both += bool(counts["n_muscle_pos"] and counts["n_muscle_neg"])
+        stiff += bool(counts["n_stiff"])
+        single += sum(bool(counts[k]) for k in BODY_KEYS[1:]) == 1
         fills.append(body.n_voxels / body.grid.size)
         muscle.append(body.n_muscle / body.n_voxels)
     return {"config": str(config), "draws": draws, "seed": seed, "distinct": len(keys),
