@@ -19,6 +19,7 @@ from server.errors import add_handlers
 from server.evo import Evolution
 from server.orchestrator import Orchestrator
 from server.settings import ServerSettings
+from server.storage import StorageState, is_full_error
 from server.store import Store
 from server.ui import install as install_dashboard
 
@@ -112,12 +113,18 @@ class Sweeper:
 
     It starts by giving every lease a grace period of one lease period from then (the server was
     not listening before, however long start-up took), so the first sweep cannot expire the lease
-    of a worker that kept working while the server was down.
+    of a worker that kept working while the server was down. While the database is full it expires
+    nothing (no heartbeat could be written, so a silent lease says nothing about its worker) and
+    looks for room instead; when room is back, every lease gets the same grace and every run's
+    pending breeding is done (Orchestrator.resume).
     """
 
-    def __init__(self, pool: ConnectionPool, orchestrator: Orchestrator, every_s: float) -> None:
+    def __init__(
+        self, pool: ConnectionPool, orchestrator: Orchestrator, every_s: float, storage: StorageState
+    ) -> None:
         self._pool = pool
         self._orchestrator = orchestrator
+        self._storage = storage
         self._every_s = every_s
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="voxevo-sweeper", daemon=True)
@@ -140,11 +147,20 @@ class Sweeper:
         while not self._stop.wait(self._every_s):
             conn = self._pool.acquire()
             try:
-                self._orchestrator.sweep(Store(conn))
-            except Exception:  # keep sweeping; the next pass retries
-                log.exception("lease sweep failed")
+                self._sweep(Store(conn))
+            except Exception as exc:  # keep sweeping; the next pass retries
+                if is_full_error(exc, self._pool.path.parent):
+                    self._storage.note_full(exc, conn)
+                else:
+                    log.exception("lease sweep failed")
             finally:
                 self._pool.give_back(conn)
+
+    def _sweep(self, store: Store) -> None:
+        if not self._storage.full:
+            self._orchestrator.sweep(store)
+        elif self._storage.check_recovered(store.conn):
+            self._orchestrator.resume(store, after="the database was full")
 
 
 def create_app(settings: ServerSettings | None = None, evolution: Evolution | None = None) -> FastAPI:
@@ -160,7 +176,9 @@ def create_app(settings: ServerSettings | None = None, evolution: Evolution | No
         unfinished run and starts the lease sweeper.
     """
     settings = settings or ServerSettings()
-    pool = ConnectionPool(settings.db)
+    max_bytes = None if settings.max_db_mb is None else int(settings.max_db_mb * 2**20)
+    pool = ConnectionPool(settings.db, max_bytes=max_bytes)
+    storage = StorageState(settings.db, "" if max_bytes is None else f" (max_db_mb = {settings.max_db_mb:g})")
     orchestrator = Orchestrator(settings, evolution)
     store = Store.open(settings.db)
     store.close()
@@ -172,7 +190,7 @@ def create_app(settings: ServerSettings | None = None, evolution: Evolution | No
             orchestrator.resume(Store(conn))
         finally:
             pool.give_back(conn)
-        sweeper = Sweeper(pool, orchestrator, min(settings.sweep_s, settings.lease_s / 2))
+        sweeper = Sweeper(pool, orchestrator, min(settings.sweep_s, settings.lease_s / 2), storage)
         sweeper.start()
         yield
         sweeper.stop()
@@ -186,6 +204,7 @@ def create_app(settings: ServerSettings | None = None, evolution: Evolution | No
     )
     app.state.settings = settings
     app.state.pool = pool
+    app.state.storage = storage  # whether the database is full (server.storage, server.errors)
     app.state.orchestrator = orchestrator
     app.include_router(api_router)
     install_dashboard(app)  # the HTML pages, /static and /docs from local assets (server/ui)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import sqlite3
 from collections.abc import Sequence
 from typing import Any
 
@@ -15,6 +16,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from server.evo import EvolutionUnavailable
 from server.orchestrator import ConfigRefused
 from server.schemas import ErrorOut
+from server.storage import DatabaseFull, is_full_error
 from server.store import LeaseLost, NotFound
 
 _MEANING = {
@@ -26,6 +28,7 @@ _MEANING = {
     415: "the content type is not accepted",
     422: "a field is invalid: `detail` names it",
     501: "not available in this installation",
+    503: "the server cannot take this now (the database's disk or size limit is full): retry after Retry-After",
 }
 
 
@@ -70,6 +73,30 @@ async def _unavailable(_: Request, exc: EvolutionUnavailable) -> JSONResponse:
     return _answer(503, f"evolution: {exc}")
 
 
+async def _database(request: Request, exc: sqlite3.OperationalError) -> JSONResponse:
+    """A write refused for lack of room: 503 with Retry-After and the cause; anything else stays a 500."""
+    state = request.app.state
+    if not is_full_error(exc, state.settings.db.parent):
+        raise exc
+    conn = None
+    try:
+        conn = state.pool.acquire()  # to measure the room left under the database's limit
+        cause = state.storage.note_full(exc, conn)
+    finally:
+        if conn is not None:
+            state.pool.give_back(conn)
+    return _full(request, cause)
+
+
+async def _refused_full(request: Request, exc: DatabaseFull) -> JSONResponse:
+    return _full(request, str(exc))
+
+
+def _full(request: Request, cause: str) -> JSONResponse:
+    retry = request.app.state.settings.full_retry_after_s
+    return _answer(503, f"database: {cause}; retry after {retry} s", {"Retry-After": str(retry)})
+
+
 async def _http(request: Request, exc: StarletteHTTPException) -> Response:
     """Starlette's answers, with a 405's Allow header listing every method of the path (Starlette
     names only those of the first route that matched it)."""
@@ -102,3 +129,5 @@ def add_handlers(app: FastAPI) -> None:
     app.add_exception_handler(LeaseLost, _lease_lost)
     app.add_exception_handler(ConfigRefused, _config)
     app.add_exception_handler(EvolutionUnavailable, _unavailable)
+    app.add_exception_handler(sqlite3.OperationalError, _database)
+    app.add_exception_handler(DatabaseFull, _refused_full)

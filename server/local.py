@@ -37,9 +37,8 @@ class LocalServer:
 
         self.port = port or free_port()
         self.settings = ServerSettings(db=db, host="127.0.0.1", port=self.port, **settings)
-        config = uvicorn.Config(
-            create_app(self.settings), host="127.0.0.1", port=self.port, log_level="warning"
-        )
+        self.app = create_app(self.settings)
+        config = uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_level="warning")
         self._server = uvicorn.Server(config)
         self._server.install_signal_handlers = lambda: None  # the command handles Ctrl-C itself
         self._thread = threading.Thread(target=self._server.run, name="voxevo-server", daemon=True)

@@ -17,6 +17,7 @@ from evolution.population import Evaluated, Individual
 from server.evo import Evolution, RunSettings, load_evolution
 from server.schemas import BadInput, check_plain, parse_yaml
 from server.settings import ServerSettings
+from server.storage import is_full_error
 from server.store import (
     BreedInput,
     BreedPlan,
@@ -265,6 +266,8 @@ class Orchestrator:
             try:
                 bred = store.breed(run_id, self._breed, self.settings.max_attempts)
             except Exception as exc:  # a breeding bug must stop this run, not the server
+                if is_full_error(exc, self.settings.db.parent):
+                    raise  # no room to write the generation: it is bred again once there is (resume)
                 log.exception("run %s: breeding failed", run_id)
                 store.set_run_status(
                     run_id, RunStatus.FAILED, [RunStatus.RUNNING], error=f"breeding failed: {exc}"
@@ -339,7 +342,7 @@ class Orchestrator:
 
     # -- housekeeping ---------------------------------------------------------------------------------
 
-    def resume(self, store: Store) -> None:
+    def resume(self, store: Store, after: str = "the restart") -> None:
         """After a restart: give every lease a grace period and re-run any pending breed of every
         unfinished run.
 
@@ -347,16 +350,17 @@ class Orchestrator:
         kept working, so each gets one more lease period (`grant_grace`) to heartbeat or report
         before the sweeper may expire it.
         """
-        self.grant_grace(store)
+        self.grant_grace(store, after)
         for run_id in store.unfinished_runs():
             self.judge(store, store.unjudged_in_run(run_id))  # reported, then stopped before judging
             self.advance(store, run_id)
 
-    def grant_grace(self, store: Store) -> None:
-        """Extend every lease to at least one lease period from now (the server was not listening)."""
+    def grant_grace(self, store: Store, after: str = "the restart") -> None:
+        """Extend every lease to at least one lease period from now (the server was not listening, or
+        could not write heartbeats)."""
         extended = store.grant_grace(self.settings.lease_s)
         if extended:
-            log.info("%d leases get %.3g s of grace after the restart", extended, self.settings.lease_s)
+            log.info("%d leases get %.3g s of grace after %s", extended, self.settings.lease_s, after)
 
     def sweep(self, store: Store) -> None:
         """Requeue expired leases; look after runs in which a job thereby ended."""

@@ -13,6 +13,8 @@ import httpx
 log = logging.getLogger("voxevo.worker")
 
 RETRY_STATUSES = (502, 503, 504)
+REPORT_RETRY_STATUSES = (500, *RETRY_STATUSES)  # a report is kept through any server fault
+MAX_RETRY_AFTER_S = 60.0  # the longest Retry-After a client honours
 UPLOAD_TYPES = {"video": "video/mp4", "trajectory": "application/octet-stream"}  # POST /jobs/N/<kind>
 
 
@@ -45,19 +47,33 @@ class ServiceClient:
         self.base_url = base_url.rstrip("/")
         self._http = httpx.Client(base_url=self.base_url, headers=headers, timeout=timeout_s)
         self._stop = stop or threading.Event()
+        self._trouble: str | None = None  # the problem last logged, until a request succeeds again
 
     def close(self) -> None:
         """Close the connection pool."""
         self._http.close()
 
-    def request(self, method: str, path: str, retry_for_s: float = 0.0, **kwargs: Any) -> httpx.Response:
-        """Send a request, retrying with exponential back-off while the server is unreachable.
+    def request(
+        self,
+        method: str,
+        path: str,
+        retry_for_s: float = 0.0,
+        retry_statuses: tuple[int, ...] = RETRY_STATUSES,
+        **kwargs: Any,
+    ) -> httpx.Response:
+        """Send a request, retrying with exponential back-off while the server is unreachable or busy.
+
+        A retried answer's Retry-After (seconds, at most MAX_RETRY_AFTER_S) is the least wait before
+        the next try. A spell of trouble is logged once when it starts (and when its kind changes),
+        and once when the server answers again.
 
         Args:
             method: HTTP method.
             path: the path under the base URL.
-            retry_for_s: how long to keep retrying connection errors and 502-504 answers (inf: forever,
-                until `stop` is set).
+            retry_for_s: how long to keep retrying connection errors and `retry_statuses` answers
+                (inf: forever, until `stop` is set).
+            retry_statuses: the answers worth retrying (default 502-504; a 503 says why, e.g. the
+                server's disk is full).
             **kwargs: passed to httpx.
 
         Returns:
@@ -69,18 +85,33 @@ class ServiceClient:
         deadline = time.monotonic() + retry_for_s
         delay = 0.1
         while True:
+            wait = delay
             try:
                 response = self._http.request(method, path, **kwargs)
-                if response.status_code not in RETRY_STATUSES:
+                if response.status_code not in retry_statuses:
+                    self._recovered()
                     return _checked(response)
-                problem = f"HTTP {response.status_code}"
+                problem = f"HTTP {response.status_code}{_detail(response)}"
+                wait = max(delay, _retry_after(response))
             except httpx.TransportError as exc:
                 problem = f"{type(exc).__name__}: {exc}"
-            if time.monotonic() + delay > deadline or self._stop.is_set():
+            if time.monotonic() + wait > deadline or self._stop.is_set():
                 raise ServiceError(f"{method} {self.base_url}{path}: {problem}")
-            log.warning("server unreachable (%s); retrying in %.1f s", problem, delay)
-            self._stop.wait(delay)
+            self._trouble_seen(problem, wait)
+            self._stop.wait(wait)
             delay = min(delay * 2, 5.0)
+
+    def _trouble_seen(self, problem: str, wait: float) -> None:
+        """Log a problem when it starts or changes kind (not at every retry)."""
+        kind = problem.split(":")[0]
+        if self._trouble != kind:
+            log.warning("server unavailable (%s); retrying in %.1f s, then with back-off", problem, wait)
+            self._trouble = kind
+
+    def _recovered(self) -> None:
+        if self._trouble is not None:
+            log.info("the server answers again (after %s)", self._trouble)
+            self._trouble = None
 
     # -- worker calls ---------------------------------------------------------------------------------
 
@@ -104,7 +135,7 @@ class ServiceClient:
     def report(self, worker_id: str, reports: Sequence[dict], retry_for_s: float) -> dict[str, Any]:
         """Post results and failures in one request; returns JobAnswers."""
         body = {"worker_id": worker_id, "reports": list(reports)}
-        return self.request("POST", "/jobs/report", retry_for_s, json=body).json()
+        return self.request("POST", "/jobs/report", retry_for_s, REPORT_RETRY_STATUSES, json=body).json()
 
     def release(self, worker_id: str, leases: Sequence[dict]) -> list[int]:
         """Give leased jobs back; returns the released ids."""
@@ -156,6 +187,25 @@ class ServiceClient:
     def health(self, retry_for_s: float = 0.0) -> dict[str, Any]:
         """The health check."""
         return self.request("GET", "/health", retry_for_s).json()
+
+
+def _retry_after(response: httpx.Response) -> float:
+    """The answer's Retry-After in seconds (the delay form; 0 when absent or a date), capped."""
+    value = response.headers.get("retry-after", "").strip()
+    try:
+        seconds = float(value)
+    except ValueError:
+        return 0.0
+    return min(max(seconds, 0.0), MAX_RETRY_AFTER_S) if seconds == seconds else 0.0
+
+
+def _detail(response: httpx.Response) -> str:
+    """`: detail` of a JSON error answer, or nothing."""
+    try:
+        detail = response.json().get("detail")
+    except (ValueError, AttributeError):
+        return ""
+    return f": {detail}" if isinstance(detail, str) else ""
 
 
 def _checked(response: httpx.Response) -> httpx.Response:

@@ -133,6 +133,7 @@ def _heartbeat_main(conn: Any, server: str, token: str | None, worker_id: str, p
     leases: list[dict] = []
     lost: set[int] = set()
     seq, every_s, due = 0, 1.0, float("inf")
+    failing = False  # heartbeats fail (logged once per spell)
     try:
         while os.getppid() == parent:
             if conn.poll(min(PARENT_POLL_S, max(due - time.monotonic(), 0.0))):
@@ -150,9 +151,12 @@ def _heartbeat_main(conn: Any, server: str, token: str | None, worker_id: str, p
                 due = time.monotonic() + every_s
                 try:
                     answer = client.heartbeat(worker_id, leases, timeout_s=max(every_s, 0.5))
-                except ServiceError as exc:  # the server is away: the start-up grace covers it
-                    log.warning("heartbeat failed: %s", exc)
+                except ServiceError as exc:  # the server is away or full: its grace covers it
+                    if not failing:
+                        log.warning("heartbeat failed: %s (quiet until one goes through)", exc)
+                    failing = True
                     continue
+                failing = False
                 lost.update(answer["lost"])
                 leases = [lease for lease in leases if lease["job_id"] not in lost]
     except (EOFError, OSError):  # the worker closed its end

@@ -20,18 +20,30 @@ from server.store import Store
 
 
 class ConnectionPool:
-    """Hands each request its own connection and keeps idle ones for the next request."""
+    """Hands each request its own connection and keeps idle ones for the next request.
 
-    def __init__(self, path: FilePath, size: int = 16) -> None:
+    Args:
+        path: the database file.
+        size: idle connections kept.
+        max_bytes: the database's size limit (SQLite's max_page_count, set on every connection handed
+            out, so a changed limit holds from the next request on); None: SQLite's own.
+    """
+
+    def __init__(self, path: FilePath, size: int = 16, max_bytes: int | None = None) -> None:
         self.path = path
+        self.max_bytes = max_bytes
         self._idle: queue.LifoQueue[sqlite3.Connection] = queue.LifoQueue(maxsize=size)
 
     def acquire(self) -> sqlite3.Connection:
         """Return an idle connection, or a new one."""
         try:
-            return self._idle.get_nowait()
+            conn = self._idle.get_nowait()
         except queue.Empty:
-            return connect(self.path)
+            conn = connect(self.path)
+        if self.max_bytes is not None:
+            page_size = conn.execute("PRAGMA page_size").fetchone()[0]
+            conn.execute(f"PRAGMA max_page_count = {max(self.max_bytes // page_size, 1):d}")
+        return conn
 
     def give_back(self, conn: sqlite3.Connection) -> None:
         """Keep a connection for reuse, or close it when enough are idle."""

@@ -51,7 +51,7 @@ router = APIRouter(
     tags=["jobs"],
     route_class=StrictJsonRoute,
     dependencies=[TokenDep, Depends(bounded_path_ids)],
-    responses=responses(401, 403, 413, 422),
+    responses=responses(401, 403, 413, 422, 503),
 )
 
 CLAIM_POLL_S = 0.005  # how often a waiting claim looks at the queue signal (memory only)
@@ -72,6 +72,7 @@ async def claim_jobs(
     max_claim_wait_s) and answers as soon as jobs are queued: a worker hears of a new generation
     at once instead of at its next poll. The wait holds no thread and no database lock.
     """
+    request.app.state.storage.refuse_if_full()  # results it leased could not be stored
     limit = min(body.limit, settings.max_claim)
     deadline = time.monotonic() + min(body.wait_s, settings.max_claim_wait_s)
     while True:
