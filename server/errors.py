@@ -17,7 +17,7 @@ from server.evo import EvolutionUnavailable
 from server.orchestrator import ConfigRefused
 from server.schemas import ErrorOut
 from server.storage import DatabaseFull, is_full_error
-from server.store import LeaseLost, NotFound
+from server.store import LeaseLost, NotFound, RunCancelled
 
 _MEANING = {
     401: "a bearer token is required (the server has one)",
@@ -62,6 +62,10 @@ async def _not_found(_: Request, exc: NotFound) -> JSONResponse:
 
 
 async def _lease_lost(_: Request, exc: LeaseLost) -> JSONResponse:
+    return _answer(409, str(exc))
+
+
+async def _run_cancelled(_: Request, exc: RunCancelled) -> JSONResponse:
     return _answer(409, str(exc))
 
 
@@ -127,6 +131,7 @@ def add_handlers(app: FastAPI) -> None:
     app.add_exception_handler(RequestValidationError, _validation)
     app.add_exception_handler(NotFound, _not_found)
     app.add_exception_handler(LeaseLost, _lease_lost)
+    app.add_exception_handler(RunCancelled, _run_cancelled)
     app.add_exception_handler(ConfigRefused, _config)
     app.add_exception_handler(EvolutionUnavailable, _unavailable)
     app.add_exception_handler(sqlite3.OperationalError, _database)

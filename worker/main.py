@@ -51,6 +51,7 @@ class WorkerFatal(Exception):
 # Answers to a claim that retrying cannot change: 401/403 (token), 404 (no such endpoint: not a
 # voxevo server), 413/415/422 (the request itself is refused, e.g. the batch size).
 FATAL_CLAIM_STATUSES = (401, 403, 404, 413, 415, 422)
+CANCELLED_RUN = "was cancelled"  # the server's words refusing a result of a cancelled run
 PARENT_POLL_S = 0.1  # how soon the heartbeat process notices that its worker died
 
 
@@ -306,6 +307,10 @@ class WorkerLoop:
         self.batches += 1
         self.evaluated += len(reports)
         refused = [a for a in answers["data"] if not a["accepted"]]
+        cancelled = [a for a in refused if CANCELLED_RUN in (a["detail"] or "")]
+        if cancelled:  # the run was cancelled while this batch ran: nothing to keep
+            log.info("%d results dropped: %s", len(cancelled), cancelled[0]["detail"])
+            refused = [a for a in refused if a not in cancelled]
         if refused:  # a heartbeat's "lost" for a job whose result was taken is no loss
             log.warning(
                 "%d results refused (lease lost%s): %s",

@@ -9,7 +9,7 @@ decide, such as a re-evaluation's fragility, it reads and writes back after the 
 
 from __future__ import annotations
 
-from server.store.base import LeaseLost, NotFound, StoreBase
+from server.store.base import LeaseLost, NotFound, RunCancelled, StoreBase
 from server.store.queue import SILENT_WORKERS_TO_FAIL, ClaimedJob, Job, LeaseRef, Outcome
 from server.store.renders import (
     RENDER_KINDS,
@@ -69,6 +69,7 @@ __all__ = [
     "RenderKind",
     "RenderStatus",
     "RobustnessCheck",
+    "RunCancelled",
     "Run",
     "RunStatus",
     "Store",

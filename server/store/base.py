@@ -22,6 +22,10 @@ class NotFound(Exception):
     """No row with that id."""
 
 
+class RunCancelled(Exception):
+    """A result or failure for a job of a cancelled run: not stored (the job is closed)."""
+
+
 def parse_queries(text: str) -> dict[str, str]:
     """Parse named queries in procrastinate's format ("-- name --", a description, the statement)."""
     parts = re.split(r"^-- (\w+) --$", text, flags=re.MULTILINE)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 from evolution.result import EvalResult
 from server.db import transaction
-from server.store.base import LeaseLost, NotFound, StoreBase
+from server.store.base import LeaseLost, NotFound, RunCancelled, StoreBase
 from server.store.status import JobKind, JobStatus
 
 # What a worker reported for one job: evaluation's own result type (one shape from evaluator to store).
@@ -262,6 +262,23 @@ class QueueStore(StoreBase):
         row = self._one("finished_lease", job_id=job_id, worker_id=worker_id, lease_token=token)
         return None if row is None else Job.from_row(row)
 
+    def _cancelled(self, job_id: int, worker_id: str, token: str, now: float) -> str | None:
+        """Why a report on this job is refused because its run was cancelled, or None.
+
+        The job is closed ('failed', "run cancelled") when this worker still held it. A job this
+        worker finished before the cancel is not refused: its result was stored (a repeated report).
+        """
+        row = self._one("cancelled_run_job", job_id=job_id)
+        if row is None:
+            return None
+        job = Job.from_row(row)
+        mine = job.worker_id == worker_id and job.lease_token == token
+        if job.status == JobStatus.DONE or not mine and job.status == JobStatus.LEASED:
+            return None  # stored already, or another worker's lease: the usual answers apply
+        if job.status == JobStatus.LEASED:
+            self._finish_job(job.id, JobStatus.FAILED, "run cancelled", now)
+        return f"job {job_id}: run {job.run_id} was cancelled; its result is not stored"
+
     def _held(self, job_id: int, worker_id: str, token: str) -> Job:
         row = self._one("held_job", job_id=job_id, worker_id=worker_id, lease_token=token)
         if row is None:
@@ -281,18 +298,23 @@ class QueueStore(StoreBase):
         Raises:
             LeaseLost: the lease moved on; nothing was written.
             NotFound: no such job.
+            RunCancelled: the job's run was cancelled; the result is not stored (the job is closed).
         """
         with transaction(self.conn):
-            return self._finished(job_id, worker_id, token) or self._complete(
-                job_id, worker_id, token, outcome
-            )
+            refusal = self._cancelled(job_id, worker_id, token, time.time())
+            if refusal is None:
+                return self._finished(job_id, worker_id, token) or self._complete(
+                    job_id, worker_id, token, outcome
+                )
+        raise RunCancelled(refusal)
 
     def report_many(
         self, worker_id: str, items: Sequence[tuple[LeaseRef, Outcome | str]]
     ) -> list[tuple[int, str | None, Job | None]]:
         """Record several results (an Outcome) or failed attempts (an error text) in one transaction.
 
-        Each item whose lease is lost is refused on its own; the others are written. An item this
+        Each item whose lease is lost, or whose run was cancelled (its job is closed), is refused on
+        its own; the others are written. An item this
         worker already reported under the same lease (a report retried after a lost answer) is
         accepted again and written once.
 
@@ -304,6 +326,10 @@ class QueueStore(StoreBase):
         with transaction(self.conn):
             for ref, report in items:
                 try:
+                    refusal = self._cancelled(ref.job_id, worker_id, ref.lease_token, now)
+                    if refusal is not None:
+                        answers.append((ref.job_id, refusal, None))
+                        continue
                     done = self._finished(ref.job_id, worker_id, ref.lease_token)
                     if done is not None:
                         answers.append((ref.job_id, None, done))
@@ -338,15 +364,19 @@ class QueueStore(StoreBase):
         Raises:
             LeaseLost: the lease moved on; nothing was written.
             NotFound: no such job.
+            RunCancelled: the job's run was cancelled; nothing is stored (the job is closed).
         """
         now = time.time()
         with transaction(self.conn):
-            done = self._finished(job_id, worker_id, token)
-            if done is not None:
-                return done
-            job = self._held(job_id, worker_id, token)
-            self._fail_attempt(job, error, now)
-        return job
+            refusal = self._cancelled(job_id, worker_id, token, now)
+            if refusal is None:
+                done = self._finished(job_id, worker_id, token)
+                if done is not None:
+                    return done
+                job = self._held(job_id, worker_id, token)
+                self._fail_attempt(job, error, now)
+                return job
+        raise RunCancelled(refusal)
 
     def _fail_attempt(self, job: Job, error: str, now: float) -> bool:
         """Count a failure the evaluation reported: requeue the job, or fail it at max_attempts
@@ -381,6 +411,9 @@ class QueueStore(StoreBase):
         with transaction(self.conn):
             for row in self._all("expired_jobs", now=now):
                 job = Job.from_row(row)
+                if self._one("cancelled_run_job", job_id=job.id) is not None:
+                    self._finish_job(job.id, JobStatus.FAILED, "run cancelled", now)  # not to be queued again
+                    continue
                 error = f"lease expired (worker {job.worker_id})"
                 self._exec("requeue_expired_job", job_id=job.id, error=error, now=now)
                 if job.worker_id is None:

@@ -124,3 +124,9 @@ RETURNING id;
 -- Close every queued evaluation of a cancelled run (its videos may still be rendered).
 UPDATE job SET status = 'failed', error = 'run cancelled', updated_at = :now
  WHERE run_id = :run_id AND status = 'queued' AND kind != 'render';
+
+-- cancelled_run_job --
+-- A job of a cancelled run that no result may complete any more (an evaluation or re-evaluation;
+-- render jobs of a cancelled run still run).
+SELECT j.* FROM job j JOIN run r ON r.id = j.run_id
+ WHERE j.id = :job_id AND r.status = 'cancelled' AND j.kind != 'render';
