@@ -14,7 +14,9 @@ from typing import Any
 from evolution.config import ConfigError, RunLimits, limit_errors
 from evolution.evaluate import is_fragile, robustness_checks
 from evolution.population import Evaluated, Individual
+from evolution.result import EvalResult
 from server.evo import Evolution, RunSettings, load_evolution
+from server.plausible import FitnessBound, fitness_bound
 from server.schemas import BadInput, check_plain, parse_yaml
 from server.settings import ServerSettings
 from server.storage import is_full_error
@@ -24,6 +26,7 @@ from server.store import (
     Candidate,
     Job,
     NewIndividual,
+    NotFound,
     RobustnessCheck,
     RunStatus,
     Store,
@@ -122,6 +125,7 @@ class Orchestrator:
         self._turns: dict[int, _RunTurn] = {}
         self._turns_lock = threading.Lock()
         self._configs: dict[str, RunSettings] = {}  # canonical JSON -> validated config
+        self._bounds: dict[int, FitnessBound | None] = {}  # run id -> its plausible fitness bound
 
     @cached_property
     def evo(self) -> Evolution:
@@ -307,6 +311,34 @@ class Orchestrator:
         individual = replace(ind.individual, age=cand.age, phenotype_key=ind.phenotype_key)
         return Evaluated(individual, ind.status, ind.fitness, dict(ind.objectives or {}),
                          dict(ind.metrics or {}))
+
+    # -- plausibility ---------------------------------------------------------------------------------
+
+    def plausible(self, store: Store, job_id: int, result: EvalResult) -> tuple[EvalResult, str | None]:
+        """A reported result as it is to be stored: beyond its run's plausible fitness (server.plausible)
+        it becomes a diverged result that keeps the value in its metrics.
+
+        Returns:
+            (the result to store, None) or (the diverged result, why); an unknown job's result is
+            returned as it is (the store then refuses it).
+        """
+        if result.fitness is None:
+            return result, None
+        try:
+            run_id = store.get_job(job_id).run_id
+        except NotFound:
+            return result, None
+        if run_id not in self._bounds:
+            if len(self._bounds) >= CONFIG_CACHE:
+                self._bounds.pop(next(iter(self._bounds)))
+            self._bounds[run_id] = fitness_bound(store.get_run(run_id).config)
+        bound = self._bounds[run_id]
+        if bound is None:
+            return result, None
+        stored, why = bound.check(result)
+        if why is not None:
+            log.warning("run %s, job %s: %s; stored as diverged", run_id, job_id, why)
+        return stored, why
 
     # -- robustness -----------------------------------------------------------------------------------
 

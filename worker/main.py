@@ -307,6 +307,9 @@ class WorkerLoop:
         self.batches += 1
         self.evaluated += len(reports)
         refused = [a for a in answers["data"] if not a["accepted"]]
+        noted = [a for a in answers["data"] if a["accepted"] and a.get("detail")]
+        if noted:  # taken, but not as sent (an implausible fitness is stored as diverged)
+            log.warning("%d results taken with a note: %s", len(noted), noted[0]["detail"])
         cancelled = [a for a in refused if CANCELLED_RUN in (a["detail"] or "")]
         if cancelled:  # the run was cancelled while this batch ran: nothing to keep
             log.info("%d results dropped: %s", len(cancelled), cancelled[0]["detail"])

@@ -120,7 +120,8 @@ def release_jobs(body: ReleaseIn, store: StoreDep, orchestrator: OrchestratorDep
 @router.post("/{job_id}/result", responses=_LOST)
 def post_result(job_id: JobId, body: JobResultIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAck:
     """Record a job's result; 409 when the worker's lease has moved on."""
-    job = store.complete(job_id, body.worker_id, body.lease_token, body.result())
+    result, _ = orchestrator.plausible(store, job_id, body.result())
+    job = store.complete(job_id, body.worker_id, body.lease_token, result)
     orchestrator.after_reports(store, [job])
     return JobAck(job_id=job_id, status=store.get_job(job_id).status)
 
@@ -137,13 +138,21 @@ def post_failure(job_id: JobId, body: JobFailureIn, store: StoreDep, orchestrato
 @router.post("/report")
 def post_reports(body: JobReportsIn, store: StoreDep, orchestrator: OrchestratorDep) -> JobAnswers:
     """Record results and failures of several held jobs in one transaction; a lost lease refuses its entry."""
-    items = [(LeaseRef(r.job_id, r.lease_token), _report(r)) for r in body.reports]
+    items, notes = [], {}
+    for r in body.reports:
+        outcome = _report(r)
+        if isinstance(outcome, EvalResult):
+            outcome, why = orchestrator.plausible(store, r.job_id, outcome)
+            if why is not None:
+                notes[r.job_id] = f"stored as diverged: {why}"
+        items.append((LeaseRef(r.job_id, r.lease_token), outcome))
     answers = store.report_many(body.worker_id, items)
     if any(isinstance(outcome, str) for _, outcome in items):
         orchestrator.queued.bump()  # failed attempts may be queued again
     orchestrator.after_reports(store, [job for _, _, job in answers if job is not None])
     data = [
-        JobAnswer(job_id=job_id, accepted=refusal is None, detail=refusal) for job_id, refusal, _ in answers
+        JobAnswer(job_id=job_id, accepted=refusal is None, detail=refusal or notes.get(job_id))
+        for job_id, refusal, _ in answers
     ]
     return JobAnswers(data=data, count=len(data))
 
