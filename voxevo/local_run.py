@@ -141,7 +141,8 @@ def evolve_stored(
                 tasks = [Task(j.job.id, token, json.loads(j.config_json), j.genome, j.job.dt_scale, j.job.kind)
                          for j in jobs]
                 reports = run_batch(tasks, evaluate)
-                items = [(LeaseRef(r.job_id, r.lease_token), (r.result.reason or "failed") if r.failed else r.result)
+                items = [(LeaseRef(r.job_id, r.lease_token),
+                          (r.result.reason or "failed") if r.failed else orch.plausible(store, r.job_id, r.result)[0])
                          for r in reports]
                 answers = store.report_many(worker_id, items)
                 orch.after_reports(store, [job for _, _, job in answers if job is not None])

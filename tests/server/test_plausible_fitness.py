@@ -83,3 +83,19 @@ def test_the_server_stores_an_implausible_fitness_as_diverged_and_keeps_the_runs
         )
         assert ack.status_code == 200
         assert c.get(f"/individuals/{job['individual_id']}").json()["status"] == "diverged"
+
+
+def test_a_local_run_stores_an_implausible_fitness_as_diverged_too(tmp_path):
+    from voxevo.local_run import evolve_stored
+
+    calls = []
+
+    def wild(config: dict, genomes: list[dict], dt_scale: float) -> list[EvalResult]:
+        calls.append(len(genomes))
+        values = [1e308 if len(calls) == 1 and i == 0 else float(i) for i in range(len(genomes))]
+        return [EvalResult(EvalStatus.OK, v, {"fitness": v}, {}) for v in values]
+
+    config = RunConfig(population=4, generations=0, reevaluate_best=False).model_dump(mode="json")
+    config["grid"] = {"x": 4, "y": 4, "z": 4}
+    outcome = evolve_stored(config, tmp_path / "local.sqlite", evaluator=wild)
+    assert outcome.run["status"] == "done" and outcome.run["progress"]["best_fitness"] == 3.0
