@@ -15,10 +15,12 @@ import traceback
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from worker.client import ServiceClient, ServiceError
+from worker.evaluator import EVAL_BASE_S, EVAL_FLOOR, EvaluatorFactory, EvaluatorProcess, WallLimit
 from worker.render import render_job, trajectory_job
 from worker.runner import Evaluator, Report, Task, choose_evaluator, failed_report, run_batch
 
@@ -42,6 +44,8 @@ class WorkerOptions:
     parent_pid: int | None = None  # stop when this process (a pool or `voxevo up`) is gone
     progress_every_s: float | None = None  # log a progress line this often (`voxevo worker`); None: never
     backend: str = "cpu"  # where batches run: "cpu" or "cuda" (engine.batch.simulate_batch's backend)
+    eval_base_s: float = EVAL_BASE_S  # a batch's wall-time limit: this plus its cost at eval_floor
+    eval_floor: float = EVAL_FLOOR  # voxel-steps/s (worker.evaluator.WallLimit)
 
 
 class WorkerFatal(Exception):
@@ -167,16 +171,30 @@ def _heartbeat_main(conn: Any, server: str, token: str | None, worker_id: str, p
 
 
 class WorkerLoop:
-    """Claims batches until stopped; on stop it finishes the batch in hand and releases unstarted jobs."""
+    """Claims batches until stopped; on stop it finishes the batch in hand and releases unstarted jobs.
+
+    Batches run in an evaluator process (worker.evaluator) under a wall-time limit from their cost, and
+    the process is restarted after a batch overruns it; the evaluator is built there by `factory`
+    (default: the options' fake or physics evaluator). An `evaluator` given instead runs in this
+    process, without a limit (tests' stand-ins, which need not pickle).
+    """
 
     def __init__(
-        self, options: WorkerOptions, evaluator: Evaluator | None = None, stop: threading.Event | None = None
+        self,
+        options: WorkerOptions,
+        evaluator: Evaluator | None = None,
+        stop: threading.Event | None = None,
+        factory: EvaluatorFactory | None = None,
     ) -> None:
         self.options = options
         self.worker_id = options.worker_id or f"{socket.gethostname()}-{os.getpid()}"
         self.stop = stop or threading.Event()
         self.client = ServiceClient(options.server, options.token, stop=self.stop)
-        self.evaluator = evaluator or choose_evaluator(options.fake_eval_s, options.backend)
+        self.evaluator = evaluator
+        self.evaluations = EvaluatorProcess(
+            factory or partial(choose_evaluator, options.fake_eval_s, options.backend),
+            WallLimit(options.eval_base_s, options.eval_floor),
+        )
         self.batches = 0
         self.evaluated = 0  # evaluation results reported
         self.rendered = 0  # render jobs done
@@ -207,6 +225,8 @@ class WorkerLoop:
         idle_total = 0.0
         try:
             self.heartbeat  # noqa: B018 - started before the first claim, not while a lease runs
+            if self.evaluator is None:
+                self.evaluations.start()  # likewise
             while not self.stop.is_set() and not self._limit_reached(idle_total) and self._parent_alive():
                 asked = time.monotonic()
                 wait_s = self._wait_s(idle_total)
@@ -227,6 +247,7 @@ class WorkerLoop:
         finally:
             if self._heartbeat is not None:
                 self._heartbeat.close()
+            self.evaluations.close()
             self.client.close()
         return self.batches
 
@@ -294,7 +315,7 @@ class WorkerLoop:
             self._render(tasks, lease_s)
             return
         with self.heartbeat.holding(tasks, lease_s) as lost:
-            reports = run_batch(tasks, self.evaluator)
+            reports = self._evaluate(tasks)
             try:
                 # While the server is unreachable, keep trying: after a restart it gives every
                 # lease a grace period, so the results are still taken.
@@ -321,6 +342,20 @@ class WorkerLoop:
                 ", as the heartbeat had said" if lost & {a["job_id"] for a in refused} else "",
                 refused[0]["detail"],
             )
+
+    def _evaluate(self, tasks: list[Task]) -> list[Report]:
+        """One report per task: from the evaluator process, or this process's given evaluator.
+
+        Raises:
+            RuntimeError: the evaluator process could not start (the jobs are released first).
+        """
+        if self.evaluator is not None:
+            return run_batch(tasks, self.evaluator)
+        try:
+            return self.evaluations.run(tasks)
+        except RuntimeError:
+            self._release(tasks)
+            raise
 
     def _render(self, tasks: list[Task], lease_s: float) -> None:
         """Renders each video and uploads it; a render that raises is reported as a failed attempt."""

@@ -30,6 +30,7 @@ class Task:
     dt_scale: float = 1.0
     kind: str = "evaluate"
     render: dict[str, Any] | None = None  # render jobs: the video to make (server's RenderSpec)
+    cost: float | None = None  # the server's estimate of the work, voxel-steps (None: not sent)
 
     @classmethod
     def from_json(cls, job: dict[str, Any]) -> Task:
@@ -43,6 +44,7 @@ class Task:
             float(payload["dt_scale"]),
             payload["kind"],
             payload.get("render"),
+            _number(payload.get("cost")),
         )
 
 

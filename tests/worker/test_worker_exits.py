@@ -135,7 +135,7 @@ def test_heartbeats_go_on_while_the_evaluation_holds_the_gil(serve):
     assert jobs == []  # nothing was requeued: the leases never ran out
 
 
-def test_a_killed_worker_takes_its_heartbeat_process_with_it(serve, tmp_path):
+def test_a_killed_worker_takes_its_heartbeat_and_evaluator_processes_with_it(serve, tmp_path):
     url = serve(lease_s=1.0)
     _submit(url, 1)
     cmd = [sys.executable, "-m", "voxevo", "worker", "--server", url, "--processes", "1"]
@@ -143,12 +143,13 @@ def test_a_killed_worker_takes_its_heartbeat_process_with_it(serve, tmp_path):
     doomed = subprocess.Popen(cmd + ["--fake-eval", "60"], cwd=ROOT, env=_env(), stdout=log, stderr=log)
     try:
         _wait(lambda: httpx.get(url + "/runs/1").json()["progress"]["jobs_leased"] == 1, 30, "the claim")
-        (helper,) = _children(doomed.pid)
+        helpers = _children(doomed.pid)
+        assert len(helpers) == 2  # the heartbeat and the evaluator (sleeping in its batch)
         time.sleep(1.5)
         assert httpx.get(url + "/runs/1").json()["progress"]["jobs_leased"] == 1  # heartbeats keep it
         os.kill(doomed.pid, signal.SIGKILL)
         doomed.wait(10)
-        _wait(lambda: not _alive(helper), 5, "the heartbeat process to notice")
+        _wait(lambda: not any(_alive(h) for h in helpers), 5, "the helper processes to notice")
         _wait(lambda: httpx.get(url + "/runs/1").json()["progress"]["jobs_queued"] == 1, 10, "the expiry")
     finally:
         if doomed.poll() is None:
