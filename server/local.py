@@ -33,12 +33,13 @@ class LocalServer:
         import uvicorn
 
         from server.app import create_app
+        from server.serving import uvicorn_config
         from server.settings import ServerSettings
 
         self.port = port or free_port()
         self.settings = ServerSettings(db=db, host="127.0.0.1", port=self.port, **settings)
         self.app = create_app(self.settings)
-        config = uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_level="warning")
+        config = uvicorn_config(self.app, "127.0.0.1", self.port, self.settings.header_timeout_s)
         self._server = uvicorn.Server(config)
         self._server.install_signal_handlers = lambda: None  # the command handles Ctrl-C itself
         self._thread = threading.Thread(target=self._server.run, name="voxevo-server", daemon=True)

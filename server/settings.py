@@ -31,6 +31,7 @@ class ServerSettings(BaseSettings):
     sweep_s: Seconds = 1.0  # how often expired leases are requeued
     max_claim: PositiveInt = 256  # jobs per claim at most
     max_claim_wait_s: float = Field(10.0, ge=0, le=60)  # longest a claim waits for a job (JobClaim.wait_s)
+    header_timeout_s: Seconds = 10.0  # a request head not complete by then is answered 408 (server.serving)
     # A full disk (or a database at max_db_mb) answers writes 503 with this Retry-After (whole seconds).
     full_retry_after_s: Annotated[int, Field(ge=1, le=3600)] = 5
     max_db_mb: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None  # the database's size limit
