@@ -19,7 +19,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, FastAPI, Request
 from fastapi import Path as PathParam
 from fastapi.openapi.docs import get_swagger_ui_html, get_swagger_ui_oauth2_redirect_html
-from fastapi.responses import HTMLResponse, Response
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from server.api.deps import StoreDep, bounded_path_ids
@@ -31,6 +31,7 @@ SWAGGER = "/static/vendor/swagger-ui"
 # FastAPI's own /docs and /redoc pages load their scripts from a CDN; these paths are replaced or dropped.
 CDN_DOC_PATHS = frozenset({"/docs", "/docs/oauth2-redirect", "/redoc"})
 IMPORT_MAP = re.compile(r'<script type="importmap">(.*?)</script>', re.DOTALL)
+INLINE_SCRIPT = re.compile(r"<script>(.*?)</script>", re.DOTALL)  # Swagger UI's start-up scripts
 
 router = APIRouter(include_in_schema=False, dependencies=[Depends(bounded_path_ids)])
 RunId = Annotated[int, PathParam(ge=1, le=ID_MAX)]
@@ -44,20 +45,32 @@ def install(app: FastAPI) -> None:
     app.include_router(router)
 
 
+def content_security_policy(inline_scripts: list[str]) -> str:
+    """The Content-Security-Policy of every page: this server only, plus the page's own inline scripts
+    (an import map, Swagger UI's start-up) allowed by their SHA-256 hashes."""
+    hashes = "".join(
+        f" 'sha256-{base64.b64encode(hashlib.sha256(script.encode()).digest()).decode()}'"
+        for script in inline_scripts
+    )
+    return (
+        f"default-src 'self'; script-src 'self'{hashes}; style-src 'self'; img-src 'self' data: blob:; "
+        "connect-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'none'"
+    )
+
+
 @cache
 def _layout() -> tuple[Template, str]:
     """The page layout and its Content-Security-Policy (the inline import map allowed by its hash)."""
     text = (STATIC / "layout.html").read_text(encoding="utf-8")
-    found = IMPORT_MAP.search(text)
-    hashes = ""
-    if found:
-        digest = base64.b64encode(hashlib.sha256(found.group(1).encode()).digest()).decode()
-        hashes = f" 'sha256-{digest}'"
-    csp = (
-        f"default-src 'self'; script-src 'self'{hashes}; style-src 'self'; img-src 'self' data: blob:; "
-        "connect-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'none'"
-    )
-    return Template(text), csp
+    return Template(text), content_security_policy(IMPORT_MAP.findall(text)[:1])
+
+
+def _with_csp(page: HTMLResponse) -> HTMLResponse:
+    """A Swagger UI page with the CSP that allows its inline scripts, and no MIME sniffing."""
+    text = bytes(page.body).decode("utf-8")
+    page.headers["Content-Security-Policy"] = content_security_policy(INLINE_SCRIPT.findall(text))
+    page.headers["X-Content-Type-Options"] = "nosniff"
+    return page
 
 
 @cache
@@ -107,8 +120,9 @@ def individual_page(individual_id: IndividualId, store: StoreDep) -> HTMLRespons
 
 @router.get("/docs", response_class=HTMLResponse)
 def swagger_ui(request: Request) -> HTMLResponse:
-    """The OpenAPI document in Swagger UI, from the vendored assets (no CDN, no validator badge)."""
-    return get_swagger_ui_html(
+    """The OpenAPI document in Swagger UI, from the vendored assets (no CDN, no validator badge), under
+    the pages' CSP."""
+    return _with_csp(get_swagger_ui_html(
         openapi_url=request.app.openapi_url,
         title=f"{request.app.title} API",
         oauth2_redirect_url="/docs/oauth2-redirect",
@@ -116,10 +130,16 @@ def swagger_ui(request: Request) -> HTMLResponse:
         swagger_css_url=f"{SWAGGER}/swagger-ui.css",
         swagger_favicon_url=f"{SWAGGER}/favicon-32x32.png",
         swagger_ui_parameters={"validatorUrl": None},
-    )
+    ))
 
 
 @router.get("/docs/oauth2-redirect", response_class=HTMLResponse)
 def swagger_ui_redirect() -> Response:
-    """Swagger UI's OAuth2 redirect page."""
-    return get_swagger_ui_oauth2_redirect_html()
+    """Swagger UI's OAuth2 redirect page, under the pages' CSP."""
+    return _with_csp(get_swagger_ui_oauth2_redirect_html())
+
+
+@router.get("/redoc")
+def redoc() -> RedirectResponse:
+    """ReDoc is not served (it loads from a CDN): its address leads to the same reference in /docs."""
+    return RedirectResponse("/docs", status_code=307)
