@@ -99,32 +99,6 @@ def directed_fitness(cfg: RunConfig, trace: Any) -> float:
 
 
 FITNESS = {"locomotion": locomotion_fitness, "jumping": jumping_fitness, "directed": directed_fitness}
-# What each task's fitness measures it in (every command prints fitness with its task's unit).
-FITNESS_UNIT = {"locomotion": "voxel lengths", "jumping": "voxel lengths", "directed": "voxel lengths"}
-
-
-def fitness_unit(kind: str) -> str:
-    """The unit of a task's fitness, e.g. "voxel lengths" for locomotion."""
-    return FITNESS_UNIT[kind]
-
-
-def run_unit(config: dict[str, Any] | None) -> str:
-    """The fitness unit of a run from its stored (JSON) config; a config without a task (a stand-in
-    evolution) counts as the default task, as RunConfig does."""
-    from evolution.config import TaskConfig
-
-    task = (config or {}).get("task")
-    kind = task.get("kind") if isinstance(task, dict) else None
-    return fitness_unit(kind or TaskConfig().kind)
-
-
-def fitness_text(value: float | None, unit: str, digits: int = 4) -> str:
-    """`value` with its unit ("3.142 voxel lengths"), or "-" when there is none yet."""
-    if value is None or not math.isfinite(value):
-        return "-" if value is None else f"{value} {unit}"
-    return f"{value:.{digits}g} {unit}"
-
-
 def task_fitness(cfg: RunConfig, trace: Any) -> float:
     """Scores a simulation trace (anything with t (T,) s and com (T, 3) m) with the configured task."""
     return FITNESS[cfg.task.kind](cfg, trace)

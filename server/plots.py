@@ -22,13 +22,14 @@ def _png(fig: Figure) -> bytes:
     return buf.getvalue()
 
 
-def fitness_png(generations: Sequence[dict[str, Any]], title: str = "") -> bytes:
+def fitness_png(generations: Sequence[dict[str, Any]], title: str = "", unit: str = "") -> bytes:
     """Plots the best and median fitness of each generation.
 
     Args:
         generations: one dict per generation with `generation`, `best` and `median` (None when the
             generation has no evaluated individual), as GET /runs/{id}/generations serves them.
         title: the plot's title.
+        unit: what fitness is measured in (the run's task unit), named on the axis.
 
     Returns:
         The PNG file's bytes.
@@ -42,7 +43,7 @@ def fitness_png(generations: Sequence[dict[str, Any]], title: str = "") -> bytes
             ax.plot(xs, ys, style, label=key, markersize=4)
     ax.set_xlabel("generation")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_ylabel("fitness")
+    ax.set_ylabel(f"fitness ({unit})" if unit else "fitness")
     ax.set_title(title or "fitness per generation")
     ax.grid(alpha=0.3)
     if ax.lines:
@@ -53,7 +54,7 @@ def fitness_png(generations: Sequence[dict[str, Any]], title: str = "") -> bytes
     return _png(fig)
 
 
-def ancestry_png(lineage: Sequence[dict[str, Any]], title: str = "") -> bytes:
+def ancestry_png(lineage: Sequence[dict[str, Any]], title: str = "", unit: str = "") -> bytes:
     """Plots the fitness along an individual's lineage against each ancestor's generation of birth.
 
     Args:
@@ -61,6 +62,7 @@ def ancestry_png(lineage: Sequence[dict[str, Any]], title: str = "") -> bytes:
             is labelled with its `id`, the one numbering the API, the dashboard and the title use
             (`local_id`, the run-local number, only when a node has no `id`).
         title: the plot's title.
+        unit: what fitness is measured in (the run's task unit), named on the axis.
 
     Returns:
         The PNG file's bytes.
@@ -84,7 +86,7 @@ def ancestry_png(lineage: Sequence[dict[str, Any]], title: str = "") -> bytes:
         ax.text(0.5, 0.5, "no evaluated ancestor", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel("generation born")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_ylabel("fitness")
+    ax.set_ylabel(f"fitness ({unit})" if unit else "fitness")
     ax.set_title(title or "fitness along the lineage")
     ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -177,6 +177,8 @@ class RunPublic(BaseModel):
     finished_at: float | None
     progress: RunProgress
     warning: str | None = Field(None, description="what the status alone does not say: failed individuals")
+    fitness_unit: str = Field(description="what the run's fitness is measured in (its task's unit), e.g. "
+                                          "voxel lengths")
     config: dict[str, Any] | None = None
 
 
@@ -191,9 +193,12 @@ class GenerationStats(BaseModel):
     """Statistics over one generation's candidates."""
 
     generation: int
-    candidates: int
-    evaluated: int
-    selected: int
+    candidates: int = Field(description="the generation's individuals: those carried over from the last "
+                                        "generation and the new ones")
+    new: int = Field(0, description="candidates born in this generation (children and newcomers): summed "
+                                    "over the generations, the run's evaluations")
+    evaluated: int = Field(description="candidates with a result, carried-over ones included")
+    selected: int = Field(description="candidates kept as the generation's population")
     best: float | None
     median: float | None
     mean: float | None

@@ -68,7 +68,8 @@ def test_replay_with_run_alone_replays_the_champion(monkeypatch, tmp_path):
 
 
 def test_fitness_is_printed_with_its_task_unit():
-    from evolution.tasks import FITNESS, FITNESS_UNIT, fitness_text, run_unit
+    from evolution.tasks import FITNESS
+    from evolution.units import FITNESS_UNIT, fitness_text, run_unit
 
     assert set(FITNESS_UNIT) == set(FITNESS)  # every task says what its fitness is measured in
     assert fitness_text(3.14159, "voxel lengths") == "3.142 voxel lengths"
@@ -226,3 +227,40 @@ def test_replay_writes_a_small_gif_beside_the_mp4(tmp_path, capsys):
     mp4, gif = (tmp_path / "q.mp4").stat().st_size, (tmp_path / "q.gif").stat().st_size
     assert gif < 3 * mp4, (gif, mp4)
     assert time.perf_counter() - start < 60
+
+
+class _LateQueue:
+    """A warm-up child's report queue whose one report arrives `after` seconds from now."""
+
+    def __init__(self, report, after: float) -> None:
+        self.report, self.at = report, time.monotonic() + after
+
+    def empty(self) -> bool:
+        return self.report is None or time.monotonic() < self.at
+
+    def get(self):
+        report, self.report = self.report, None
+        return report
+
+
+class _Alive:
+    exitcode = None
+
+    def is_alive(self) -> bool:
+        return True
+
+
+@pytest.mark.parametrize(("compiled", "said"), [(0, "loaded from the cache in 7 s"), (12, "compiled in 40 s")])
+def test_up_says_whether_the_engine_compiled_or_only_loaded(capsys, compiled, said):
+    from voxevo.commands.up import WarmUp
+
+    warm = object.__new__(WarmUp)  # its state without the child process: the report comes from the fake queue
+    seconds = 40.0 if compiled else 7.0
+    warm._queue, warm._proc, warm.QUIET_S = _LateQueue(("batch", (seconds, compiled)), 0.2), _Alive(), 0.05
+    warm.batch_s = warm.lone_s = warm.error = None
+    warm.batch_compiled = warm.lone_compiled = 0
+    warm.wait_batch()
+    out = capsys.readouterr().out
+    assert "loading the engine's evaluation kernels (a first run compiles them)" in out
+    assert out.rstrip().endswith(said)
+    assert "first run only" not in out  # the old message, printed on every run

@@ -167,7 +167,7 @@ def run_evolve(config: dict[str, Any], db: Path | None, k: int = 5) -> int:
     """
     import sys
 
-    from evolution.tasks import run_unit
+    from evolution.units import run_unit
     from voxevo.commands.common import DEFAULT_SERVER, CliError
     from voxevo.commands.up import best_table, closing_lines, progress_line
 

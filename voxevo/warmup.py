@@ -42,7 +42,9 @@ def warm_engine(config: dict[str, Any], report: Any) -> None:
 
     Args:
         config: the run's effective config (JSON form).
-        report: a queue that receives ("batch", seconds), then ("lone", seconds), or ("error", text).
+        report: a queue that receives ("batch", (seconds, compiled)), then ("lone", (seconds, compiled)),
+            or ("error", text); compiled: how many kernels that stage compiled (0: all came from the
+            cache).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops this process; no traceback on Ctrl-C
     try:
@@ -53,8 +55,8 @@ def warm_engine(config: dict[str, Any], report: Any) -> None:
 
         scenes = sample_scenes(config)
         if not scenes:
-            report.put(("batch", time.perf_counter() - t0))
-            report.put(("lone", 0.0))
+            report.put(("batch", (time.perf_counter() - t0, 0)))
+            report.put(("lone", (0.0, 0)))
             return
         features = [build_model(s).features for s in scenes]
         first: dict[int, Any] = {}  # each distinct feature set, first body with it
@@ -64,16 +66,36 @@ def warm_engine(config: dict[str, Any], report: Any) -> None:
         for scene in first.values():  # batches of one kind of body
             if build_model(scene).features | F_MULTI != _union(features) | F_MULTI:
                 simulate_batch([scene], steps=2)
-        report.put(("batch", time.perf_counter() - t0))
+        compiled = cache_misses()
+        report.put(("batch", (time.perf_counter() - t0, compiled)))
         t1 = time.perf_counter()
         from engine.simulation import Simulation
 
         common = sorted(first, key=lambda bits: -features.count(bits))[:MAX_LONE_VARIANTS]
         for bits in common:
             Simulation(first[bits]).run(steps=2)
-        report.put(("lone", time.perf_counter() - t1))
+        report.put(("lone", (time.perf_counter() - t1, cache_misses() - compiled)))
     except Exception:  # noqa: BLE001 - the workers then compile for themselves; say why
         report.put(("error", traceback.format_exc(limit=3)))
+
+
+def cache_misses() -> int:
+    """How many specialisations the engine's kernels compiled in this process (a kernel loaded from
+    Numba's cache counts a hit, not a miss)."""
+    import sys
+
+    from numba.core.dispatcher import Dispatcher
+
+    seen: set[int] = set()
+    misses = 0
+    for name, module in list(sys.modules.items()):
+        if name != "engine" and not name.startswith("engine."):
+            continue
+        for obj in list(vars(module).values()):
+            if isinstance(obj, Dispatcher) and id(obj) not in seen:
+                seen.add(id(obj))
+                misses += sum(obj.stats.cache_misses.values())
+    return misses
 
 
 def _union(bits: list[int]) -> int:

@@ -150,9 +150,11 @@ def individual_scene(cfg: Any, genome: dict[str, Any]) -> Any:
     return build_scene(cfg, pheno.grid, pheno.phase)
 
 
-def fitness_label(fitness: float | None) -> str:
-    """The overlay text for a fitness."""
-    return "fitness -" if fitness is None else f"fitness {fitness:.4f}"
+def fitness_label(fitness: float | None, unit: str = "") -> str:
+    """The overlay text for a fitness, with its unit ("fitness 12.34 voxel lengths")."""
+    from evolution.units import fitness_text
+
+    return f"fitness {fitness_text(fitness, unit)}".rstrip()
 
 
 def render_individual(
@@ -210,7 +212,10 @@ def render_job(
         fps=float(render["fps"]),
         duration=float(render["duration"]),
     )
-    video = render_individual(cfg, genome, out_path, spec, fitness_label(score.fitness))
+    from evolution.units import fitness_unit
+
+    label = fitness_label(score.fitness, fitness_unit(cfg.task.kind))
+    video = render_individual(cfg, genome, out_path, spec, label)
     matches = fitness_matches(render.get("stored_fitness"), score.fitness)
     return {"fitness": score.fitness, "matches": matches, "identical": score.identical, "video": video}
 

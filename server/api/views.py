@@ -8,6 +8,7 @@ from collections import defaultdict
 from collections.abc import Sequence
 
 from evolution.status import EvalStatus
+from evolution.units import run_unit
 from server.schemas import (
     ArchiveCellPublic,
     ArchivePublic,
@@ -56,6 +57,7 @@ def run_public(store: Store, run: Run, with_config: bool = False) -> RunPublic:
         finished_at=run.finished_at,
         progress=progress,
         warning=_failed_warning(progress.failed),
+        fitness_unit=run_unit(run.config),
         config=run.config if with_config else None,
     )
 
@@ -124,7 +126,7 @@ def lineage_node(ind: StoredIndividual, depth: int) -> LineageNode:
 
 
 def generation_stats(rows: Sequence) -> list[GenerationStats]:
-    """Statistics per generation from (status, fitness, generation, selected) rows."""
+    """Statistics per generation from (status, fitness, generation, selected, born) rows."""
     by_gen: dict[int, list] = defaultdict(list)
     for row in rows:
         by_gen[row["generation"]].append(row)
@@ -137,6 +139,7 @@ def _one_generation(generation: int, rows: list) -> GenerationStats:
     return GenerationStats(
         generation=generation,
         candidates=len(rows),
+        new=sum(r["born"] == generation for r in rows),
         evaluated=sum(s != PENDING for s in statuses),
         selected=sum(bool(r["selected"]) for r in rows),
         best=max(fits) if fits else None,
@@ -180,8 +183,6 @@ def archive_public(run: Run, generation: int | None, elites: Sequence[ArchiveEli
     """A MAP-Elites run's stored archive, with its axes (the run's config and evolution.descriptors'
     ranges), coverage and QD score."""
     from evolution.descriptors import descriptor_range
-    from evolution.tasks import run_unit
-
     archive = run.config.get("map_elites") or {}
     names = [str(n) for n in archive.get("descriptors", ())]
     bins = [int(b) for b in archive.get("bins", ())]

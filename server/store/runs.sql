@@ -117,8 +117,8 @@ SELECT i.*, c.age AS candidate_age, c.selected AS selected, c.generation AS gene
  ORDER BY i.local_id;
 
 -- all_candidates --
--- Every generation's candidates, for statistics.
-SELECT i.status, i.fitness, c.generation, c.selected
+-- Every generation's candidates, for statistics (born: whether each is new in its generation).
+SELECT i.status, i.fitness, c.generation, c.selected, i.born
   FROM candidate c JOIN individual i ON i.id = c.individual_id
  WHERE c.run_id = :run_id
  ORDER BY c.generation, i.local_id;

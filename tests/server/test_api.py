@@ -58,6 +58,10 @@ def test_run_from_yaml_to_done_with_best_lineage_and_generations(client):
     gens = client.get(f"/runs/{run['id']}/generations").json()["data"]
     assert [g["generation"] for g in gens] == [0, 1, 2]
     assert all(g["evaluated"] == g["candidates"] and g["selected"] == 5 for g in gens)
+    # each individual is new in one generation only: the New column sums to the run's evaluations
+    assert gens[0]["new"] == 5 and sum(g["new"] for g in gens) == p["evaluations_done"]
+    assert all(g["new"] < g["candidates"] for g in gens[1:])  # survivors carried over are not new
+    assert run["fitness_unit"] == "voxel lengths"  # the default task, locomotion
     one = client.get(f"/individuals/{best[0]['id']}").json()
     assert one["genome"] == {"w": one["genome"]["w"]}
     assert client.get(f"/individuals/{best[0]['id']}/scene.vxa").status_code == 501  # stand-in has no scenes

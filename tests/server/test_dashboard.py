@@ -116,7 +116,9 @@ def record_replay(client: httpx.Client, individual_id: int) -> dict:
 @pytest.fixture(scope="module")
 def service(tmp_path_factory):
     db = tmp_path_factory.mktemp("dash") / "voxevo.sqlite"
-    server = LocalServer(db, token=TOKEN, evolution="evolution")
+    # a long lease: record_replay simulates in this process, and a first run compiles the replay
+    # kernels, which on a loaded machine takes longer than the default 60 s lease
+    server = LocalServer(db, token=TOKEN, evolution="evolution", lease_s=900.0)
     server.start()
     client = httpx.Client(base_url=server.url, headers=AUTH, timeout=60.0)
     finished = client.post("/runs", json={"config": CONFIG, "name": "finished"}).json()["id"]
@@ -251,6 +253,45 @@ def test_run_page_shows_fitness_designs_generations_and_config(page, service):
     page.wait_for_timeout(300)  # the thumbnail draws once the individual's grid has come
     assert saturated(canvas_pixels(page, "#best .design canvas >> nth=0")) > 200
     assert json.loads(page.locator("#config").text_content())["grid"] == CONFIG["grid"]
+
+
+def test_fitness_carries_its_unit_and_the_generations_add_up(page, service):
+    page.goto(service["url"] + "/")
+    best = page.locator(f'tr[data-run="{service["finished"]}"] a[href="/ui/individuals/{service["champion"]["id"]}"]')
+    sync_api.expect(best).to_contain_text("voxel lengths")
+    page.goto(f"{service['url']}/ui/runs/{service['finished']}")
+    sync_api.expect(page.locator("#chart svg .y-label")).to_have_text("fitness (voxel lengths)")
+    sync_api.expect(page.locator("#best .design .fit").first).to_contain_text("voxel lengths")
+    sync_api.expect(page.locator("#generations-note")).to_contain_text("voxel lengths")
+    run = service["client"].get(f"/runs/{service['finished']}").json()
+    new = [int(r.inner_text()) for r in page.locator("#generations tbody tr td:nth-child(3)").all()]
+    assert sum(new) == run["progress"]["evaluations_done"]  # the New column adds up to the total shown
+    sync_api.expect(page.locator("#progress-text")).to_contain_text(f"{sum(new)} of")
+
+
+def test_thumbnails_look_from_the_side_the_video_and_viewer_do(page, service):
+    """The MP4 camera sits at azimuth -60 degrees (on the +x, -y side), elevation 25. A red cell at
+    the top corner nearest that camera shows three faces; at the corner diagonally opposite, only its
+    top. (The old thumbnail looked from +x, +y, where both corners show two faces.)"""
+    page.goto(f"{service['url']}/ui/runs/{service['finished']}")
+    red_pixels = page.evaluate("""async () => {
+      const { drawVoxels, paletteOf } = await import("/static/js/common.js");
+      const count = (cell) => {
+        const grid = [0, 1].map(() => [0, 1].map(() => [1, 1]));
+        grid[cell[0]][cell[1]][cell[2]] = 3;  // muscle_pos: red in the default palette
+        const canvas = document.createElement("canvas");
+        canvas.width = canvas.height = 240;
+        drawVoxels(canvas, grid, paletteOf(null));
+        const data = canvas.getContext("2d").getImageData(0, 0, 240, 240).data;
+        let n = 0;
+        for (let i = 0; i < data.length; i += 4) if (data[i] > 120 && data[i + 1] < 60 && data[i + 2] < 60) n++;
+        return n;
+      };
+      return { near: count([1, 0, 1]), far: count([0, 1, 1]), top: count([1, 1, 1]) };
+    }""")
+    assert red_pixels["far"] > 0  # its top face shows
+    assert red_pixels["near"] > 2 * red_pixels["far"]
+    assert red_pixels["near"] > red_pixels["top"] > red_pixels["far"]  # (1, 1, 1): top and +x faces
 
 
 def test_individual_page_replays_the_robot_in_3d(page, service):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from matplotlib.axes import Axes
 
-from server.plots import ancestry_png
+from server.plots import ancestry_png, fitness_png
 
 
 def test_ancestry_points_are_labelled_with_the_api_ids(monkeypatch):
@@ -24,3 +24,19 @@ def test_ancestry_points_are_labelled_with_the_api_ids(monkeypatch):
     png = ancestry_png(lineage, "individual 57: fitness along its lineage")
     assert png.startswith(b"\x89PNG")
     assert labels == ["51", "57"]
+
+
+def test_both_plots_name_the_fitness_unit_on_their_axis(monkeypatch):
+    ylabels: list[str] = []
+    real = Axes.set_ylabel
+
+    def spy(self, text, *args, **kwargs):
+        ylabels.append(text)
+        return real(self, text, *args, **kwargs)
+
+    monkeypatch.setattr(Axes, "set_ylabel", spy)
+    gens = [{"generation": 0, "best": 1.0, "median": 0.5}, {"generation": 1, "best": 2.0, "median": 1.0}]
+    fitness_png(gens, "run 1", "voxel lengths")
+    ancestry_png([{"id": 3, "born": 0, "fitness": 1.0, "depth": 0}], "individual 3", "voxel lengths")
+    fitness_png(gens)  # a caller that knows no unit: the plain word
+    assert ylabels == ["fitness (voxel lengths)", "fitness (voxel lengths)", "fitness"]

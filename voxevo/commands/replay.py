@@ -152,7 +152,7 @@ def _fetch(args: argparse.Namespace) -> tuple[dict, dict]:
 def _replay_individual(args: argparse.Namespace, spec: Any) -> int:
     from engine.replay import replay_scene
     from evolution.config import load_run_config
-    from evolution.tasks import fitness_text, fitness_unit
+    from evolution.units import fitness_text, fitness_unit
     from worker.render import individual_scene, rescore
 
     ind, run = _fetch(args)
@@ -281,9 +281,10 @@ def _report(args: argparse.Namespace) -> int:
     finally:
         client.close()
     out.mkdir(parents=True, exist_ok=True)
-    (out / "fitness.png").write_bytes(fitness_png(gens, f"run {args.run}: fitness per generation"))
+    unit = run.get("fitness_unit", "")
+    (out / "fitness.png").write_bytes(fitness_png(gens, f"run {args.run}: fitness per generation", unit))
     (out / "ancestry.png").write_bytes(
-        ancestry_png(lineage, f"individual {champion}: fitness along its lineage")
+        ancestry_png(lineage, f"individual {champion}: fitness along its lineage", unit)
     )
     server = args.server.rstrip("/")
     (out / "report.md").write_text(report_markdown(run, gens, lineage, server), encoding="utf-8")
@@ -307,7 +308,8 @@ def report_markdown(run: dict, gens: list[dict], lineage: list[dict], server: st
             f"{p['evaluations_done']} evaluations, seed {run['seed']}, fragile designs {p['fragile']}."
         ),
         "",
-        f"Champion: individual {'-' if champion is None else champion}, fitness {_num(p['best_fitness'])}.",
+        f"Champion: individual {'-' if champion is None else champion}, fitness {_num(p['best_fitness'])}"
+        + (f" {run['fitness_unit']}." if run.get("fitness_unit") else "."),
     ]
     if champion is not None:
         lines += [

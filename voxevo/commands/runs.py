@@ -55,7 +55,7 @@ def progress_text(run: dict[str, Any]) -> str:
 
 def runs_table(runs: list[dict[str, Any]]) -> str:
     """One row per run (each with its config): id, name, status, progress, best fitness with its unit."""
-    from evolution.tasks import fitness_text, run_unit
+    from evolution.units import fitness_text, run_unit
 
     rows = [("id", "name", "status", "progress", "best fitness")]
     for run in runs:

@@ -104,7 +104,7 @@ def stop_workers(children: list, timeout_s: float = 60.0) -> None:
 
 def progress_line(run: dict[str, Any]) -> str:
     """One line: a bar over evaluations, the generation, evaluations done/total and the best fitness."""
-    from evolution.tasks import fitness_text, run_unit
+    from evolution.units import fitness_text, run_unit
 
     p = run["progress"]
     total = max(p["evaluations_total"], 1)
@@ -272,6 +272,7 @@ class WarmUp:
         self._proc.start()
         self.batch_s: float | None = None
         self.lone_s: float | None = None
+        self.batch_compiled = self.lone_compiled = 0  # kernels each stage compiled (0: all loaded)
         self.error: str | None = None
 
     def _poll(self, what: str, timeout_s: float) -> bool:
@@ -281,9 +282,9 @@ class WarmUp:
             while not self._queue.empty():
                 kind, value = self._queue.get()
                 if kind == "batch":
-                    self.batch_s = value
+                    self.batch_s, self.batch_compiled = value
                 elif kind == "lone":
-                    self.lone_s = value
+                    self.lone_s, self.lone_compiled = value
                 else:
                     self.error = str(value).strip().splitlines()[-1]
             if self.error is not None or getattr(self, f"{what}_s") is not None:
@@ -306,16 +307,17 @@ class WarmUp:
                 print(f"\r{message} ... {time.monotonic() - start:.0f} s", end="", flush=True)
         if self.error is not None:
             print(f"\r{message}: failed ({self.error}); the workers compile for themselves")
-        else:  # the child's own measure: this stage's compile from its start
-            print(f"\r{message}: compiled in {getattr(self, f'{what}_s'):.0f} s" + " " * 8, flush=True)
+        else:  # the child's own measure of this stage, and whether it compiled or only loaded
+            verb = "compiled" if getattr(self, f"{what}_compiled") else "loaded from the cache"
+            print(f"\r{message}: {verb} in {getattr(self, f'{what}_s'):.0f} s" + " " * 8, flush=True)
 
     def wait_batch(self) -> None:
         """Block until the evaluation kernels are ready (a first run compiles them: about a minute)."""
-        self._wait("batch", "compiling the engine (first run only): evaluation kernels")
+        self._wait("batch", "loading the engine's evaluation kernels (a first run compiles them)")
 
     def wait_lone(self) -> None:
         """Block until the replay kernels are ready (compiled in the background meanwhile)."""
-        self._wait("lone", "compiling the engine (first run only): replay kernels")
+        self._wait("lone", "loading the engine's replay kernels (a first run compiles them)")
 
     def stop(self) -> None:
         """End the child if it still runs."""
@@ -436,7 +438,7 @@ def _stop_on_sigterm() -> tuple[threading.Event, Any]:
 
 
 def _summary(client: Any, run: dict[str, Any], db: Path, k: int) -> None:
-    from evolution.tasks import run_unit
+    from evolution.units import run_unit
 
     run_id = run["id"]
     print(f"run {run_id}: {run['status']}" + (f" ({run['error']})" if run["error"] else ""))

@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from pydantic import ValidationError
 
+from evolution.units import run_unit
 from server.api.deps import (
     OrchestratorDep,
     RunId,
@@ -192,5 +193,5 @@ def fitness_plot(run_id: RunId, store: StoreDep) -> Response:
     stats = generation_stats(store.generation_rows(run_id))
     run = store.get_run(run_id)
     title = f"run {run_id} {run.name}".strip() + ": fitness per generation"
-    png = fitness_png([s.model_dump() for s in stats], title)
+    png = fitness_png([s.model_dump() for s in stats], title, run_unit(run.config))
     return Response(png, media_type="image/png", headers={"Cache-Control": "no-cache"})

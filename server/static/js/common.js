@@ -87,6 +87,11 @@ export function fmt(value, digits = 4) {
   return value.toExponential(digits - 1);
 }
 
+// A fitness with its unit ("12.3 voxel lengths"), or "–" when there is none yet.
+export function fitnessText(value, unit) {
+  return value === null || value === undefined || !unit ? fmt(value) : `${fmt(value)} ${unit}`;
+}
+
 export function ago(seconds) {
   if (!seconds) return "–";
   const dt = Math.max(0, Date.now() / 1000 - seconds);
@@ -153,8 +158,8 @@ function ticks(lo, hi, count = 5) {
 }
 
 // Fitness over generations: the best, the median, the interquartile band and the full range.
-export function fitnessChart(stats, width = 1180, height = 300) {
-  const m = { left: 56, right: 14, top: 10, bottom: 34 };
+export function fitnessChart(stats, unit = "", width = 1180, height = 300) {
+  const m = { left: 70, right: 14, top: 10, bottom: 34 };
   const root = svg("svg", { viewBox: `0 0 ${width} ${height}`, role: "img", "aria-label": "fitness per generation" });
   const rows = stats.filter((s) => s.best !== null);
   if (rows.length === 0) {
@@ -190,6 +195,11 @@ export function fitnessChart(stats, width = 1180, height = 300) {
   const axisLabel = svg("text", { x: (m.left + width - m.right) / 2, y: height - 4, "text-anchor": "middle" });
   axisLabel.textContent = "generation";
   root.append(axisLabel);
+  const yMid = (m.top + height - m.bottom) / 2;
+  const yLabel = svg("text", { x: 14, y: yMid, "text-anchor": "middle", transform: `rotate(-90 14 ${yMid})`,
+    class: "y-label" });
+  yLabel.textContent = unit ? `fitness (${unit})` : "fitness";
+  root.append(yLabel);
   root.append(svg("line", { x1: m.left, x2: width - m.right, y1: height - m.bottom, y2: height - m.bottom, class: "axis" }));
   root.append(svg("line", { x1: m.left, x2: m.left, y1: m.top, y2: height - m.bottom, class: "axis" }));
   const band = (lo, hi, cls) => {
@@ -238,8 +248,13 @@ function shade(rgb, factor) {
   return `rgb(${c[0]},${c[1]},${c[2]})`;
 }
 
-// An isometric drawing of a voxel grid (grid[x][y][z], 0 empty, k = palette[k - 1]) on a 2D canvas:
-// only faces without a neighbour, far cubes first.
+// A drawing of a voxel grid (grid[x][y][z], 0 empty, k = palette[k - 1]) on a 2D canvas, seen from
+// the side the MP4 renderer and the 3D viewer look from (engine/render.py's Camera: azimuth -60 degrees
+// around +z from +x, elevation 25), orthographic: only faces without a neighbour that face the
+// camera, far cubes first.
+export const THUMB_AZIMUTH = -60;
+export const THUMB_ELEVATION = 25;
+
 export function drawVoxels(canvas, grid, palette) {
   const ctx = canvas.getContext("2d");
   const W = canvas.width;
@@ -256,9 +271,14 @@ export function drawVoxels(canvas, grid, palette) {
   const Y = grid[0].length;
   const Z = grid[0][0].length;
   const at = (x, y, z) => (x < 0 || y < 0 || z < 0 || x >= X || y >= Y || z >= Z ? 0 : grid[x][y][z]);
-  const c30 = Math.cos(Math.PI / 6);
-  // screen position of lattice corner (x, y, z): x to the lower right, y to the lower left, z up
-  const proj = (x, y, z) => [(x - y) * c30, (x + y) * 0.5 - z];
+  const az = (THUMB_AZIMUTH * Math.PI) / 180;
+  const elev = (THUMB_ELEVATION * Math.PI) / 180;
+  // camera_basis of engine/render.py: offset points from the body to the eye; right and up span the screen
+  const offset = [Math.cos(elev) * Math.cos(az), Math.cos(elev) * Math.sin(az), Math.sin(elev)];
+  const right = [-Math.sin(az), Math.cos(az), 0];
+  const up = [-Math.sin(elev) * Math.cos(az), -Math.sin(elev) * Math.sin(az), Math.cos(elev)];
+  const dot = (a, x, y, z) => a[0] * x + a[1] * y + a[2] * z;
+  const proj = (x, y, z) => [dot(right, x, y, z), -dot(up, x, y, z)];
   const corners = [];
   for (const x of [0, X]) for (const y of [0, Y]) for (const z of [0, Z]) corners.push(proj(x, y, z));
   const [u0, u1] = extent(corners.map((c) => c[0]));
@@ -272,9 +292,9 @@ export function drawVoxels(canvas, grid, palette) {
   };
   const cells = [];
   for (let x = 0; x < X; x++) for (let y = 0; y < Y; y++) for (let z = 0; z < Z; z++) {
-    if (grid[x][y][z] > 0) cells.push([x, y, z]);
+    if (grid[x][y][z] > 0) cells.push([x, y, z, dot(offset, x, y, z)]);
   }
-  cells.sort((a, b) => a[0] + a[1] + a[2] - (b[0] + b[1] + b[2]) || a[2] - b[2]);
+  cells.sort((a, b) => a[3] - b[3]);
   ctx.lineJoin = "round";
   ctx.lineWidth = Math.max(0.5, s * 0.04);
   const face = (pts, fill) => {
@@ -286,11 +306,16 @@ export function drawVoxels(canvas, grid, palette) {
     ctx.strokeStyle = "rgba(20,30,45,0.35)";
     ctx.stroke();
   };
+  // the three axis directions the camera sees (the sign of each component of offset), the top lit most
+  const sx = offset[0] >= 0 ? 1 : 0;
+  const sy = offset[1] >= 0 ? 1 : 0;
   for (const [x, y, z] of cells) {
     const rgb = (palette[grid[x][y][z] - 1] || { color: [0.6, 0.6, 0.6, 1] }).color;
+    const fx = x + sx; // the x face the camera sees: x + 1 from +x, x from -x
+    const fy = y + sy;
     if (!at(x, y, z + 1)) face([P(x, y, z + 1), P(x + 1, y, z + 1), P(x + 1, y + 1, z + 1), P(x, y + 1, z + 1)], shade(rgb, 1.0));
-    if (!at(x + 1, y, z)) face([P(x + 1, y, z), P(x + 1, y + 1, z), P(x + 1, y + 1, z + 1), P(x + 1, y, z + 1)], shade(rgb, 0.78));
-    if (!at(x, y + 1, z)) face([P(x, y + 1, z), P(x + 1, y + 1, z), P(x + 1, y + 1, z + 1), P(x, y + 1, z + 1)], shade(rgb, 0.6));
+    if (!at(x + 2 * sx - 1, y, z)) face([P(fx, y, z), P(fx, y + 1, z), P(fx, y + 1, z + 1), P(fx, y, z + 1)], shade(rgb, 0.78));
+    if (!at(x, y + 2 * sy - 1, z)) face([P(x, fy, z), P(x + 1, fy, z), P(x + 1, fy, z + 1), P(x, fy, z + 1)], shade(rgb, 0.6));
   }
 }
 

@@ -2,8 +2,8 @@
 // generation statistics and its config. Polled while the run can still change.
 import { archiveFacts, archiveHeatmap } from "./archive.js";
 import {
-  api, badge, chartLegend, el, fact, fitnessChart, fmt, paletteOf, percent, poll, setupToken, showError,
-  thumbnail,
+  api, badge, chartLegend, el, fact, fitnessChart, fitnessText, fmt, paletteOf, percent, poll, setupToken,
+  showError, thumbnail,
 } from "./common.js";
 
 const runId = Number(location.pathname.split("/").pop());
@@ -12,6 +12,7 @@ const ALLOWED = { pause: ["running"], resume: ["paused"], cancel: ["running", "p
 let palette = null;
 let shownConfig = false;
 let lastKey = null;
+let unit = "";
 
 function summary(run) {
   const p = run.progress;
@@ -22,8 +23,8 @@ function summary(run) {
   document.getElementById("progress-text").textContent =
     `${p.evaluations_done.toLocaleString("en")} of ${p.evaluations_total.toLocaleString("en")} evaluations`;
   const best = p.best_individual_id
-    ? el("a", { href: `/ui/individuals/${p.best_individual_id}`, text: fmt(p.best_fitness) })
-    : fmt(p.best_fitness);
+    ? el("a", { href: `/ui/individuals/${p.best_individual_id}`, text: fitnessText(p.best_fitness, run.fitness_unit) })
+    : fitnessText(p.best_fitness, run.fitness_unit);
   document.getElementById("facts").replaceChildren(
     fact("Generation", `${p.generation} / ${p.generations}`, { id: "fact-generation" }),
     fact("Best fitness", best),
@@ -63,11 +64,13 @@ function config(run) {
 function generations(stats) {
   const cell = (v) => el("td", { class: "num", text: fmt(v) });
   const rows = stats.slice().reverse().map((s) =>
-    el("tr", {}, [s.generation, s.candidates, s.evaluated, s.selected, s.best, s.median, s.mean, s.invalid,
+    el("tr", {}, [s.generation, s.candidates, s.new, s.evaluated, s.selected, s.best, s.median, s.mean, s.invalid,
       s.diverged, s.failed].map(cell)),
   );
   document.querySelector("#generations tbody").replaceChildren(...rows);
-  document.getElementById("chart").replaceChildren(fitnessChart(stats));
+  document.getElementById("generations-note").textContent =
+    `Best, median and mean fitness in ${unit || "the task's unit"}; the run's evaluations are the sum of New.`;
+  document.getElementById("chart").replaceChildren(fitnessChart(stats, unit));
   document.getElementById("chart-legend").replaceChildren(chartLegend());
 }
 
@@ -79,7 +82,7 @@ function designs(best) {
       { class: "design", href: `/ui/individuals/${ind.id}`, "data-individual": ind.id },
       thumbnail(ind.id, palette),
       el("div", { class: "rank" }, `#${rank + 1} · id ${ind.id} · gen ${ind.born}`),
-      el("div", { class: "fit", text: fmt(ind.fitness) }),
+      el("div", { class: "fit", text: fitnessText(ind.fitness, unit) }),
       ind.fragile ? badge("fragile") : null,
     ),
   );
@@ -96,6 +99,7 @@ function archive(found) {
 async function refresh() {
   const run = await api(`/runs/${runId}`);
   palette = palette || paletteOf(run.config);
+  unit = run.fitness_unit;
   summary(run);
   config(run);
   const key = `${run.updated_at}:${run.progress.evaluations_done}:${run.status}`;

@@ -1,5 +1,5 @@
 // The runs page: every run with its status, progress, best fitness and a small fitness curve, polled.
-import { api, ago, badge, el, fmt, percent, poll, setupToken, showError, sparkline } from "./common.js";
+import { api, ago, badge, el, fitnessText, percent, poll, setupToken, showError, sparkline } from "./common.js";
 
 const body = document.querySelector("#runs tbody");
 const curves = new Map(); // run id -> {key, stats}: generations are refetched only when the run changed
@@ -16,8 +16,8 @@ async function curve(run) {
 function row(run, stats) {
   const p = run.progress;
   const best = p.best_individual_id
-    ? el("a", { href: `/ui/individuals/${p.best_individual_id}`, text: fmt(p.best_fitness) })
-    : fmt(p.best_fitness);
+    ? el("a", { href: `/ui/individuals/${p.best_individual_id}`, text: fitnessText(p.best_fitness, run.fitness_unit) })
+    : fitnessText(p.best_fitness, run.fitness_unit);
   return el(
     "tr",
     { "data-run": run.id },
