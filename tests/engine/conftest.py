@@ -7,7 +7,8 @@ import pytest
 
 from engine import DOF_ALL, BoundaryCondition, Material, Scene
 
-# The field's own VXA files (../shared/vxa beside the checkout): an extra conformance run where present;
+# The field's own VXA files (../shared/vxa beside the checkout; tests/conftest.py deselects the tests marked
+# `shared` where it is absent): an extra conformance run where present;
 # everything the default suite needs ships in tests/fixtures/vxa.
 SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "vxa"
 

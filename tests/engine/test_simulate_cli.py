@@ -45,7 +45,7 @@ def test_every_fixture_runs_to_its_stop_condition(tmp_path, name, vxd, expected)
         assert doc["trace"]["com"][-1][2] < 0.02  # the formula: absolute COM z below 2 cm
 
 
-@pytest.mark.skipif(not SHARED.is_dir(), reason="../shared/vxa is not beside this checkout")
+@pytest.mark.shared
 @pytest.mark.parametrize("name", ["evosoro/Example_1.vxa", "evosoro/Example_2.vxa", "evosoro/Example_no_actuation.vxa",
                                   "evosoro/Example_withPhaseOffset.vxa", "evosoro/SampleSimulation.vxa",
                                   "voxcraft-sim/base.vxa"])

@@ -19,7 +19,7 @@ from engine.scenefile import parse_scene_text, scene_to_dict, write_scene_file
 from engine.vxa import parse_number, parse_vxa, parse_vxa_info, read_vxa_info, scene_to_vxa
 from tests.engine.conftest import SHARED
 
-needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason="shared VXA files are absent")
+needs_shared = pytest.mark.shared  # deselected without ../shared/vxa (tests/conftest.py)
 
 
 def _vxa(simulator="", environment="", palette=None, structure=None, version="1.0", vxc_extra="") -> str:

@@ -320,10 +320,10 @@ def test_a_step_count_stop_runs_one_step_more_in_evosoro_files():
 
 
 # ---------------------------------------------------------------------------------------------------
-# Real files (an extra: skipped without ../shared/vxa)
+# Real files (an extra: deselected without ../shared/vxa, tests/conftest.py)
 
 
-@pytest.mark.skipif(not (SHARED / "evosoro").is_dir(), reason="shared evosoro files are absent")
+@pytest.mark.shared
 @pytest.mark.parametrize("name", ["Example_1.vxa", "Example_withPhaseOffset.vxa"])
 def test_evosoro_files_run_at_their_own_step_on_the_absolute_clock(name):
     scene = parse_vxa((SHARED / "evosoro" / name).read_text())

@@ -21,7 +21,7 @@ from engine.simulation import scene_steps, time_steps
 from tests.engine.conftest import SHARED
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "vxa"
-needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason="../shared/vxa is not beside this checkout")
+needs_shared = pytest.mark.shared  # deselected without ../shared/vxa (tests/conftest.py)
 
 # (id, file, VXD overlays); the shared ones only when the folder exists
 FIXTURE_FILES = [
