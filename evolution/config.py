@@ -528,15 +528,42 @@ def check_limits(cfg: RunConfig, limits: RunLimits | None = None) -> None:
         raise ConfigError("; ".join(errors), errors=errors)
 
 
+MAX_ERRORS = 10  # validation errors a ConfigError lists; the rest are counted
+
+
 def _format_errors(exc: ValidationError) -> list[str]:
+    """One line per validation error, the first MAX_ERRORS of them and a count of the rest (a list of
+    60,000 bad values answered 60,000 lines, 5.4 MB)."""
+    errors = exc.errors(include_url=False, include_context=False, include_input=False)
     lines = []
-    for err in exc.errors():
+    for err in errors[:MAX_ERRORS]:
         loc = ".".join(str(part) for part in err["loc"])
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = f"unknown field{_did_you_mean(err['loc'])}"
         lines.append(f"{loc}: {msg}" if loc else msg)
+    if len(errors) > MAX_ERRORS:
+        lines.append(f"and {len(errors) - MAX_ERRORS:,} more errors ({len(errors):,} in all)")
     return lines
+
+
+def _size_error(data: Any) -> str | None:
+    """Why a run config (a dict, as JSON or YAML gave it) is too large to validate: more than
+    yamlsafe.MAX_NODES values, naming the collection where the count ran over; None when it is not."""
+    limit = yamlsafe.MAX_NODES
+    todo: list[tuple[str, Any]] = [("", data)]
+    count = 1
+    while todo:
+        path, value = todo.pop()
+        items = (list(value.items()) if isinstance(value, dict)
+                 else list(enumerate(value)) if isinstance(value, list | tuple) else [])
+        count += len(items)
+        if count > limit:
+            kind = "mapping" if isinstance(value, dict) else "list"
+            return (f"{path or '(top level)'}: a {kind} of {len(items):,} values; a whole run config may "
+                    f"hold {limit:,} (one holds a few hundred)")
+        todo.extend((f"{path}.{k}" if path else str(k), v) for k, v in items)
+    return None
 
 
 def _did_you_mean(loc: tuple[Any, ...]) -> str:
@@ -594,6 +621,9 @@ def load_run_config(source: Path | str | dict[str, Any]) -> RunConfig:
     if not isinstance(data, dict):
         where = f"{name}: " if name else ""
         raise ConfigError(f"{where}a run config must be a mapping, got {type(data).__name__}", source=name)
+    too_big = _size_error(data)
+    if too_big is not None:  # before validation: its work and its errors grow with the values
+        raise ConfigError((f"{name}: " if name else "") + too_big, source=name)
     try:
         return RunConfig.model_validate(data)
     except ValidationError as exc:

@@ -3,9 +3,11 @@
 `yaml.safe_load` recurses once per nesting level (a config nested 1,000 deep ends in RecursionError),
 expands aliases into as many nodes as they name (a few lines of anchors can stand for billions) and
 accepts `.inf` and `.nan`. Here the event stream, which PyYAML produces without recursion, is checked
-first: nesting depth and the node count with every alias expanded. Only then is the text loaded, and
-every float of the result must be finite. Each refusal is a YamlInputError naming the file and the
-line or key path.
+first: nesting depth and the node count with every alias expanded, stopping at the first value over
+MAX_NODES (a 120 KB flow list of 60,000 values cost seconds of pure-Python parsing and validation).
+Only then is the text loaded, and every float of the result must be finite. Both passes use libyaml
+where PyYAML has it (20x faster) and PyYAML's own parser for the message of malformed YAML (it quotes
+the line). Each refusal is a YamlInputError naming the file and the line or key path.
 """
 
 from __future__ import annotations
@@ -18,7 +20,9 @@ import yaml
 
 MAX_BYTES = 1 << 20  # a run config is a few KB; the server takes bodies of 256 KiB
 MAX_DEPTH = 64  # nested mappings/sequences; the deepest run config field is 3 levels down
-MAX_NODES = 100_000  # scalars and collections, aliases expanded
+MAX_NODES = 10_000  # scalars and collections, aliases expanded; a full run config holds about 250
+# libyaml's loader where PyYAML was built with it; the same resolver and constructors as SafeLoader
+FAST_LOADER: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 class YamlInputError(ValueError):
@@ -62,8 +66,12 @@ def parse_yaml(text: str, name: str | None = None) -> Any:
     """
     where = f"{name}" if name else "YAML"
     try:
-        _check_events(text, where)
-        data = yaml.load(text, Loader=yaml.SafeLoader)
+        try:
+            _check_events(text, where, FAST_LOADER)
+            data = yaml.load(text, Loader=FAST_LOADER)
+        except yaml.YAMLError:  # again with PyYAML's parser, whose message quotes the line
+            _check_events(text, where, yaml.SafeLoader)
+            data = yaml.load(text, Loader=yaml.SafeLoader)
     except YamlInputError:
         raise
     except yaml.YAMLError as exc:
@@ -79,11 +87,12 @@ def load_yaml_file(path: Path | str) -> Any:
     return parse_yaml(read_yaml_text(path), str(path))
 
 
-def _check_events(text: str, where: str) -> None:
+def _check_events(text: str, where: str, loader: type[yaml.SafeLoader]) -> None:
     """Depth and expanded node count from the event stream (no recursion, nothing built)."""
     sizes: dict[str, int] = {}  # anchor -> expanded node count
     stack: list[list] = [[0, None]]  # per open collection: [nodes so far, anchor]
-    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+    total = 0  # every value so far, aliases expanded
+    for event in yaml.parse(text, Loader=loader):
         if isinstance(event, yaml.CollectionStartEvent):
             stack.append([1, event.anchor])
             if len(stack) - 1 > MAX_DEPTH:
@@ -104,9 +113,10 @@ def _check_events(text: str, where: str) -> None:
         if anchor is not None:
             sizes[anchor] = count
         stack[-1][0] += count
-        if stack[-1][0] > MAX_NODES or count > MAX_NODES:
+        total += 1 if isinstance(event, yaml.CollectionEndEvent) else count
+        if stack[-1][0] > MAX_NODES or count > MAX_NODES or total > MAX_NODES:
             raise YamlInputError(f"{where}:{event.start_mark.line + 1}: more than {MAX_NODES:,} values "
-                                 "(aliases expanded)")
+                                 "(aliases expanded); a run config holds a few hundred")
 
 
 def _check_finite(data: Any, where: str) -> None:

@@ -142,7 +142,7 @@ CONFIG_CASES = {
     "aliases": (b"a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n"
                 + b"".join(f"{b}: &{b} [{', '.join([f'*{a}'] * 10)}]\n".encode()
                            for a, b in zip("abcd", "bcde", strict=True)),
-                ":5: more than 100,000 values (aliases expanded)"),
+                ":4: more than 10,000 values (aliases expanded)"),
     "malformed": (b"population: [3\n", ": invalid YAML: while parsing a flow sequence"),
 }
 
