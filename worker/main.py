@@ -21,6 +21,7 @@ from typing import Any
 
 from worker.client import ServiceClient, ServiceError
 from worker.evaluator import EVAL_BASE_S, EVAL_FLOOR, EvaluatorFactory, EvaluatorProcess, WallLimit
+from worker.health import HealthBeat
 from worker.render import render_job, trajectory_job
 from worker.runner import Evaluator, Report, Task, choose_evaluator, failed_report, run_batch
 
@@ -46,6 +47,7 @@ class WorkerOptions:
     backend: str = "cpu"  # where batches run: "cpu" or "cuda" (engine.batch.simulate_batch's backend)
     eval_base_s: float = EVAL_BASE_S  # a batch's wall-time limit: this plus its cost at eval_floor
     eval_floor: float = EVAL_FLOOR  # voxel-steps/s (worker.evaluator.WallLimit)
+    health_file: str | None = None  # each process keeps HEALTH_FILE.<pid> fresh while it runs (worker.health)
 
 
 class WorkerFatal(Exception):
@@ -223,6 +225,7 @@ class WorkerLoop:
         """
         idle_s = 0.05
         idle_total = 0.0
+        health = HealthBeat(self.options.health_file).start()
         try:
             self.heartbeat  # noqa: B018 - started before the first claim, not while a lease runs
             if self.evaluator is None:
@@ -245,6 +248,7 @@ class WorkerLoop:
                 self._work(tasks, lease_s)
                 self._progress()
         finally:
+            health.stop()
             if self._heartbeat is not None:
                 self._heartbeat.close()
             self.evaluations.close()
