@@ -97,21 +97,72 @@ class QueueSignal:
             self._version += 1
 
 
+@dataclass(frozen=True)
+class WorkerSeen:
+    """A worker as this server process last heard from it (GET /workers)."""
+
+    worker_id: str
+    seen_s: float  # since its last claim or heartbeat
+    connected_s: float  # since this process first heard from it, without a silence over the window
+    job_ids: tuple[int, ...]  # the jobs it held then: claimed, or heartbeated while it works
+
+
+@dataclass
+class _Heard:
+    first: float  # time.monotonic() s
+    last: float
+    job_ids: tuple[int, ...] = ()
+
+
 class WorkerRegistry:
-    """When this process last heard a claim from each worker: how many workers share the queue."""
+    """When this process last heard a claim or heartbeat from each worker, and the jobs it held then:
+    how many workers share the queue, and which are connected (the dashboard's header, GET /workers)."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._seen: dict[str, float] = {}
+        self._heard: dict[str, _Heard] = {}
 
     def active(self, worker_id: str, within_s: float) -> int:
-        """Note a claim from `worker_id` now; returns how many workers claimed within `within_s`."""
+        """Note a claim or heartbeat from `worker_id` now; returns how many workers were heard from
+        within `within_s` (the others are forgotten)."""
         now = time.monotonic()
         with self._lock:
-            self._seen[worker_id] = now
-            for gone in [w for w, at in self._seen.items() if now - at > within_s]:
-                del self._seen[gone]
-            return len(self._seen)
+            heard = self._heard.get(worker_id)
+            if heard is None or now - heard.last > within_s:
+                self._heard[worker_id] = _Heard(first=now, last=now)
+            else:
+                heard.last = now
+            for gone in [w for w, h in self._heard.items() if now - h.last > within_s]:
+                del self._heard[gone]
+            return len(self._heard)
+
+    def holds(self, worker_id: str, job_ids: Sequence[int]) -> None:
+        """Note the jobs `worker_id` holds now (its claim's answer, or the leases its heartbeat kept);
+        a worker not heard from (`active`) is not added."""
+        with self._lock:
+            heard = self._heard.get(worker_id)
+            if heard is not None:
+                heard.job_ids = tuple(job_ids)
+
+    def snapshot(self, within_s: float, limit: int) -> tuple[list[WorkerSeen], int]:
+        """The workers heard from within `within_s`, most recently heard first; changes nothing.
+
+        Args:
+            within_s: how recently a connected worker was heard from (the lease time).
+            limit: the most workers listed.
+
+        Returns:
+            (up to `limit` workers, how many there are in all).
+        """
+        now = time.monotonic()
+        with self._lock:
+            recent = [(w, h.first, h.last, h.job_ids) for w, h in self._heard.items() if now - h.last <= within_s]
+        recent.sort(key=lambda item: (-item[2], item[0]))
+        listed = [
+            WorkerSeen(worker_id=w, seen_s=now - last, connected_s=now - first, job_ids=jobs)
+            for w, first, last, jobs in recent[:limit]
+        ]
+        return listed, len(recent)
 
 
 class Orchestrator:

@@ -398,6 +398,28 @@ class HeartbeatOut(BaseModel):
     lease_s: float
 
 
+class WorkerPublic(BaseModel):
+    """A worker this server process heard from lately: a claim or a heartbeat."""
+
+    worker_id: str
+    seen_s: float = Field(description="seconds since its last claim or heartbeat")
+    connected_s: float = Field(
+        description="seconds since this server process first heard from it (without a silence over within_s)"
+    )
+    job_ids: list[int] = Field(
+        description="the jobs it held when last heard from (its claim's answer, or the leases its heartbeat kept); "
+        "empty: idle"
+    )
+
+
+class WorkersPublic(BaseModel):
+    """The workers connected to this server process, most recently heard first."""
+
+    data: list[WorkerPublic] = Field(description="up to 100 of them")
+    count: int = Field(description="how many are connected in all")
+    within_s: float = Field(description="a worker counts as connected when heard from within this (the lease time)")
+
+
 class ReleaseIn(_In):
     """Give leased jobs back unevaluated."""
 

@@ -6,6 +6,7 @@ import pytest
 
 from server.local import LocalServer
 from voxevo.cli import main
+from voxevo.commands.service import _local_url
 from voxevo.commands.up import default_config
 
 
@@ -42,3 +43,20 @@ def test_submit_status_best(server, tmp_path, capsys):
     assert "population" in capsys.readouterr().err
     assert main(["status", "42", "--server", server.url]) == 2
     assert "run 42 not found" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("workers", ["-1", "257"])
+def test_serve_refuses_a_worker_count_out_of_range(tmp_path, capsys, workers):
+    db = tmp_path / "x.sqlite"
+    assert main(["serve", "--db", str(db), "--workers", workers]) == 2
+    assert f"--workers {workers}: must be from 0 to 256" in capsys.readouterr().err
+    assert not db.exists()  # refused before anything is written
+
+
+@pytest.mark.parametrize(
+    ("host", "url"),
+    [("127.0.0.1", "http://127.0.0.1:8765"), ("0.0.0.0", "http://127.0.0.1:8765"), ("::", "http://[::1]:8765"),
+     ("::1", "http://[::1]:8765"), ("10.1.2.3", "http://10.1.2.3:8765"), ("box.local", "http://box.local:8765")],
+)
+def test_serves_own_workers_reach_it_on_its_bound_address_or_loopback(host, url):
+    assert _local_url(host, 8765) == url

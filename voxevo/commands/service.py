@@ -6,9 +6,15 @@ import argparse
 import sqlite3
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from server import DEFAULT_PORT
 from voxevo.commands.common import CliError, client, server_args
+
+if TYPE_CHECKING:
+    import uvicorn
+
+    from server.settings import ServerSettings
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -29,6 +35,12 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--insecure-public", action="store_true", help="allow binding a non-loopback address without a token"
     )
+    p.add_argument(
+        "--workers", type=int, default=0, metavar="N",
+        help="also run N worker processes on this machine, started once the server listens and stopped "
+        "with it: they evaluate runs and record the dashboard's replays and videos (default 0: connect "
+        "workers with `voxevo worker`)",
+    )
     p.set_defaults(func=_serve)
 
 
@@ -37,6 +49,7 @@ def _serve(args: argparse.Namespace) -> int:
 
     from server.app import create_app
     from server.db import DatabaseFileError, check_database_file
+    from server.serving import uvicorn_config
     from server.settings import ServerSettings
 
     overrides = {
@@ -52,6 +65,8 @@ def _serve(args: argparse.Namespace) -> int:
     }
     if args.insecure_public:
         overrides["insecure_public"] = True
+    if not 0 <= args.workers <= MAX_LOCAL_WORKERS:
+        raise CliError(f"--workers {args.workers}: must be from 0 to {MAX_LOCAL_WORKERS}")
     settings = _settings(ServerSettings, overrides)
     try:
         settings.check_bind()
@@ -64,12 +79,78 @@ def _serve(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     except (sqlite3.Error, OSError) as exc:
         raise CliError(f"{settings.db}: cannot open the database ({exc})") from None
+    beside = f"; {args.workers} worker{'s' if args.workers > 1 else ''} beside it" if args.workers else ""
     print(
-        f"voxevo serve: http://{settings.host}:{settings.port}  (db {settings.db}, docs at /docs)",
+        f"voxevo serve: http://{settings.host}:{settings.port}  (db {settings.db}, docs at /docs{beside})",
         file=sys.stderr,
+        flush=True,
     )
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
-    return 0
+    server = uvicorn.Server(uvicorn_config(app, settings.host, settings.port, settings.header_timeout_s))
+    if args.workers:
+        return _serve_with_workers(server, settings, args.workers)
+    server.run()
+    return 0 if server.started else STARTUP_FAILURE
+
+
+STARTUP_FAILURE = 3  # uvicorn's exit code when the server did not start (as uvicorn.run exits)
+MAX_LOCAL_WORKERS = 256  # `serve --workers`: a typo's thousand processes would stall the machine
+LOCAL_BATCH = 4  # jobs per claim of serve's own workers (`voxevo worker`'s default)
+
+
+def _serve_with_workers(server: uvicorn.Server, settings: ServerSettings, processes: int) -> int:
+    """Runs `server` with `processes` worker processes of its own until it stops (Ctrl-C or SIGTERM):
+    started once it listens (they reach it on its loopback address) and stopped with it, each finishing
+    its batch (voxevo/commands/up.py's start_workers and stop_workers). They stop by themselves if
+    this process dies.
+
+    Returns:
+        The exit code: 128 + SIGTERM after a SIGTERM (as `voxevo up`), else 0 or STARTUP_FAILURE.
+        Ctrl-C raises KeyboardInterrupt once the workers have stopped.
+    """
+    import signal
+    import threading
+
+    from voxevo.commands.up import start_workers, stop_workers
+
+    children: list = []
+    ended = threading.Event()
+    terminated = threading.Event()
+
+    def start_when_listening() -> None:
+        while not server.started:
+            if ended.wait(0.05):
+                return  # the server never listened (its port taken, say)
+        url = _local_url(settings.host, server.servers[0].sockets[0].getsockname()[1])
+        children.extend(start_workers(url, processes, LOCAL_BATCH, None, token=settings.token))
+
+    starter = threading.Thread(target=start_when_listening, name="voxevo-serve-workers", daemon=True)
+    starter.start()
+    # uvicorn stops on SIGTERM, restores this handler and raises the signal again: this handler takes
+    # it, so the workers are stopped here rather than orphaned (and a second SIGTERM waits for them)
+    previous = signal.signal(signal.SIGTERM, lambda _signum, _frame: terminated.set())
+    try:
+        server.run()
+    finally:
+        ended.set()
+        starter.join()
+        stop_workers(children)
+        signal.signal(signal.SIGTERM, previous)
+    if terminated.is_set():
+        return 128 + signal.SIGTERM
+    return 0 if server.started else STARTUP_FAILURE
+
+
+def _local_url(host: str, port: int) -> str:
+    """The URL this machine's workers reach a server bound to `host` by: loopback for a wildcard."""
+    import ipaddress
+
+    try:
+        address = ipaddress.ip_address(host)
+    except ValueError:
+        return f"http://{host}:{port}"  # a host name
+    if address.is_unspecified:
+        address = ipaddress.ip_address("::1" if address.version == 6 else "127.0.0.1")
+    return f"http://[{address}]:{port}" if address.version == 6 else f"http://{address}:{port}"
 
 
 # Where each setting comes from, for messages: the serve option, else its environment variable.
@@ -137,7 +218,7 @@ def _status(args: argparse.Namespace) -> int:
         run = client(args).run(args.run)
     except ServiceError as exc:
         raise CliError(str(exc)) from None
-    from evolution.tasks import fitness_text, run_unit
+    from evolution.units import fitness_text, run_unit
 
     print(
         f"run {run['id']} {run['name']!r}: {run['status']}" + (f" ({run['error']})" if run["error"] else "")
@@ -161,7 +242,7 @@ def _add_best(sub: argparse._SubParsersAction) -> None:
 
 
 def _best(args: argparse.Namespace) -> int:
-    from evolution.tasks import run_unit
+    from evolution.units import run_unit
     from voxevo.commands.up import best_table
     from worker.client import ServiceError
 

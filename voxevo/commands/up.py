@@ -76,13 +76,15 @@ def _up(args: argparse.Namespace) -> int:
 
 
 
-def start_workers(url: str, processes: int, batch: int, fake_eval_s: float | None, backend: str = "cpu") -> list:
-    """Start worker processes against `url`, their batches run on `backend` ("cpu" or "cuda")."""
+def start_workers(url: str, processes: int, batch: int, fake_eval_s: float | None, backend: str = "cpu",
+                  token: str | None = None) -> list:
+    """Start worker processes against `url` (with the server's `token`, if it has one), their batches
+    run on `backend` ("cpu" or "cuda")."""
     from worker.main import WorkerOptions, worker_process
 
     ctx = mp.get_context("spawn")
-    options = WorkerOptions(server=url, batch=batch, fake_eval_s=fake_eval_s, parent_pid=os.getpid(),
-                            backend=backend)
+    options = WorkerOptions(server=url, token=token, batch=batch, fake_eval_s=fake_eval_s,
+                            parent_pid=os.getpid(), backend=backend)
     children = [ctx.Process(target=worker_process, args=(options, processes > 1)) for _ in range(processes)]
     for child in children:
         child.start()

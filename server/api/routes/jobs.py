@@ -89,6 +89,7 @@ async def claim_jobs(
             await asyncio.sleep(CLAIM_POLL_S)
         if await request.is_disconnected():  # a worker gone while it waited takes no lease with it
             break
+    orchestrator.workers.holds(body.worker_id, [c.job.id for c in claimed])
     configs: dict[str, dict] = {}
     data = [
         job_public(c, token, configs.setdefault(c.config_json, json.loads(c.config_json))) for c in claimed
@@ -104,6 +105,7 @@ def heartbeat(
     refs = [LeaseRef(ref.job_id, ref.lease_token) for ref in body.leases]
     orchestrator.workers.active(body.worker_id, settings.lease_s)  # a busy worker still shares the queue
     held = store.heartbeat(body.worker_id, refs, settings.lease_s)
+    orchestrator.workers.holds(body.worker_id, held)
     lost = [ref.job_id for ref in refs if ref.job_id not in set(held)]
     return HeartbeatOut(held=held, lost=lost, lease_s=settings.lease_s)
 

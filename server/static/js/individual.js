@@ -2,6 +2,7 @@
 import {
   ApiError, api, badge, drawVoxels, el, fact, fmt, paletteOf, setupToken, showError,
 } from "./common.js";
+import { workersNow } from "./workers.js";
 
 const id = Number(location.pathname.split("/").pop());
 const message = document.getElementById("viewer-msg");
@@ -160,6 +161,25 @@ async function record(url) {
   }
 }
 
+// What a pending replay waits for, as say()'s arguments: the worker recording its job, or the queue
+// and how many workers are connected, or, with none connected, how to start one.
+async function waitingFor(pending) {
+  const job = pending.job_id ? `job ${pending.job_id}` : "its job";
+  const workers = await workersNow().catch(() => null);
+  if (workers === null) return [`Recording the replay: ${job} waits for a worker to simulate it and send the trajectory here…`];
+  const holder = workers.data.find((w) => w.job_ids.includes(pending.job_id));
+  if (holder) return [`Recording the replay: worker ${holder.worker_id} is simulating it (${job}) and sends the trajectory here…`];
+  if (workers.count > 0) {
+    const which = workers.count === 1 ? "the one connected worker" : `one of the ${workers.count} connected workers`;
+    return [`Recording the replay: ${job} is queued, waiting for ${which} to take it…`];
+  }
+  return [
+    `Waiting for a worker: ${job} is queued, but no worker is connected to this server, so nothing records it yet.`,
+    el("div", {}, "Start one beside the server: ", el("code", { text: `voxevo worker --server ${location.origin}` }),
+      ", or serve with ", el("code", { text: "voxevo serve --workers 1" }), "."),
+  ];
+}
+
 async function replay() {
   const url = `/individuals/${id}/trajectory`;
   const response = await api(url, { raw: true });
@@ -170,11 +190,13 @@ async function replay() {
   }
   const body = await response.json().catch(() => ({}));
   if (response.status === 202) {
-    say("Recording the replay: a worker simulates it and sends the trajectory here…");
+    say(...(await waitingFor(body)));
     setTimeout(replay, 1000 * (body.retry_after_s || 2));
   } else if (response.status === 404) {
+    const workers = await workersNow().catch(() => null);
+    const none = workers && workers.count === 0 ? " No worker is connected to this server now." : "";
     say(
-      "This replay has not been recorded yet. A worker records it once asked (as for a video).",
+      `This replay has not been recorded yet. A worker records it once asked (as for a video).${none}`,
       el("button", { type: "button", class: "primary", text: "Record the replay", onclick: () => record(url) }),
     );
   } else if (response.status === 409) {
