@@ -36,7 +36,8 @@ from service_helpers import (
 
 CONFIG = TINY | {"seed": 11}
 LEASE_S = 2.0
-CANNOT = ("Operation not permitted", "Permission denied", "Operation not supported", "not supported")
+# what `ip` answers where the kernel or the container refuses to make the network
+CANNOT = ("Operation not permitted", "Permission denied", "not supported", "Unknown device type")
 
 
 class NamespacesUnavailable(Exception):
