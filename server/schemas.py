@@ -353,6 +353,11 @@ class JobPayload(BaseModel):
     render: RenderSpec | TrajectorySpec | None = Field(
         None, description="render jobs: the video to make, or the trajectory to record"
     )
+    cost: float | None = Field(
+        None,
+        description="the individual's estimated evaluation work at dt_scale 1 [voxel-steps] (its body's "
+        "evolution.decode.evaluation_cost); a worker's wall-time limit grows with it; null: not known",
+    )
 
 
 class JobPublic(BaseModel):

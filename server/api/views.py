@@ -174,7 +174,12 @@ def job_public(claimed: ClaimedJob, token: str, config: dict) -> JobPublic:
         lease_token=token,
         lease_until=job.lease_until or time.time(),
         payload=JobPayload(
-            config=config, genome=claimed.genome, dt_scale=job.dt_scale, kind=job.kind, render=claimed.render
+            config=config,
+            genome=claimed.genome,
+            dt_scale=job.dt_scale,
+            kind=job.kind,
+            render=claimed.render,
+            cost=job.cost,
         ),
     )
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from functools import partial
 
 import httpx
@@ -69,8 +70,10 @@ def test_a_jobs_limit_grows_with_its_bodys_cost(tmp_path):
         stored = [store.get_job(j["id"]).cost for j in jobs]  # the individuals' cost, from breeding
     finally:
         store.close()
-    tasks = [Task.from_json(j) for j in jobs]  # this server sends no cost: the worker estimates it
-    assert [task_cost(t) for t in tasks] == pytest.approx(stored) and min(stored) > 0
+    assert [j["payload"]["cost"] for j in jobs] == stored and min(stored) > 0  # the server sends it
+    tasks = [Task.from_json(j) for j in jobs]
+    unsent = [replace(t, cost=None) for t in tasks]  # an older server's payload: the worker estimates it
+    assert [task_cost(t) for t in unsent] == pytest.approx(stored)
     limit = WallLimit(base_s=10.0, floor=1e6)
     assert limit.of(tasks) == pytest.approx((10.0 + sum(stored) / 1e6, sum(stored)))
     sent = Task(1, "t", {"population": 2}, {"w": [0.0]}, cost=3e6)
