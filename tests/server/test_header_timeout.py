@@ -4,6 +4,7 @@ complete requests, kept-alive connections and long requests are not cut (issue 2
 from __future__ import annotations
 
 import json
+import re
 import socket
 import time
 
@@ -35,6 +36,18 @@ def _read_to_close(sock: socket.socket) -> bytes:
     while chunk := sock.recv(65536):
         data += chunk
     return data
+
+
+def _response(sock: socket.socket) -> bytes:
+    """One whole response on a kept-alive connection: its head, then content-length bytes of body."""
+    data = b""
+    while b"\r\n\r\n" not in data:
+        data += sock.recv(65536)
+    head, _, body = data.partition(b"\r\n\r\n")
+    length = int(re.search(rb"content-length: (\d+)", head, re.IGNORECASE).group(1))
+    while len(body) < length:
+        body += sock.recv(65536)
+    return head + b"\r\n\r\n" + body
 
 
 def _reply(data: bytes) -> tuple[int, dict]:
@@ -76,8 +89,7 @@ def test_a_silent_connection_is_closed(server):
 def test_complete_requests_long_ones_and_kept_alive_connections_are_served(server):
     with _connect(server) as sock:
         sock.sendall(b"GET /health HTTP/1.1\r\nHost: x\r\n\r\n")
-        first = sock.recv(65536)
-        assert first.startswith(b"HTTP/1.1 200")
+        assert _response(sock).startswith(b"HTTP/1.1 200")
         time.sleep(TIMEOUT_S * 0.5)  # kept alive: the next head has its own full timeout
         body = json.dumps({"worker_id": "w", "limit": 1, "wait_s": 1.5}).encode()
         sock.sendall(
@@ -85,7 +97,7 @@ def test_complete_requests_long_ones_and_kept_alive_connections_are_served(serve
             b"Content-Length: %d\r\n\r\n%s" % (len(body), body)
         )
         start = time.monotonic()
-        answer = sock.recv(65536)  # the claim waits 1.5 s on the empty queue: three header timeouts
+        answer = _response(sock)  # the claim waits 1.5 s on the empty queue: three header timeouts
         assert time.monotonic() - start > 1.0
         assert answer.startswith(b"HTTP/1.1 200") and b'"data":[]' in answer
         sock.sendall(b"GET /health HTTP/1.1\r\nHost: x\r\n")  # then a slow head on the same connection
