@@ -46,7 +46,8 @@ def test_a_hung_evaluation_fails_at_its_limit_and_the_evaluator_is_restarted(ser
     start = time.monotonic()
     assert loop.run() == 1
     assert time.monotonic() - start < 60  # the hang lasts for ever: the limit ended it
-    # halves: [1, 2, 3, 4] overran, [1, 2] overran, 1 overran alone, [3, 4] died, 4 died alone
+    # halves: [1, 2, 3, 4] died (4 ends its child first), [1, 2] overran, 1 overran alone, [3, 4] died,
+    # 4 died alone
     assert loop.evaluations.restarts == 5
     hung, crashed = (httpx.get(f"{server.url}/individuals/{i['id']}").json() for i in individuals[::3])
     assert hung["status"] == "failed"
