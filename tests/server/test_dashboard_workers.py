@@ -137,6 +137,15 @@ def test_the_page_says_what_a_replay_waits_for_and_counts_the_workers(page, tmp_
         sync_api.expect(message.locator("code")).to_have_text(
             [f"voxevo worker --server {server.url}", "voxevo serve --workers 1"]
         )
+        # The video's render waits the same way, and says so.
+        video = page.locator("#video-item")
+        video.get_by_role("button", name="Render MP4").click()
+        sync_api.expect(video).to_contain_text(
+            "is queued, but no worker is connected to this server, so nothing renders it yet", timeout=10_000
+        )
+        sync_api.expect(video.locator("code")).to_have_text(
+            [f"voxevo worker --server {server.url}", "voxevo serve --workers 1"]
+        )
 
         # A worker is heard from (a heartbeat holding nothing): the job waits for it to take it.
         beat = httpx.post(f"{server.url}/jobs/heartbeat", json={"worker_id": "idle-1", "leases": []})
@@ -145,6 +154,8 @@ def test_the_page_says_what_a_replay_waits_for_and_counts_the_workers(page, tmp_
         sync_api.expect(indicator).to_have_class("workers")
         sync_api.expect(message).to_contain_text("is queued, waiting for the one connected worker to take it",
                                                  timeout=10_000)
+        sync_api.expect(video).to_contain_text("MP4: job", timeout=10_000)
+        sync_api.expect(video).to_contain_text("is queued, waiting for the one connected worker to take it")
         # Another claims the replay's job: the header counts both and the page names the one recording it.
         claimed = httpx.post(f"{server.url}/jobs/claim", json={"worker_id": "renderer-2", "limit": 1}).json()
         (job,) = claimed["data"]

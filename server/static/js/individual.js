@@ -87,7 +87,7 @@ async function downloads(ind) {
   }
   const detail = await response.json().catch(() => ({}));
   if (response.status === 202) {
-    video.textContent = "MP4: a worker is rendering it…";
+    video.replaceChildren(...(await waitingFor(detail, "video")));
     setTimeout(() => downloads(ind), 4000);
     return;
   }
@@ -161,20 +161,27 @@ async function record(url) {
   }
 }
 
-// What a pending replay waits for, as say()'s arguments: the worker recording its job, or the queue
-// and how many workers are connected, or, with none connected, how to start one.
-async function waitingFor(pending) {
+// What a pending render waits for, as say()'s arguments: the worker working on its job, or the queue
+// and how many workers are connected, or, with none connected, how to start one. `what` names the
+// work: the replay (a trajectory the worker simulates and sends) or the video (an MP4 it renders).
+const WORK = {
+  replay: { doing: "Recording the replay", busy: "is simulating it", sends: "sends the trajectory here", records: "records it" },
+  video: { doing: "MP4", busy: "is rendering it", sends: "sends the video here", records: "renders it" },
+};
+
+async function waitingFor(pending, what = "replay") {
+  const w = WORK[what];
   const job = pending.job_id ? `job ${pending.job_id}` : "its job";
   const workers = await workersNow().catch(() => null);
-  if (workers === null) return [`Recording the replay: ${job} waits for a worker to simulate it and send the trajectory here…`];
-  const holder = workers.data.find((w) => w.job_ids.includes(pending.job_id));
-  if (holder) return [`Recording the replay: worker ${holder.worker_id} is simulating it (${job}) and sends the trajectory here…`];
+  if (workers === null) return [`${w.doing}: ${job} waits for a worker to take it; the worker ${w.sends}…`];
+  const holder = workers.data.find((x) => x.job_ids.includes(pending.job_id));
+  if (holder) return [`${w.doing}: worker ${holder.worker_id} ${w.busy} (${job}) and ${w.sends}…`];
   if (workers.count > 0) {
     const which = workers.count === 1 ? "the one connected worker" : `one of the ${workers.count} connected workers`;
-    return [`Recording the replay: ${job} is queued, waiting for ${which} to take it…`];
+    return [`${w.doing}: ${job} is queued, waiting for ${which} to take it…`];
   }
   return [
-    `Waiting for a worker: ${job} is queued, but no worker is connected to this server, so nothing records it yet.`,
+    `Waiting for a worker: ${job} is queued, but no worker is connected to this server, so nothing ${w.records} yet.`,
     el("div", {}, "Start one beside the server: ", el("code", { text: `voxevo worker --server ${location.origin}` }),
       ", or serve with ", el("code", { text: "voxevo serve --workers 1" }), "."),
   ];
