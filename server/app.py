@@ -177,10 +177,10 @@ def create_app(settings: ServerSettings | None = None, evolution: Evolution | No
     """
     settings = settings or ServerSettings()
     max_bytes = None if settings.max_db_mb is None else int(settings.max_db_mb * 2**20)
-    pool = ConnectionPool(settings.db, max_bytes=max_bytes)
+    pool = ConnectionPool(settings.db, max_bytes=max_bytes, url=settings.database_url)
     storage = StorageState(settings.db, "" if max_bytes is None else f" (max_db_mb = {settings.max_db_mb:g})")
     orchestrator = Orchestrator(settings, evolution)
-    store = Store.open(settings.db)
+    store = Store.open(settings.database)
     store.close()
 
     @asynccontextmanager

@@ -6,20 +6,35 @@ import sqlite3
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeAlias
+
+from server import pg
+
+if TYPE_CHECKING:
+    from server.pg import PgConnection
 
 BUSY_TIMEOUT_S = 15.0  # a writer waits this long for the write lock before "database is locked"
 MIGRATIONS = Path(__file__).parent / "migrations"
 
 
-def connect(path: str | Path) -> sqlite3.Connection:
-    """Open a connection with our pragmas: WAL, NORMAL sync, foreign keys, a busy timeout, Row rows.
+Connection: TypeAlias = "sqlite3.Connection | PgConnection"  # the store runs on either
+
+
+def connect(path: str | Path) -> Connection:
+    """Open a connection with our pragmas: WAL, NORMAL sync, foreign keys, a busy timeout, Row rows;
+    or, for a postgresql:// URL, a PostgreSQL connection (server.pg.connect).
 
     Args:
-        path: the database file; its folder is created when missing.
+        path: the database file (its folder is created when missing), or a PostgreSQL URL.
 
     Returns:
         A connection in autocommit mode (`isolation_level=None`): callers issue `BEGIN` themselves.
+
+    Raises:
+        DatabaseUrlError: a PostgreSQL URL that is malformed or where no server answers.
     """
+    if pg.is_url(path):
+        return pg.connect(str(path))
     if str(path) != ":memory:":
         Path(path).parent.mkdir(parents=True, exist_ok=True)
     conn = sqlite3.connect(str(path), isolation_level=None, timeout=BUSY_TIMEOUT_S, check_same_thread=False)
@@ -37,6 +52,11 @@ class DatabaseFileError(ValueError):
     """A database path that is not a usable SQLite file; the message names the path and the problem."""
 
 
+class DatabaseUrlError(DatabaseFileError):
+    """A PostgreSQL database that cannot be used: a malformed URL, a server that does not answer, a
+    refused login; the message names the URL (without its password) and the cause in one line."""
+
+
 SQLITE_MAGIC = b"SQLite format 3\x00"
 
 
@@ -49,6 +69,8 @@ def check_database_file(path: str | Path) -> None:
     Raises:
         DatabaseFileError: the path is a directory, is not an SQLite file, or is truncated.
     """
+    if pg.is_url(path):
+        return
     path = Path(path)
     if str(path) == ":memory:" or not path.exists():
         return
@@ -74,12 +96,17 @@ def check_database_file(path: str | Path) -> None:
 
 
 @contextmanager
-def transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
+def transaction(conn: Connection, concurrent: bool = False) -> Iterator[Connection]:
     """Run the block in `BEGIN IMMEDIATE` ... `COMMIT`, or `ROLLBACK` when it raises.
 
     `IMMEDIATE` takes the write lock up front, so two writers never read the same state and then
-    both act on it.
+    both act on it. On PostgreSQL the write lock is an advisory lock (server.pg), which a
+    `concurrent` transaction (a claim, whose rows are taken FOR UPDATE SKIP LOCKED) takes shared.
     """
+    if not isinstance(conn, sqlite3.Connection):
+        with conn.transaction(concurrent):
+            yield conn
+        return
     conn.execute("BEGIN IMMEDIATE")
     try:
         yield conn
@@ -102,13 +129,18 @@ def migration_files() -> list[tuple[int, str]]:
     return sorted(found)
 
 
-def check_writable(conn: sqlite3.Connection) -> None:
+def check_writable(conn: Connection) -> None:
     """Refuse a database this process cannot write (a read-only or immutable file, a read-only
-    mount): a write in a transaction that is rolled back, so nothing changes.
+    mount, a read-only PostgreSQL): a write in a transaction that is rolled back, so nothing changes.
 
     Raises:
         DatabaseFileError: the database cannot be written; the message says why (SQLite's words).
     """
+    if not isinstance(conn, sqlite3.Connection):
+        cause = pg.check_writable(conn)
+        if cause is not None:
+            raise DatabaseFileError(f"the database cannot be written ({cause}); give a writable database")
+        return
     try:
         conn.execute("BEGIN IMMEDIATE")
         try:
@@ -125,7 +157,7 @@ class SchemaVersionError(DatabaseFileError):
     version, and this one must not write to it."""
 
 
-def migrate(conn: sqlite3.Connection) -> int:
+def migrate(conn: Connection) -> int:
     """Apply every migration newer than `PRAGMA user_version`, each in its own transaction.
 
     Each migration reads the version again under the write lock (`BEGIN IMMEDIATE`), so two
@@ -138,6 +170,8 @@ def migrate(conn: sqlite3.Connection) -> int:
     Raises:
         SchemaVersionError: the database's schema is newer than the newest migration here.
     """
+    if not isinstance(conn, sqlite3.Connection):
+        return pg.migrate(conn, SchemaVersionError)  # server/migrations/postgresql, the same numbers
     files = migration_files()
     newest = files[-1][0] if files else 0
     version = conn.execute("PRAGMA user_version").fetchone()[0]
@@ -167,8 +201,11 @@ def _only_comments(part: str) -> bool:
     return all(not line.strip() or line.strip().startswith("--") for line in part.splitlines())
 
 
-def schema_sql(conn: sqlite3.Connection) -> str:
-    """Return the schema as text, one statement per entry of `sqlite_schema`, sorted by name."""
+def schema_sql(conn: Connection) -> str:
+    """Return the schema as text, one statement per entry of `sqlite_schema`, sorted by name (or
+    PostgreSQL's, server.pg.schema_sql)."""
+    if not isinstance(conn, sqlite3.Connection):
+        return pg.schema_sql(conn)
     rows = conn.execute(
         "SELECT type, name, sql FROM sqlite_schema WHERE sql IS NOT NULL ORDER BY type, name"
     ).fetchall()

@@ -6,10 +6,10 @@ import ipaddress
 from pathlib import Path
 from typing import Annotated
 
-from pydantic import Field, PositiveInt
+from pydantic import Field, PositiveInt, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from server import DEFAULT_PORT
+from server import DEFAULT_PORT, pg
 
 LOOPBACK_NAMES = ("localhost",)
 # Durations: finite, > 0, and at most a day (a lease that long already parks a dead worker's jobs).
@@ -21,7 +21,10 @@ class ServerSettings(BaseSettings):
 
     model_config = SettingsConfigDict(env_prefix="VOXEVO_", extra="ignore")
 
-    db: Path = Path("runs/voxevo.sqlite")
+    db: Path = Path("runs/voxevo.sqlite")  # the SQLite file (and, with a PostgreSQL store, where videos go)
+    # A PostgreSQL store instead of the SQLite file: a postgresql:// URL, given as `db` (--db,
+    # VOXEVO_DB) or here (VOXEVO_DATABASE_URL); see docs/scale.md.
+    database_url: str | None = None
     host: str = "127.0.0.1"
     port: int = Field(DEFAULT_PORT, ge=0, le=65535)
     token: str | None = None
@@ -48,6 +51,23 @@ class ServerSettings(BaseSettings):
     max_video_pixels: PositiveInt = 1920 * 1080
     max_video_s: Seconds = 60.0  # simulated seconds of one video
     video_retry_after_s: Seconds = 2.0  # what a 202 tells the client to wait
+
+    @model_validator(mode="before")
+    @classmethod
+    def _url_as_db(cls, data: object) -> object:
+        """A `db` that is a postgresql:// URL names the PostgreSQL store (a Path would mangle it)."""
+        if isinstance(data, dict) and pg.is_url(data.get("db")):
+            data = {k: v for k, v in data.items() if k != "db"} | {"database_url": data["db"]}
+        return data
+
+    @property
+    def database(self) -> Path | str:
+        """What the store opens: the PostgreSQL URL when one is set, else the SQLite file."""
+        return self.database_url or self.db
+
+    def database_name(self) -> str:
+        """The database as messages name it (a URL without its password)."""
+        return pg.redact(self.database_url) if self.database_url else str(self.db)
 
     def videos_path(self) -> Path:
         """The folder of cached videos: `video_dir`, or `<db stem>-videos` beside the database."""

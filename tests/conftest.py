@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+pytest_plugins = ("tests.postgres",)  # postgres_cluster, backend, new_db: the tests run on both stores
+
 SHARED_VXA = Path(__file__).resolve().parents[1].parent / "shared" / "vxa"
 
 

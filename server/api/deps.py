@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import queue
 import secrets
-import sqlite3
 from collections.abc import Callable, Coroutine, Iterator
 from pathlib import Path as FilePath
 from typing import Annotated, Any
@@ -12,7 +11,7 @@ from typing import Annotated, Any
 from fastapi import Depends, HTTPException, Path, Request, Response
 from fastapi.routing import APIRoute
 
-from server.db import connect
+from server.db import Connection, connect
 from server.orchestrator import Orchestrator
 from server.schemas import ID_MAX, BadInput, parse_json
 from server.settings import ServerSettings
@@ -24,29 +23,36 @@ class ConnectionPool:
 
     Args:
         path: the database file.
-        size: idle connections kept.
+        size: idle connections kept (a PostgreSQL connection is a server process: 64 are kept).
         max_bytes: the database's size limit (SQLite's max_page_count, set on every connection handed
             out, so a changed limit holds from the next request on); None: SQLite's own.
+        url: a PostgreSQL URL to connect to instead of the file (`path` then only places videos).
     """
 
-    def __init__(self, path: FilePath, size: int = 16, max_bytes: int | None = None) -> None:
+    def __init__(
+        self, path: FilePath, size: int = 16, max_bytes: int | None = None, url: str | None = None
+    ) -> None:
         self.path = path
-        self.max_bytes = max_bytes
-        self._idle: queue.LifoQueue[sqlite3.Connection] = queue.LifoQueue(maxsize=size)
+        self.url = url
+        self.max_bytes = max_bytes if url is None else None
+        self._idle: queue.LifoQueue[Connection] = queue.LifoQueue(maxsize=size if url is None else 64)
 
-    def acquire(self) -> sqlite3.Connection:
+    def acquire(self) -> Connection:
         """Return an idle connection, or a new one."""
         try:
             conn = self._idle.get_nowait()
         except queue.Empty:
-            conn = connect(self.path)
+            conn = connect(self.url or self.path)
         if self.max_bytes is not None:
             page_size = conn.execute("PRAGMA page_size").fetchone()[0]
             conn.execute(f"PRAGMA max_page_count = {max(self.max_bytes // page_size, 1):d}")
         return conn
 
-    def give_back(self, conn: sqlite3.Connection) -> None:
-        """Keep a connection for reuse, or close it when enough are idle."""
+    def give_back(self, conn: Connection) -> None:
+        """Keep a connection for reuse, or close it when enough are idle (or when it broke)."""
+        if getattr(conn, "broken", False):
+            conn.close()
+            return
         if conn.in_transaction:
             conn.execute("ROLLBACK")
         try:

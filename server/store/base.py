@@ -9,9 +9,11 @@ from functools import cache
 from pathlib import Path
 from typing import Any, Self
 
-from server.db import DatabaseFileError, check_writable, connect, migrate
+from server import pg
+from server.db import Connection, DatabaseFileError, check_writable, connect, migrate
 
 PARTS = ("runs", "queue", "renders")  # each part's named queries are in <part>.sql beside its module
+DIALECT_OVERRIDES = {"postgresql": "postgresql.sql"}  # a dialect's own text of the queries that differ
 
 
 class LeaseLost(Exception):
@@ -33,11 +35,13 @@ def parse_queries(text: str) -> dict[str, str]:
 
 
 @cache
-def queries() -> dict[str, str]:
-    """Every part's named queries as {name: statement}.
+def queries(dialect: str = "sqlite") -> dict[str, str]:
+    """Every part's named queries as {name: statement}, in a dialect ("sqlite" or "postgresql": the
+    same queries, those that differ replaced by the dialect's text in server/store/<dialect>.sql).
 
     Raises:
-        ValueError: two parts define a query of the same name.
+        ValueError: two parts define a query of the same name, or a dialect's file names one no part
+            defines.
     """
     found: dict[str, str] = {}
     for part in PARTS:
@@ -46,7 +50,18 @@ def queries() -> dict[str, str]:
         if twice:
             raise ValueError(f"server/store/{part}.sql: queries also defined by another part: {twice}")
         found |= named
+    if dialect in DIALECT_OVERRIDES:
+        own = parse_queries((Path(__file__).parent / DIALECT_OVERRIDES[dialect]).read_text(encoding="utf-8"))
+        unknown = sorted(own.keys() - found.keys())
+        if unknown:
+            raise ValueError(f"server/store/{DIALECT_OVERRIDES[dialect]}: queries no part defines: {unknown}")
+        found |= own
     return found
+
+
+def dialect_of(conn: Connection) -> str:
+    """"sqlite" or "postgresql": which database a connection is on."""
+    return "sqlite" if isinstance(conn, sqlite3.Connection) else "postgresql"
 
 
 def loads(text: str | None) -> Any:
@@ -62,18 +77,19 @@ def dumps(value: Any) -> str:
 class StoreBase:
     """One connection and the runners of the named queries; the parts (runs, queue, renders) build on it."""
 
-    def __init__(self, conn: sqlite3.Connection) -> None:
+    def __init__(self, conn: Connection) -> None:
         self.conn = conn
-        self._q = queries()
+        self.dialect = dialect_of(conn)
+        self._q = queries(self.dialect)
 
     @classmethod
     def open(cls, path: str | Path) -> Self:
-        """Connect to (and migrate) the database at `path`.
+        """Connect to (and migrate) the database at `path`: an SQLite file, or a postgresql:// URL.
 
         Raises:
             DatabaseFileError: the database cannot be written, or (SchemaVersionError) its schema is
                 newer than this voxevo's (the message names the path and both versions); nothing was
-                written to it.
+                written to it. DatabaseUrlError: no PostgreSQL answers at the URL, or it is malformed.
         """
         conn = connect(path)
         try:
@@ -81,7 +97,8 @@ class StoreBase:
             migrate(conn)
         except DatabaseFileError as exc:
             conn.close()
-            raise type(exc)(f"{path}: {exc}") from None
+            name = pg.redact(str(path)) if pg.is_url(path) else path
+            raise type(exc)(f"{name}: {exc}") from None
         return cls(conn)
 
     def close(self) -> None:

@@ -163,7 +163,7 @@ class QueueStore(StoreBase):
         """
         now = time.time()
         token = secrets.token_hex(8)
-        with transaction(self.conn):
+        with transaction(self.conn, concurrent=True):  # PostgreSQL: beside other claims (SKIP LOCKED)
             self._exec("worker_alive", worker_id=worker_id)
             head = self._one("next_claimable", only_run=only_run)
             if head is None:

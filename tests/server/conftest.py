@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import pytest
 
@@ -13,8 +12,8 @@ warnings.filterwarnings("ignore", message=".*httpx2.*")
 
 
 @pytest.fixture
-def store(tmp_path: Path):
-    """A migrated store on a tmp_path database."""
-    s = Store.open(tmp_path / "store.sqlite")
+def store(new_db):
+    """A migrated store on a fresh database: SQLite in tmp_path, and PostgreSQL (tests/postgres.py)."""
+    s = Store.open(new_db("store"))
     yield s
     s.close()

@@ -1,4 +1,5 @@
-"""Queue and store tests on real SQLite: concurrent claims, leases, lost leases, migrations, breeding once,
+"""Queue and store tests on real SQLite and a real PostgreSQL (each test asking for `store` or `new_db` runs
+on both, tests/postgres.py): concurrent claims, leases, lost leases, migrations, breeding once,
 the statuses against the schema, each part's named queries, re-evaluations judged after the commit."""
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import pytest
 
 from evolution.population import Individual
 from evolution.status import EvalStatus
+from server import pg
 from server.db import connect, migrate, migration_files, schema_sql
 from server.evo import Evolution, load_evolution
 from server.orchestrator import Orchestrator
@@ -32,6 +34,7 @@ from server.store import (
 from server.store.base import PARTS, parse_queries
 
 GOLDEN = Path(__file__).parents[1] / "golden" / "schema.sql"
+GOLDENS = {"sqlite": GOLDEN, "postgresql": GOLDEN.with_name("schema.postgresql.sql")}
 
 
 def _run_with_jobs(store: Store, n: int, max_attempts: int = 3) -> int:
@@ -39,8 +42,8 @@ def _run_with_jobs(store: Store, n: int, max_attempts: int = 3) -> int:
     return store.create_run("t", {"seed": 1}, 1, 0, individuals, max_attempts)
 
 
-def test_claims_take_the_costliest_jobs_first_and_unknown_costs_last(tmp_path):
-    s = Store.open(tmp_path / "c.sqlite")
+def test_claims_take_the_costliest_jobs_first_and_unknown_costs_last(new_db):
+    s = Store.open(new_db("c"))
     costs = [5.0, None, 50.0, 20.0, 50.0]
     individuals = [NewIndividual(Individual(i, {"w": [i]}, (), "random", 0, 0, cost=c)) for i, c in enumerate(costs)]
     s.create_run("t", {"seed": 1}, 1, 0, individuals, 3)
@@ -50,8 +53,8 @@ def test_claims_take_the_costliest_jobs_first_and_unknown_costs_last(tmp_path):
     assert order == [{(2, 50.0), (4, 50.0)}, {(3, 20.0), (0, 5.0)}, {(1, None)}]
 
 
-def test_with_several_workers_a_claim_takes_its_share_of_the_work(tmp_path):
-    s = Store.open(tmp_path / "c.sqlite")
+def test_with_several_workers_a_claim_takes_its_share_of_the_work(new_db):
+    s = Store.open(new_db("c"))
     costs = [10.0, 10.0, 10.0] + [1.0] * 13  # 43 in all: a share of 21.5 for each of 2 workers
     individuals = [NewIndividual(Individual(i, {"w": [i]}, (), "random", 0, 0, cost=c)) for i, c in enumerate(costs)]
     s.create_run("t", {"seed": 1}, 1, 0, individuals, 3)
@@ -69,14 +72,104 @@ def test_with_several_workers_a_claim_takes_its_share_of_the_work(tmp_path):
     assert counts == [3, 2, 1, 1]  # no costs: the count shared, ceil(7 / 3), ceil(4 / 3), ...
 
 
-def test_migrations_match_golden_schema(tmp_path):
-    conn = connect(tmp_path / "m.sqlite")
+def test_migrations_match_golden_schema(new_db, backend):
+    conn = connect(new_db("m"))
     latest = migration_files()[-1][0]
     assert migrate(conn) == latest
-    assert schema_sql(conn) == GOLDEN.read_text()
+    assert schema_sql(conn) == GOLDENS[backend].read_text()
     assert migrate(conn) == latest  # applying again is a no-op
-    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-    assert conn.execute("PRAGMA foreign_keys").fetchone()[0] == 1
+    if backend == "sqlite":
+        assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+        assert conn.execute("PRAGMA foreign_keys").fetchone()[0] == 1
+
+
+def test_both_dialects_have_the_same_migrations_tables_columns_and_indexes(tmp_path, postgres_cluster):
+    """server/migrations/postgresql mirrors server/migrations: the same numbers, and once migrated the
+    same tables with the same columns in the same order, the same named indexes and CHECK values."""
+    assert [n for n, _ in pg.migration_files()] == [n for n, _ in migration_files()]
+    lite, post = Store.open(tmp_path / "d.sqlite"), Store.open(postgres_cluster.new_database())
+    tables = [r[0] for r in lite.conn.execute("SELECT name FROM sqlite_schema WHERE type = 'table' ORDER BY name")]
+    lite_columns = {t: [r["name"] for r in lite.conn.execute(f"PRAGMA table_info({t})")] for t in tables}
+    post_columns: dict[str, list[str]] = {}
+    for table, column in post.conn.execute(
+        "SELECT table_name, column_name FROM information_schema.columns WHERE table_schema = current_schema() "
+        "AND table_name != 'voxevo_schema' ORDER BY table_name, ordinal_position"
+    ).fetchall():
+        post_columns.setdefault(table, []).append(column)
+    assert lite_columns == post_columns
+    lite_indexes = {r[0] for r in lite.conn.execute("SELECT name FROM sqlite_schema WHERE type = 'index' "
+                                                    "AND name NOT LIKE 'sqlite_autoindex%'")}
+    post_indexes = {r[0] for r in post.conn.execute("SELECT indexname FROM pg_indexes "
+                                                    "WHERE schemaname = current_schema()")}
+    assert lite_indexes and lite_indexes <= post_indexes
+    assert _checks(schema_sql(lite.conn)) == _checks(schema_sql(post.conn))
+    lite.close()
+    post.close()
+
+
+def test_a_postgresql_database_of_a_newer_schema_is_refused_and_left_as_it_was(postgres_cluster, capsys):
+    from server.db import SchemaVersionError
+    from voxevo.cli import main
+
+    url = postgres_cluster.new_database()
+    Store.open(url).close()
+    conn = connect(url)
+    conn.execute("UPDATE voxevo_schema SET version = 99")
+    before = schema_sql(conn)
+    latest = migration_files()[-1][0]
+    with pytest.raises(SchemaVersionError, match=rf"{re.escape(url)}: its schema is version 99, newer than this "
+                                                 rf"voxevo's {latest}"):
+        Store.open(url)
+    assert schema_sql(conn) == before
+    assert conn.execute("SELECT version FROM voxevo_schema").fetchone()[0] == 99
+    assert main(["serve", "--db", url, "--port", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "version 99, newer than this voxevo's" in err[0]
+    conn.close()
+
+
+def test_a_read_only_postgresql_database_is_refused_in_one_line(postgres_cluster, capsys):
+    from server.db import DatabaseFileError
+    from voxevo.cli import main
+
+    url = postgres_cluster.new_database()
+    Store.open(url).close()
+    conn = connect(url)
+    conn.execute(f"ALTER DATABASE {url.rsplit('/', 1)[1]} SET default_transaction_read_only = on")
+    conn.close()
+    with pytest.raises(DatabaseFileError, match=r"the database cannot be written \(the server is read-only"):
+        Store.open(url)
+    assert main(["serve", "--db", url, "--port", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot be written" in err[0]
+
+
+@pytest.mark.parametrize(
+    ("url", "says"),
+    [
+        ("postgresql://voxevo@127.0.0.1:1/voxevo", "cannot connect to PostgreSQL"),  # nothing listens
+        ("postgresql://voxevo:secret@127.0.0.1:1/voxevo", "cannot connect to PostgreSQL"),
+        ("postgresql://voxevo@127.0.0.1:notaport/voxevo", "not a valid PostgreSQL URL"),
+    ],
+)
+def test_a_wrong_or_unreachable_postgresql_url_is_one_line_and_a_nonzero_exit(url, says, capsys):
+    from server.db import DatabaseUrlError
+    from voxevo.cli import main
+
+    with pytest.raises(DatabaseUrlError, match=says):
+        Store.open(url)
+    assert main(["serve", "--db", url, "--port", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0] and "secret" not in err[0], err
+
+
+def test_a_missing_postgresql_database_is_one_line(postgres_cluster, capsys):
+    from voxevo.cli import main
+
+    url = postgres_cluster.url("no_such_database")
+    assert main(["serve", "--db", url, "--port", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'database "no_such_database" does not exist' in err[0], err
 
 
 def test_a_database_of_a_newer_schema_is_refused_and_left_as_it_was(tmp_path, capsys):
@@ -125,11 +218,11 @@ def test_a_database_that_cannot_be_written_is_refused_in_one_line(tmp_path, caps
             subprocess.run(["chattr", "-i", str(path)], check=False)
 
 
-def test_two_connections_migrating_a_fresh_database_at_once_both_open_it(tmp_path):
+def test_two_connections_migrating_a_fresh_database_at_once_both_open_it(new_db, backend):
     """The migration race: each migration reads the version again under the write lock."""
     latest = migration_files()[-1][0]
     for attempt in range(8):
-        path = tmp_path / f"race{attempt}.sqlite"
+        path = new_db(f"race{attempt}")
         barrier = threading.Barrier(2)
         outcomes: list = []
 
@@ -150,12 +243,12 @@ def test_two_connections_migrating_a_fresh_database_at_once_both_open_it(tmp_pat
             t.join()
         assert outcomes == [latest, latest]
         conn = connect(path)
-        assert schema_sql(conn) == GOLDEN.read_text()
+        assert schema_sql(conn) == GOLDENS[backend].read_text()
         conn.close()
 
 
-def test_two_threads_claiming_never_get_the_same_job(tmp_path):
-    path = tmp_path / "q.sqlite"
+def test_two_threads_claiming_never_get_the_same_job(new_db):
+    path = new_db("q")
     setup = Store.open(path)
     _run_with_jobs(setup, 400)
     got: dict[str, list[int]] = {"a": [], "b": []}
@@ -253,10 +346,10 @@ def test_failure_requeues_then_fails_the_individual_with_its_reason(store):
     assert ind.status == "failed" and ind.fitness is None and "engine exploded" in ind.error
 
 
-def test_generation_is_bred_exactly_once_when_results_race(tmp_path):
-    settings = ServerSettings(db=tmp_path / "r.sqlite", evolution="server.noop_evolution")
+def test_generation_is_bred_exactly_once_when_results_race(new_db):
+    settings = ServerSettings(db=new_db("r"), evolution="server.noop_evolution")
     orch = Orchestrator(settings)
-    path = settings.db
+    path = settings.database
     s = Store.open(path)
     run_id = orch.create_run(s, orch.validate({"population": 6, "generations": 3, "reevaluate_best": False}))
     token, jobs = s.claim("w", 6, lease_s=60)
@@ -280,10 +373,10 @@ def test_generation_is_bred_exactly_once_when_results_race(tmp_path):
     assert len(s.candidates(run_id, 2)) == 0
 
 
-def test_identical_phenotypes_reuse_one_evaluation(tmp_path):
-    settings = ServerSettings(db=tmp_path / "p.sqlite", evolution="server.noop_evolution")
+def test_identical_phenotypes_reuse_one_evaluation(new_db):
+    settings = ServerSettings(db=new_db("p"), evolution="server.noop_evolution")
     orch = Orchestrator(settings)
-    s = Store.open(settings.db)
+    s = Store.open(settings.database)
     run_id = orch.create_run(
         s, orch.validate({"population": 3, "generations": 1, "clone_rate": 1.0, "reevaluate_best": False})
     )
@@ -308,6 +401,8 @@ def _checks(schema: str) -> dict[tuple[str, str], list[str]]:
     found = {}
     for table, body in re.findall(r"CREATE TABLE (\w+) \((.*?)\n\);", schema, flags=re.DOTALL):
         for column, values in re.findall(r"CHECK \((\w+) IN \(([^)]*)\)\)", body):
+            found[(table, column)] = re.findall(r"'(\w+)'", values)
+        for column, values in re.findall(r"CHECK \(\((\w+) = ANY \(ARRAY\[([^\]]*)\]", body):  # PostgreSQL's
             found[(table, column)] = re.findall(r"'(\w+)'", values)
     return found
 
@@ -339,10 +434,10 @@ def test_each_part_runs_only_its_own_named_queries_and_every_query_is_run():
     assert sum(map(len, defined.values())) == len(set().union(*defined.values()))  # each name once
 
 
-def test_reevaluations_are_judged_after_the_commit_and_after_a_restart(tmp_path):
-    settings = ServerSettings(db=tmp_path / "j.sqlite", evolution="server.noop_evolution")
+def test_reevaluations_are_judged_after_the_commit_and_after_a_restart(new_db):
+    settings = ServerSettings(db=new_db("j"), evolution="server.noop_evolution")
     orch = Orchestrator(settings)
-    s = Store.open(settings.db)
+    s = Store.open(settings.database)
     run_id = orch.create_run(s, orch.validate({"population": 3, "generations": 1, "reevaluate_best": True}))
     token, jobs = s.claim("w", 10, lease_s=60)
     for j in jobs:
@@ -359,6 +454,6 @@ def test_reevaluations_are_judged_after_the_commit_and_after_a_restart(tmp_path)
     assert s.get_individual(first.individual_id).fragile is True and s.unjudged([first.id]) == []
     rest = [s.complete(c.job.id, "w", token, Outcome("ok", 1.0 + c.local_id)) for c in checks[1:]]
     assert len(s.unjudged_in_run(run_id)) == 2  # the server stops before judging them
-    Orchestrator(settings).resume(Store(connect(settings.db)))
+    Orchestrator(settings).resume(Store(connect(settings.database)))
     assert [s.get_individual(job.individual_id).fragile for job in rest] == [False, False]
     assert s.progress(run_id).fragile == 1

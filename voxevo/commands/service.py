@@ -25,9 +25,20 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     _add_best(subparsers)
 
 
+def db_arg(value: str) -> Path | str:
+    """A `--db` value: a postgresql:// URL as given (a Path would fold its `//`), else an SQLite file."""
+    from server import pg
+
+    return value if pg.is_url(value) else Path(value)
+
+
 def _add_serve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("serve", help="run the service (REST API, job queue, orchestration)")
-    p.add_argument("--db", type=Path, help="SQLite file (default $VOXEVO_DB or runs/voxevo.sqlite)")
+    p.add_argument(
+        "--db", type=db_arg, metavar="FILE|URL",
+        help="the store: an SQLite file, or a postgresql://user@host/dbname URL (docs/scale.md) "
+        "(default $VOXEVO_DB or runs/voxevo.sqlite)",
+    )
     p.add_argument("--host", help="bind address (default 127.0.0.1)")
     p.add_argument("--port", type=int, help=f"port (default {DEFAULT_PORT})")
     p.add_argument("--token", help="require this bearer token from workers and for every write")
@@ -78,10 +89,11 @@ def _serve(args: argparse.Namespace) -> int:
     except DatabaseFileError as exc:  # e.g. a schema newer than this voxevo's
         raise CliError(str(exc)) from None
     except (sqlite3.Error, OSError) as exc:
-        raise CliError(f"{settings.db}: cannot open the database ({exc})") from None
+        raise CliError(f"{settings.database_name()}: cannot open the database ({exc})") from None
     beside = f"; {args.workers} worker{'s' if args.workers > 1 else ''} beside it" if args.workers else ""
     print(
-        f"voxevo serve: http://{settings.host}:{settings.port}  (db {settings.db}, docs at /docs{beside})",
+        f"voxevo serve: http://{settings.host}:{settings.port}  (db {settings.database_name()}, docs at "
+        f"/docs{beside})",
         file=sys.stderr,
         flush=True,
     )
