@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import sqlite3
 from pathlib import Path
 
+from server.db import connect
 from server.settings import ServerSettings
 
 TABLES = ("run", "individual", "parent", "candidate", "job")
@@ -18,10 +18,12 @@ def settings_for(tmp_path: Path, **overrides) -> ServerSettings:
     return ServerSettings(**(values | overrides))
 
 
-def snapshot(db: Path) -> dict[str, list[tuple]]:
-    """Every row of every table, to show a refused request wrote nothing."""
-    conn = sqlite3.connect(db)
+def snapshot(db: Path | str) -> dict[str, list[tuple]]:
+    """Every row of every table, to show a refused request wrote nothing (an SQLite file or a
+    PostgreSQL URL)."""
+    conn = connect(db)
     try:
-        return {t: conn.execute(f"SELECT * FROM {t} ORDER BY rowid").fetchall() for t in TABLES}
+        return {t: [tuple(r) for r in conn.execute(f"SELECT * FROM {t} ORDER BY 1, 2, 3").fetchall()]
+                for t in TABLES}
     finally:
         conn.close()

@@ -16,9 +16,14 @@ AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 
 @pytest.fixture
-def client(tmp_path):
-    with TestClient(create_app(settings_for(tmp_path))) as c:
+def client(tmp_path, new_db):
+    """The service on a fresh database, on SQLite and on PostgreSQL (tests/postgres.py)."""
+    with TestClient(create_app(settings_for(tmp_path, db=new_db()))) as c:
         yield c
+
+
+def _db(client: TestClient):
+    return client.app.state.settings.database
 
 
 def _drain(client: TestClient, fitness=lambda job: sum(job["payload"]["genome"]["w"]), headers=None) -> int:
@@ -110,12 +115,12 @@ BAD_RUNS = [
 @pytest.mark.parametrize(
     ("kwargs", "status", "needle"), [b[1:] for b in BAD_RUNS], ids=[b[0] for b in BAD_RUNS]
 )
-def test_bad_run_is_refused_and_writes_nothing(client, tmp_path, kwargs, status, needle):
-    before = snapshot(tmp_path / "voxevo.sqlite")
+def test_bad_run_is_refused_and_writes_nothing(client, kwargs, status, needle):
+    before = snapshot(_db(client))
     answer = client.post("/runs", **kwargs)
     assert answer.status_code == status, answer.text
     assert needle in answer.json()["detail"]
-    assert snapshot(tmp_path / "voxevo.sqlite") == before
+    assert snapshot(_db(client)) == before
 
 
 @pytest.mark.parametrize(
@@ -138,15 +143,15 @@ def test_bad_claims_and_results_name_the_field(client):
     assert answer.status_code == 404
 
 
-def test_token_is_required_for_writes_and_workers(tmp_path):
-    with TestClient(create_app(settings_for(tmp_path, token=TOKEN))) as c:
-        before = snapshot(tmp_path / "voxevo.sqlite")
+def test_token_is_required_for_writes_and_workers(tmp_path, new_db):
+    with TestClient(create_app(settings_for(tmp_path, db=new_db(), token=TOKEN))) as c:
+        before = snapshot(_db(c))
         missing = c.post("/runs", json={"config": {}})
         wrong = c.post("/runs", json={"config": {}}, headers={"Authorization": "Bearer nope"})
         claim = c.post("/jobs/claim", json={"worker_id": "w"})
         assert (missing.status_code, wrong.status_code, claim.status_code) == (401, 403, 401)
         assert "token" in missing.json()["detail"] and "token" in wrong.json()["detail"]
-        assert snapshot(tmp_path / "voxevo.sqlite") == before
+        assert snapshot(_db(c)) == before
         assert c.get("/runs").status_code == 200  # reading needs no token
         assert (
             c.post("/runs", json={"config": {"population": 2, "generations": 0}}, headers=AUTH).status_code
@@ -156,8 +161,8 @@ def test_token_is_required_for_writes_and_workers(tmp_path):
         assert c.get("/runs/1").json()["status"] == "done"
 
 
-def test_result_for_a_lost_lease_is_409_and_writes_nothing(tmp_path):
-    with TestClient(create_app(settings_for(tmp_path, lease_s=0.05, sweep_s=0.02))) as c:
+def test_result_for_a_lost_lease_is_409_and_writes_nothing(tmp_path, new_db):
+    with TestClient(create_app(settings_for(tmp_path, db=new_db(), lease_s=0.05, sweep_s=0.02))) as c:
         c.post("/runs", json={"config": {"population": 1, "generations": 0}})
         old = c.post("/jobs/claim", json={"worker_id": "slow"}).json()["data"][0]
         new = None
@@ -168,17 +173,24 @@ def test_result_for_a_lost_lease_is_409_and_writes_nothing(tmp_path):
                 break
             __import__("time").sleep(0.02)
         assert new is not None and new["id"] == old["id"]
-        before = snapshot(tmp_path / "voxevo.sqlite")
+        before = snapshot(_db(c))
         late = c.post(
             f"/jobs/{old['id']}/result",
             json={"worker_id": "slow", "lease_token": old["lease_token"], "status": "ok", "fitness": 9.0},
         )
         assert late.status_code == 409 and "no longer holds" in late.json()["detail"]
-        assert snapshot(tmp_path / "voxevo.sqlite") == before
+        after = snapshot(_db(c))
+        # the sweeper may expire the fast worker's 50 ms lease meanwhile: what a requeue writes may change
+        kept = (0, 1, 2, 3, 4, 5, 7, 8, 13, 15, 17)  # job's columns but status, worker, lease, error, expiries
+
+        def unswept(rows: dict[str, list[tuple]]) -> dict[str, list[tuple]]:
+            return rows | {"job": [tuple(r[i] for i in kept) for r in rows["job"]]}
+
+        assert unswept(after) == unswept(before)
 
 
-def test_repeated_failure_fails_the_individual_with_its_reason(tmp_path):
-    with TestClient(create_app(settings_for(tmp_path, max_attempts=2))) as c:
+def test_repeated_failure_fails_the_individual_with_its_reason(tmp_path, new_db):
+    with TestClient(create_app(settings_for(tmp_path, db=new_db(), max_attempts=2))) as c:
         c.post("/runs", json={"config": {"population": 2, "generations": 0, "reevaluate_best": False}})
         for _ in range(2):
             job = c.post("/jobs/claim", json={"worker_id": "w"}).json()["data"][0]
@@ -251,13 +263,13 @@ def test_non_loopback_bind_needs_token_or_flag(tmp_path):
     settings_for(tmp_path, host="::1").check_bind()
 
 
-def test_restart_runs_a_breed_left_pending_by_a_crash(tmp_path):
+def test_restart_runs_a_breed_left_pending_by_a_crash(tmp_path, new_db):
     from server.store import Outcome, Store
 
-    settings = settings_for(tmp_path)
+    settings = settings_for(tmp_path, db=new_db())
     with TestClient(create_app(settings)) as c:
         c.post("/runs", json={"config": {"population": 3, "generations": 1, "reevaluate_best": False}})
-    store = Store.open(settings.db)  # results written, then the server "crashed" before breeding
+    store = Store.open(settings.database)  # results written, then the server "crashed" before breeding
     token, jobs = store.claim("w", 10, lease_s=60)
     for j in jobs:
         store.complete(j.job.id, "w", token, Outcome("ok", 1.0))

@@ -20,8 +20,9 @@ RUN = {"config": {"population": 2, "generations": 0, "reevaluate_best": False}}
 
 
 @pytest.fixture
-def client(tmp_path):
-    with TestClient(create_app(settings_for(tmp_path))) as c:
+def client(tmp_path, new_db):
+    """The service on a fresh database, on SQLite and on PostgreSQL (tests/postgres.py)."""
+    with TestClient(create_app(settings_for(tmp_path, db=new_db()))) as c:
         yield c
 
 
@@ -73,8 +74,8 @@ def test_a_single_result_or_failure_for_a_cancelled_run_is_a_409_naming_the_run(
     assert client.get("/runs/1").json()["progress"]["jobs_leased"] == 0  # both jobs closed
 
 
-def test_an_expired_lease_of_a_cancelled_run_is_closed_not_queued_again(tmp_path):
-    with TestClient(create_app(settings_for(tmp_path, lease_s=0.05, sweep_s=0.02))) as c:
+def test_an_expired_lease_of_a_cancelled_run_is_closed_not_queued_again(tmp_path, new_db):
+    with TestClient(create_app(settings_for(tmp_path, db=new_db(), lease_s=0.05, sweep_s=0.02))) as c:
         c.post("/runs", json=RUN)
         _claim(c, "gone")
         c.post("/runs/1/cancel")

@@ -1,5 +1,5 @@
 """Infrastructure faults never cost an evaluation: expiries vs reported failures, restart grace,
-repeated reports, and breeding that does not block the queue."""
+repeated reports, and breeding that does not block the queue; on SQLite and PostgreSQL (tests/postgres.py)."""
 
 from __future__ import annotations
 
@@ -85,14 +85,14 @@ def test_reported_failures_count_to_max_attempts_and_expiries_do_not(store):
     assert "failed after 2 failed attempts: engine exploded again" == job.error
 
 
-def test_restart_grace_keeps_the_leases_of_a_worker_that_kept_working(tmp_path):
-    settings = settings_for(tmp_path, lease_s=1.0, sweep_s=0.05)
+def test_restart_grace_keeps_the_leases_of_a_worker_that_kept_working(tmp_path, new_db):
+    settings = settings_for(tmp_path, db=new_db(), lease_s=1.0, sweep_s=0.05)
     with TestClient(create_app(settings)) as c:
         c.post("/runs", json={"config": {"population": 2, "generations": 0, "reevaluate_best": False}})
         jobs = c.post("/jobs/claim", json={"worker_id": "w", "limit": 2}).json()["data"]
     time.sleep(1.5)  # the server is down longer than the lease; the worker keeps evaluating
     refs = [{"job_id": j["id"], "lease_token": j["lease_token"]} for j in jobs]
-    db = Store.open(settings.db)
+    db = Store.open(settings.database)
     assert all(db.get_job(r["job_id"]).lease_until < time.time() for r in refs)  # both ran out
     started = time.monotonic()
     with TestClient(create_app(settings)) as c:
@@ -125,10 +125,10 @@ def test_a_repeated_report_is_accepted_once_and_a_crossing_heartbeat_is_no_loss(
     assert store.get_individual(1).fitness == 1.5  # the retry wrote nothing
 
 
-def test_breeding_does_not_block_claims_and_reports(tmp_path):
-    settings = settings_for(tmp_path)
+def test_breeding_does_not_block_claims_and_reports(tmp_path, new_db):
+    settings = settings_for(tmp_path, db=new_db())
     orch = Orchestrator(settings)
-    store = Store.open(settings.db)
+    store = Store.open(settings.database)
     config = {"population": 4, "generations": 1, "reevaluate_best": False}
     slow_run = orch.create_run(store, orch.validate(config))
     other_run = orch.create_run(store, orch.validate(config))
@@ -145,10 +145,10 @@ def test_breeding_does_not_block_claims_and_reports(tmp_path):
         return real(inp)
 
     orch._breed = slow_breed
-    breeder = threading.Thread(target=orch.advance, args=(Store(connect(settings.db)), slow_run))
+    breeder = threading.Thread(target=orch.advance, args=(Store(connect(settings.database)), slow_run))
     breeder.start()
     assert breeding.wait(10)
-    other = Store(connect(settings.db))
+    other = Store(connect(settings.database))
     start = time.monotonic()
     token, claimed = other.claim("w2", 4, lease_s=60)
     for j in claimed:
@@ -163,15 +163,15 @@ def test_breeding_does_not_block_claims_and_reports(tmp_path):
     assert store.progress(other_run).individuals == {"ok": 4}
 
 
-def test_a_breed_that_lost_the_race_writes_nothing(tmp_path):
-    settings = settings_for(tmp_path)
+def test_a_breed_that_lost_the_race_writes_nothing(tmp_path, new_db):
+    settings = settings_for(tmp_path, db=new_db())
     orch = Orchestrator(settings)
-    store = Store.open(settings.db)
+    store = Store.open(settings.database)
     run_id = orch.create_run(store, orch.validate({"population": 3, "generations": 2}))
     token, jobs = store.claim("w", 3, lease_s=60)
     for j in jobs:
         store.complete(j.job.id, "w", token, Outcome("ok", 0.5))
-    winner = Store(connect(settings.db))
+    winner = Store(connect(settings.database))
 
     def breed_late(inp):
         assert winner.breed(run_id, orch._breed, 3)  # another breeder writes the generation first
