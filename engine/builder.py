@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -10,6 +11,10 @@ import numpy as np
 from engine.errors import SceneError
 from engine.layout import (
     F_COLLIDE,
+    F_CVXS_CONTACT,
+    F_CVXS_FRICTION,
+    F_CVXS_STRAIN,
+    F_DRAG,
     F_FIXED,
     F_FLOOR,
     F_GRAVITY,
@@ -47,6 +52,8 @@ from engine.layout import (
     MV_C_GLOBAL_ROT,
     MV_COLS,
     MV_CTE,
+    MV_CVXS_CONTACT,
+    MV_CVXS_STRAIN,
     MV_E,
     MV_INERTIA,
     MV_INV_INERTIA,
@@ -68,6 +75,8 @@ from engine.layout import (
     RP_COLLISIONS,
     RP_COLS,
     RP_CONTRACT_ONLY,
+    RP_CVXS_FRICTION,
+    RP_DRAG,
     RP_DT,
     RP_E_FLOOR,
     RP_ENERGY_CHECK,
@@ -94,9 +103,14 @@ from engine.timestep import reference_time_step, safe_time_step
 F32 = np.float32
 
 
-def voxel_material_table(materials: list[Material], s: float, gravity: float, volume: bool = False) -> np.ndarray:
+def voxel_material_table(materials: list[Material], s: float, gravity: float, volume: bool = False,
+                         rotation_damping: float = 1.0, cvxs_contact: bool = False,
+                         cvxs_strain: bool = False) -> np.ndarray:
     """Derived per-material constants in float32 as Voxelyze keeps them (section 2.1); with `volume`
-    (the scene's volume effects) each material's Poisson ratio enters MV_NU."""
+    (the scene's volume effects) each material's Poisson ratio enters MV_NU; `rotation_damping`
+    (Scene.rotation_damping) scales the global damping of rotation, MV_C_GLOBAL_ROT (1: unchanged);
+    `cvxs_contact` (Scene.collision_model "cvxs") and `cvxs_strain` (Scene.bond_strain "cvxs") set
+    MV_CVXS_CONTACT and MV_CVXS_STRAIN, switches per robot of a batch (each has its own rows)."""
     t = np.zeros((len(materials), MV_COLS), np.float64)
     s32 = F32(s)
     for r, m in enumerate(materials):
@@ -112,7 +126,7 @@ def voxel_material_table(materials: list[Material], s: float, gravity: float, vo
         t[r, MV_SQRT_MASS] = F32(math.sqrt(mass))
         t[r, MV_ZETA_INT] = F32(m.zeta_internal)
         t[r, MV_C_GLOBAL_LIN] = F32(F32(m.zeta_global) * c_m)
-        t[r, MV_C_GLOBAL_ROT] = F32(F32(m.zeta_global) * c_i)
+        t[r, MV_C_GLOBAL_ROT] = F32(F32(F32(m.zeta_global) * F32(rotation_damping)) * c_i)
         t[r, MV_K_PEN] = F32(F32(2.0) * e * s32)
         t[r, MV_C_COLL] = F32(F32(m.zeta_collision) * c_m)
         t[r, MV_MU_S] = F32(m.mu_static)
@@ -121,6 +135,8 @@ def voxel_material_table(materials: list[Material], s: float, gravity: float, vo
         t[r, MV_WEIGHT] = F32(mass * F32(gravity))
         t[r, MV_E] = e
         t[r, MV_NU] = F32(m.poissons_ratio) if volume else 0.0
+        t[r, MV_CVXS_CONTACT] = float(cvxs_contact)
+        t[r, MV_CVXS_STRAIN] = float(cvxs_strain)
     return t
 
 
@@ -215,13 +231,38 @@ def _voxels_and_links(grid: np.ndarray):
     return index, ids, voxel_links, link_ends
 
 
-def _link_materials(scene: Scene, voxel_mat, link_ends):
+def stiffness_materials(scene: Scene, index: np.ndarray, voxel_mat: np.ndarray) -> tuple[list[Material], np.ndarray]:
+    """The palette and voxel materials the builder uses: the scene's, or with `voxel_stiffness` one
+    material per distinct (material, modulus) pair, its Young's modulus replaced by the voxel's.
+
+    Everything Voxelyze derives from a voxel's modulus follows it (evosoro's CVX_Voxel::SetEMod:
+    bond constants, global, bond and contact damping, floor stiffness, and so the time step), and the
+    kernels see only more materials: a scene without the layer builds exactly as before.
+
+    Args:
+        scene: the (validated) scene.
+        index: (n_voxels, 3) lattice indices.
+        voxel_mat: (n_voxels,) 0-based palette rows.
+
+    Returns:
+        (materials, voxel_mat) with voxel_mat indexing the returned list.
+    """
+    if scene.voxel_stiffness is None:
+        return list(scene.materials), voxel_mat
+    e = np.asarray(scene.voxel_stiffness, np.float64)[index[:, 0], index[:, 1], index[:, 2]]
+    pairs = np.stack([voxel_mat.astype(np.float64), e], axis=1)
+    uniq, inverse = np.unique(pairs, axis=0, return_inverse=True)
+    materials = [dataclasses.replace(scene.materials[int(m)], youngs_modulus=float(v)) for m, v in uniq.tolist()]
+    return materials, np.asarray(inverse, np.int64).reshape(-1)
+
+
+def _link_materials(scene: Scene, materials: list[Material], voxel_mat, link_ends):
     """One composite row per unordered material pair used by a link."""
     a, b = voxel_mat[link_ends[:, 0]], voxel_mat[link_ends[:, 1]]
-    nm = len(scene.materials)
+    nm = len(materials)
     code = np.minimum(a, b) * nm + np.maximum(a, b)  # the sorted pair, ordered as (low, high)
     uniq, inverse = np.unique(code, return_inverse=True)
-    rows = [_link_row(scene.materials[c // nm], scene.materials[c % nm], float(scene.voxel_size),
+    rows = [_link_row(materials[c // nm], materials[c % nm], float(scene.voxel_size),
                       bool(scene.volume_effects)) for c in uniq.tolist()]
     table = np.array(rows, np.float64).reshape(len(rows), ML_COLS)
     return np.asarray(inverse, np.int64).reshape(-1), table
@@ -244,8 +285,12 @@ def _boundary_arrays(scene: Scene, ids: np.ndarray, n: int):
     return dof, ext
 
 
-def phase_table(scene: Scene, index, voxel_mat) -> np.ndarray:
-    """(cos, sin) of each voxel's actuation phase angle, the table the temperature kernel expands with."""
+def phase_table(scene: Scene, index) -> np.ndarray:
+    """(cos, sin) of each voxel's actuation phase angle, the table the temperature kernel expands with.
+
+    The material phase is looked up in the scene's palette through the grid (not the model's
+    voxel_mat, which indexes the builder's palette: see stiffness_materials)."""
+    voxel_mat = np.asarray(scene.grid)[index[:, 0], index[:, 1], index[:, 2]].astype(np.int64) - 1
     phase = np.array([m.temp_phase for m in scene.materials], np.float64)[voxel_mat]
     if scene.phase_offset is not None:
         phase = phase + np.asarray(scene.phase_offset, np.float64)[index[:, 0], index[:, 1], index[:, 2]]
@@ -269,6 +314,8 @@ def _robot_params(scene: Scene, dt: float, ext, mat_voxel, voxel_mat) -> np.ndar
     p[0, RP_VOXEL_SIZE] = scene.voxel_size
     p[0, RP_REBUILD_DRIFT] = scene.collision_rebuild_drift * scene.voxel_size
     p[0, RP_PERIOD] = 1.0  # an inert actuation (amplitude 0) stays finite if its code is compiled in
+    p[0, RP_DRAG] = scene.drag
+    p[0, RP_CVXS_FRICTION] = float(scene.friction == "cvxs")
     if actuated:
         p[0, RP_ACTUATED] = 1.0
         p[0, RP_AMPLITUDE] = act.amplitude
@@ -281,11 +328,13 @@ def _robot_params(scene: Scene, dt: float, ext, mat_voxel, voxel_mat) -> np.ndar
     return p
 
 
-def scene_features(robot_param: np.ndarray, voxel_mat, dof, ext, n_surface: int, mat_link=None) -> int:
+def scene_features(robot_param: np.ndarray, voxel_mat, dof, ext, n_surface: int, mat_link=None,
+                   mat_voxel=None) -> int:
     """The feature bits (layout.F_*) of a built scene: only what it uses is compiled into its step.
 
     mat_link (the link-material table, rows only for the material pairs links use) gives F_POISSON
-    (volume effects with nu != 0) and F_NONLINEAR (a link with a stress-strain curve).
+    (volume effects with nu != 0) and F_NONLINEAR (a link with a stress-strain curve); mat_voxel
+    gives F_CVXS_CONTACT and F_CVXS_STRAIN (their switches, with self-collision or actuation on).
     """
     p = robot_param[0]
     bits = 0
@@ -296,6 +345,11 @@ def scene_features(robot_param: np.ndarray, voxel_mat, dof, ext, n_surface: int,
     bits |= F_FIXED if (dof != 0).any() else 0
     bits |= F_LOADS if np.abs(ext[:, VE_FORCE:VE_MOMENT + 3]).any() else 0
     bits |= F_MULTI if len(voxel_mat) and (voxel_mat != voxel_mat[0]).any() else 0
+    bits |= F_DRAG if p[RP_DRAG] != 0.0 else 0
+    bits |= F_CVXS_FRICTION if p[RP_CVXS_FRICTION] != 0.0 and p[RP_FLOOR] != 0.0 else 0
+    if mat_voxel is not None and len(voxel_mat):
+        bits |= F_CVXS_CONTACT if bits & F_COLLIDE and mat_voxel[voxel_mat[0], MV_CVXS_CONTACT] != 0.0 else 0
+        bits |= F_CVXS_STRAIN if bits & F_THERMAL and mat_voxel[voxel_mat[0], MV_CVXS_STRAIN] != 0.0 else 0
     if mat_link is not None and len(mat_link):
         bits |= F_POISSON if (mat_link[:, ML_NU] != 0.0).any() else 0
         bits |= F_NONLINEAR if (mat_link[:, ML_NPTS] > 0.0).any() else 0
@@ -319,8 +373,11 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     grid = np.asarray(scene.grid)
     index, ids, voxel_links, link_ends = _voxels_and_links(grid)
     voxel_mat = grid[index[:, 0], index[:, 1], index[:, 2]].astype(np.int64) - 1
-    link_mat, mat_link = _link_materials(scene, voxel_mat, link_ends)
-    mat_voxel = voxel_material_table(scene.materials, scene.voxel_size, scene.gravity, bool(scene.volume_effects))
+    materials, voxel_mat = stiffness_materials(scene, index, voxel_mat)
+    link_mat, mat_link = _link_materials(scene, materials, voxel_mat, link_ends)
+    mat_voxel = voxel_material_table(materials, scene.voxel_size, scene.gravity, bool(scene.volume_effects),
+                                     scene.rotation_damping, scene.collision_model == "cvxs",
+                                     scene.bond_strain == "cvxs")
     dof, ext = _boundary_arrays(scene, ids, len(index))
     dt_ref = reference_time_step(mat_voxel, mat_link, voxel_mat, link_ends, link_mat)
     if dt is None:
@@ -334,12 +391,13 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
         surf = np.zeros(0, np.int64)
     voxel_surf = np.full(len(index), -1, np.int64)
     voxel_surf[surf] = np.arange(len(surf))
-    from engine.collision import EXCLUDE_HOPS, _hop_exclusions  # Numba: only to build
+    from engine.collision import CVXS_EXCLUDE_HOPS, EXCLUDE_HOPS, _hop_exclusions  # Numba: only to build
 
-    excl_ptr, excl_ids = _hop_exclusions(voxel_links, link_ends, surf, voxel_surf, EXCLUDE_HOPS)
+    hops = CVXS_EXCLUDE_HOPS if scene.collision_model == "cvxs" else EXCLUDE_HOPS
+    excl_ptr, excl_ids = _hop_exclusions(voxel_links, link_ends, surf, voxel_surf, hops)
     set_bond_damping(mat_voxel, float(dt))
     robot_param = _robot_params(scene, float(dt), ext, mat_voxel, voxel_mat)
-    features = scene_features(robot_param, voxel_mat, dof, ext, len(surf), mat_link)
+    features = scene_features(robot_param, voxel_mat, dof, ext, len(surf), mat_link, mat_voxel)
     if not features & (F_FIXED | F_LOADS):
         ext = np.zeros((0, VE_COLS), np.float64)  # never read: kept empty (Simulation.set_force fills it)
     i32 = np.int32  # indices in 32 bits: less memory per voxel and link, and less to stream each step
@@ -347,7 +405,7 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     return Model(
         voxel_index=index, voxel_rest_pos=index * float(scene.voxel_size), voxel_mat=voxel_mat.astype(i32),
         voxel_links=voxel_links.astype(i32), voxel_dof=dof.astype(i32), voxel_ext=ext,
-        voxel_phase=phase_table(scene, index, voxel_mat) if features & F_THERMAL else np.zeros((0, 2)),
+        voxel_phase=phase_table(scene, index) if features & F_THERMAL else np.zeros((0, 2)),
         mat_voxel=mat_voxel, link_ends=link_ends.astype(i32),
         link_mat=link_mat.astype(i32), mat_link=mat_link, surf_ids=surf.astype(i32), excl_ptr=excl_ptr,
         excl_ids=excl_ids.astype(i32), robot_param=robot_param, robot_range=robot_range, dt=float(dt),

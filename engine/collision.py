@@ -16,6 +16,9 @@ WATCH_DISTANCE = 1.0  # voxel units
 WATCH_RADIUS = 2.0 * BOUNDING_RADIUS + WATCH_DISTANCE  # 2.5 voxels: candidates within this distance
 REBUILD_DRIFT = 0.5 * WATCH_DISTANCE  # rebuild after any surface voxel drifts half a voxel
 EXCLUDE_HOPS = 5  # floor(2 * 2.5): voxels this close along links never collide
+# the VoxCAD-era CVXS rule (Scene.collision_model "cvxs"): CVX_Sim::Import's CalcNearby over
+# (int)(1.5 CollisionHorizon) hops, 3 for the horizon of 2 that evosoro writes
+CVXS_EXCLUDE_HOPS = 3
 MAX_CANDIDATES = 32  # per surface voxel; the nearest are kept (a packed pile has about 20 in range)
 
 

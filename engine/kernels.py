@@ -24,6 +24,10 @@ from numba.extending import intrinsic
 from engine.jit import NJ as _NJ  # registers the kernel sources' cache stamp (engine.jit)
 from engine.layout import (
     F_COLLIDE,
+    F_CVXS_CONTACT,
+    F_CVXS_FRICTION,
+    F_CVXS_STRAIN,
+    F_DRAG,
     F_FIXED,
     F_FLOOR,
     F_GRAVITY,
@@ -65,10 +69,13 @@ from engine.layout import (
     MV_C_GLOBAL_LIN,
     MV_C_GLOBAL_ROT,
     MV_CTE,
+    MV_CVXS_CONTACT,
+    MV_CVXS_STRAIN,
     MV_E,
     MV_INV_INERTIA,
     MV_INV_MASS,
     MV_K_PEN,
+    MV_MASS,
     MV_MU_K,
     MV_MU_S,
     MV_NU,
@@ -77,6 +84,8 @@ from engine.layout import (
     RP_BASE,
     RP_CLOCK0,
     RP_CONTRACT_ONLY,
+    RP_CVXS_FRICTION,
+    RP_DRAG,
     RP_DT,
     RP_FLOOR,
     RP_GRAVITY,
@@ -242,7 +251,10 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
     st[k, LS_POS2], st[k, LS_POS2 + 1], st[k, LS_POS2 + 2] = x, y, z
     st[k, LS_ANG1], st[k, LS_ANG1 + 1], st[k, LS_ANG1 + 2] = t1x, t1y, t1z
     st[k, LS_ANG2], st[k, LS_ANG2 + 1], st[k, LS_ANG2 + 2] = t2x, t2y, t2z
-    strain = float(f32(x / rest))
+    if (features & F_CVXS_STRAIN) and mat_voxel[mn, MV_CVXS_STRAIN] != 0.0:
+        strain = float(f32(x / voxel_size))  # CVXS_BondInternal: (l - L0) over the nominal length
+    else:
+        strain = float(f32(x / rest))
     st[k, LS_STRAIN] = strain
     # volume effects and plasticity are decided per link material at run time, so a scene that
     # compiles them in with nu = 0 or linear materials takes the plain path below, bit for bit
@@ -496,6 +508,7 @@ def _contact_force(si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_
     sx = 0.0
     sy = 0.0
     sz = 0.0
+    cvxs = (features & F_CVXS_CONTACT) != 0 and mat_voxel[mi, MV_CVXS_CONTACT] != 0.0
     for c in range(col_count[si]):
         j = col_nbr[si, c]
         mj = voxel_mat[j] if features & F_MULTI else mi
@@ -504,6 +517,16 @@ def _contact_force(si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_
         rz = voxel_pos[j, 2] - voxel_pos[i, 2]
         dist = math.sqrt(rx * rx + ry * ry + rz * rz)
         bj = voxel_size * voxel_len[j] if features & F_THERMAL else voxel_size
+        if (features & F_CVXS_CONTACT) and cvxs:
+            # CVXS_BondCollision::CalcContactForce: a sphere of 1.5 voxels, the pair's axial stiffness
+            # a1 = E s (E the harmonic mean of the two moduli: half the harmonic mean of 2 E s), undamped
+            overlap = 0.75 * (bi + bj) - dist
+            if overlap > 0.0 and dist != 0.0:
+                f = overlap / (1.0 / mat_voxel[mi, MV_K_PEN] + 1.0 / mat_voxel[mj, MV_K_PEN]) / dist
+                sx -= rx * f
+                sy -= ry * f
+                sz -= rz * f
+            continue
         overlap = 0.625 * (bi + bj) - dist
         if overlap <= 0.0 or dist == 0.0:
             continue
@@ -571,16 +594,28 @@ def _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, vox
         fx, fy, fz = fx + voxel_col[i, 0], fy + voxel_col[i, 1], fz + voxel_col[i, 2]
     if (features & F_GRAVITY) and gravity:
         fz -= mt[mi, MV_WEIGHT]
+    if features & F_DRAG:
+        side = voxel_size * voxel_len[i] if features & F_THERMAL else voxel_size
+        dgx, dgy, dgz = _surface_drag(i, p[RP_DRAG] * side * side, vx, vy, vz, qw, qx, qy, qz, voxel_links)
+        fx, fy, fz = fx + dgx, fy + dgy, fz + dgz
     # floor contact and Coulomb friction (section 7)
     frx = 0.0
     fry = 0.0
     pen = 0.0
+    cvxs = (features & F_CVXS_FRICTION) != 0 and p[RP_CVXS_FRICTION] != 0.0
     if on_floor:
         if features & F_THERMAL:
             pen = float(f32(0.5 * voxel_size * voxel_len[i] - 0.5 * voxel_size - voxel_pos[i, 2]))
         else:
             pen = float(f32(0.0 - voxel_pos[i, 2]))
-        if pen >= 0.0:
+        if (features & F_CVXS_FRICTION) and cvxs:
+            fx, fy, fz, stop = _cvxs_floor(pen, dt, mt[mi, MV_MASS], mt[mi, MV_K_PEN], mt[mi, MV_C_COLL],
+                                           mt[mi, MV_MU_S], mt[mi, MV_MU_K], vx, vy, vz, fx, fy, fz)
+            voxel_static[i] = stop
+            if stop:
+                voxel_mom[i, 0] = 0.0
+                voxel_mom[i, 1] = 0.0
+        elif pen >= 0.0:
             normal = float(f32(mt[mi, MV_K_PEN] * pen))
             fz += normal - mt[mi, MV_C_COLL] * vz
             if voxel_static[i]:
@@ -603,7 +638,9 @@ def _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, vox
     py = fma(fy, dt, voxel_mom[i, 1])
     pz = fma(fz, dt, voxel_mom[i, 2])
     tf = float(f32(dt * inv_m))
-    if on_floor and pen >= 0.0:
+    if (features & F_CVXS_FRICTION) and cvxs:
+        pass  # _cvxs_floor decided the stop for this step
+    elif on_floor and pen >= 0.0:
         # work-energy test: friction would stop the motion -> static (section 7). Voxelyze's test
         # (kin + work <= 0) only catches a voxel that friction slows but does not turn round; when
         # the step's friction impulse mu_k N dt exceeds the momentum, the motion reverses, friction
@@ -642,6 +679,69 @@ def _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, vox
     qw, qx, qy, qz = qmul(ew, ex, ey, ez, qw, qx, qy, qz)
     voxel_ang[i, 0], voxel_ang[i, 1], voxel_ang[i, 2] = hx, hy, hz
     voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3] = qw, qx, qy, qz
+
+
+@njit(inline="always", **_NJ)
+def _cvxs_floor(pen, dt, mass, k_pen, c_coll, mu_s, mu_k, vx, vy, vz, fx, fy, fz):
+    """Floor contact by the VoxCAD-era rule (CVXS_Voxel::CalcFloorEffect, evosoro's two engines).
+
+    Returns the force (fx, fy, fz) with the floor's share and whether the voxel stops (static: no
+    horizontal force, and its horizontal momentum is zeroed by the caller). A penetrating voxel
+    (pen > 0) takes N = k pen and the contact damping c v_z; it is static only when its horizontal
+    velocity is exactly zero and the other horizontal forces are under mu_s N; a sliding voxel takes
+    mu_k N against its velocity unless that impulse, mu_k N dt, reaches its momentum m |v|, in which
+    case it stops. The decision is made afresh each step from the previous step's velocity: no flag
+    is carried over (a voxel freed from static friction slides from the next step on).
+    """
+    if not pen > 0.0:
+        return fx, fy, fz, False
+    normal = k_pen * pen
+    fz += normal - c_coll * vz
+    stop = False
+    if vx == 0.0 and vy == 0.0:
+        stop = math.sqrt(fx * fx + fy * fy) < mu_s * normal
+    else:
+        vh = math.sqrt(vx * vx + vy * vy)
+        fk = mu_k * normal
+        if fk * dt < mass * vh:
+            fx -= fk * vx / vh
+            fy -= fk * vy / vh
+        else:
+            stop = True
+    if stop:
+        fx = 0.0
+        fy = 0.0
+    return fx, fy, fz, stop
+
+
+@njit(inline="always", **_NJ)
+def _surface_drag(i, c_area, vx, vy, vz, qw, qx, qy, qz, voxel_links):
+    """Quadratic fluid drag on voxel i's exposed faces (the faces without a link), global frame.
+
+    A face of outward normal n (its local axis turned by the voxel's orientation q) that moves into
+    the fluid, u = v . n > 0, takes F = -c A u^2 n, with c A = c_area (the drag coefficient times the
+    face area, (s x length factor)^2 on the voxel's own rotated, thermally scaled cube); a face moving
+    away takes none. This is evosoro _voxcad_land_water's CVX_Sim::TimeStep drag per surface facet,
+    -c A |v_n|^2 v_n / |v_n| with v_n the voxel velocity projected on the facet normal, when the angle
+    between v and n is under pi/2. Each voxel reads only its own links: no race.
+    """
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    for d in range(6):
+        if voxel_links[i, d] >= 0:
+            continue
+        sign = 1.0 if (d & 1) == 0 else -1.0  # faces +x, -x, +y, -y, +z, -z
+        a = d >> 1
+        nx, ny, nz = qrot(qw, qx, qy, qz, sign if a == 0 else 0.0, sign if a == 1 else 0.0,
+                          sign if a == 2 else 0.0)
+        u = vx * nx + vy * ny + vz * nz
+        if u > 0.0:
+            f = c_area * u * u
+            sx -= f * nx
+            sy -= f * ny
+            sz -= f * nz
+    return sx, sy, sz
 
 
 @njit(**_NJ)  # not inlined: only fixed voxels call it

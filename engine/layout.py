@@ -23,7 +23,9 @@ MV_WEIGHT = 13  # N, m g (float32)
 MV_E = 14
 MV_C_BOND = 15  # 2 sqrt(m) zeta / dt, bond damping per unit bond-frame velocity (set with dt)
 MV_NU = 16  # Poisson's ratio in the volume effects (0 unless the scene has them, section 11.3)
-MV_COLS = 17
+MV_CVXS_CONTACT = 17  # 1 if the voxel's robot uses the CVXS self-contact (Scene.collision_model "cvxs")
+MV_CVXS_STRAIN = 18  # 1 if the voxel's robot strains its links over the nominal size (Scene.bond_strain "cvxs")
+MV_COLS = 19
 
 # Link-material table `mat_link` (n_link_materials, ML_COLS): the composite of two voxel materials.
 ML_E = 0  # Pa, harmonic mean (springs in series)
@@ -89,7 +91,9 @@ RP_E_FLOOR = 13  # J, absolute slack of the energy budget (1e-9 of sum E s^3)
 RP_REBUILD_DRIFT = 14  # m, candidate lists are rebuilt after this drift (0: every step)
 RP_CLOCK0 = 15  # s, zero of the actuation clock: 0 (absolute, VoxCAD) or RP_START (from-start clock)
 RP_MAX_LEN = 16  # cap on the length factor 1 + cte T (Actuation.max_length_factor; 0: no cap)
-RP_COLS = 17
+RP_DRAG = 17  # kg/m^3, quadratic drag coefficient of the surrounding fluid (Scene.drag; 0: none)
+RP_CVXS_FRICTION = 18  # 1 if the robot's floor uses the CVXS friction rule (Scene.friction "cvxs")
+RP_COLS = 19
 
 # Per-robot energy budget `robot_budget` (n_robots, RB_COLS) of the State: set when a run starts and
 # switched off by an outside source of energy (Simulation.set_motion during a run, set_force).
@@ -113,11 +117,19 @@ F_LOADS = 32  # external forces or moments
 F_MULTI = 64  # more than one material: per-element material lookups
 F_POISSON = 128  # volume effects: Poisson stress and transverse areas (section 11.3), the transverse pass
 F_NONLINEAR = 256  # nonlinear stress-strain curves with plastic unloading (section 12)
-F_ALL = 511
+F_DRAG = 512  # fluid drag on the exposed faces (Scene.drag; evosoro _voxcad_land_water's FluidEnvironment)
+# the floor friction rule of the VoxCAD-era CVXS_Voxel (Scene.friction "cvxs"; evosoro's engines)
+F_CVXS_FRICTION = 1024
+# the self-contact of the VoxCAD-era CVXS_BondCollision (Scene.collision_model "cvxs"; evosoro's engines)
+F_CVXS_CONTACT = 2048
+# axial strain over the nominal voxel size (Scene.bond_strain "cvxs", CVXS_BondInternal; with actuation)
+F_CVXS_STRAIN = 4096
+F_ALL = 8191
 FEATURE_NAMES = {F_GRAVITY: "gravity", F_FLOOR: "floor", F_COLLIDE: "collisions", F_THERMAL: "actuation",
                  F_FIXED: "fixed", F_LOADS: "loads", F_MULTI: "materials", F_POISSON: "poisson",
-                 F_NONLINEAR: "nonlinear"}
+                 F_NONLINEAR: "nonlinear", F_DRAG: "drag", F_CVXS_FRICTION: "cvxs_friction",
+                 F_CVXS_CONTACT: "cvxs_contact", F_CVXS_STRAIN: "cvxs_strain"}
 F_WIDE_LINKS = F_POISSON | F_NONLINEAR  # features that need the LS_COLS_FULL link state
 # bits each pass of a step reads (the rest do not change its code)
-F_LINK_PASS = F_THERMAL | F_MULTI | F_POISSON | F_NONLINEAR
-F_CONTACT_PASS = F_THERMAL | F_MULTI
+F_LINK_PASS = F_THERMAL | F_MULTI | F_POISSON | F_NONLINEAR | F_CVXS_STRAIN
+F_CONTACT_PASS = F_THERMAL | F_MULTI | F_CVXS_CONTACT

@@ -32,7 +32,8 @@ class Model(NamedTuple):
 
     voxel_index: np.ndarray  # (n_voxels, 3) int64, lattice (i, j, k)
     voxel_rest_pos: np.ndarray  # (n_voxels, 3) float64, m, index * voxel size
-    voxel_mat: np.ndarray  # (n_voxels,) int32, row of mat_voxel (0-based palette index)
+    # (n_voxels,) int32, row of mat_voxel (0-based; the scene's palette index unless it has voxel_stiffness)
+    voxel_mat: np.ndarray
     voxel_links: np.ndarray  # (n_voxels, 6) int32, link per face (+x, -x, +y, -y, +z, -z) or -1
     voxel_dof: np.ndarray  # (n_voxels,) int32, fixed-DOF bitmask
     # (n_voxels, VE_COLS) float64, force, moment, displacement, rotation; (0, VE_COLS) when the

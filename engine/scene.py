@@ -13,9 +13,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from engine.errors import SceneError
-from engine.materials import Material
+from engine.materials import MATERIAL_RANGES, Material
 
 STANDARD_GRAVITY = 9.80665  # m/s^2, Voxelyze's 1 g
+FRICTION_RULES = ("voxelyze", "cvxs")  # Scene.friction
+CVXS_CHOICES = ("voxelyze", "cvxs")  # Scene.collision_model, Scene.bond_strain
 
 # Limits Scene.validate enforces so that building and stepping stay finite and in memory:
 # - grid cells (the bounding box, empty cells included): the reader and the builder allocate a few
@@ -164,12 +166,32 @@ class Scene:
     gravity: float = 0.0  # m/s^2, acting along -z; STANDARD_GRAVITY for 1 g
     floor: bool = False
     collisions: bool = False
+    # kg/m^3: quadratic drag of a surrounding fluid on every exposed voxel face moving into it,
+    # F = -drag x face area x (v . n)^2 n (evosoro _voxcad_land_water's AggregateDragCoefficient); 0: none
+    drag: float = 0.0
+    # Two rules of the VoxCAD-era Voxelyze (CVXS_Voxel) that evosoro bundles in both its engines, where
+    # Voxelyze 0.9 (the default) differs; the VXA reader sets them for evosoro files (docs/vxa-dialects.md).
+    # rotation_damping: factor on the global damping of rotation (CVXS_Voxel::EulerStep's AngMomFact: 10).
+    rotation_damping: float = 1.0
+    # friction: the floor's friction rule, "voxelyze" (a standing flag, breakaway at mu_s N, the
+    # work-energy stop test) or "cvxs" (CVXS_Voxel::CalcFloorEffect: static only at zero horizontal
+    # velocity, a stop once mu_k N dt >= m |v|, decided afresh every step); compiled in only where used.
+    friction: str = "voxelyze"
+    # collision_model: the self-contact, "voxelyze" (spheres of 1.25 voxels, stiffness 2 E s, damped,
+    # voxels within 5 link hops exempt) or "cvxs" (CVXS_BondCollision: 1.5 voxels, E s, undamped, 3 hops)
+    collision_model: str = "voxelyze"
+    # bond_strain: a link's axial strain with actuation, "voxelyze" ((l - L0) / L0, L0 the thermal rest
+    # length) or "cvxs" (CVXS_BondInternal::CalcLinForce: (l - L0) / s, s the nominal voxel size)
+    bond_strain: str = "voxelyze"
     # which voxels take part in self-collision: "surface" (fewer than 6 links; Voxelyze) or "all"
     collision_voxels: str = "surface"
     # candidate lists are rebuilt once a voxel drifts this far (voxels; Voxelyze: 0.5); 0 = every step
     collision_rebuild_drift: float = 0.5
     actuation: Actuation | None = None
     phase_offset: np.ndarray | None = None  # (X, Y, Z) float, fraction of a period, per voxel
+    # (X, Y, Z) float, Pa: each voxel's Young's modulus in place of its material's (evosoro's Stiffness
+    # layer); None: the materials' own. Cells without a voxel are not read. See stiffness_materials.
+    voxel_stiffness: np.ndarray | None = None
     boundary_conditions: list[BoundaryCondition] = field(default_factory=list)
     dt_frac: float = 1.0  # fraction of the time-step rule's dt
     dt_rule: str = "safe"  # "safe" (accounts for damping and contact) or "reference" (Voxelyze's)
@@ -225,14 +247,47 @@ class Scene:
             raise SceneError(f"scene '{self.name}': actuation clock must be 'absolute' or 'from_start', "
                              f"not {self.actuation.clock!r}")
         self._check_actuation()
+        self._check_stiffness(g)
         return self
+
+    def _check_stiffness(self, g: np.ndarray) -> None:
+        """voxel_stiffness: the grid's shape, and at every voxel a finite modulus in the materials' range."""
+        if self.voxel_stiffness is None:
+            return
+        where = f"scene '{self.name}': voxel_stiffness"
+        e = np.asarray(self.voxel_stiffness, dtype=float)
+        if e.shape != g.shape:
+            raise SceneError(f"{where} has shape {e.shape}, grid is {g.shape}")
+        lo, hi, _ = MATERIAL_RANGES["youngs_modulus"]
+        at_voxels = e[g > 0]
+        bad = ~(np.isfinite(at_voxels) & (at_voxels >= lo) & (at_voxels <= hi))
+        if bad.any():
+            ijk = tuple(int(v) for v in np.argwhere(g > 0)[int(np.argmax(bad))])
+            raise SceneError(f"{where} at voxel {ijk} is {float(e[ijk])!r} Pa; a Young's modulus must be "
+                             f"a finite number in [{lo:g}, {hi:g}] Pa")
+        for k, m in enumerate(self.materials, start=1):
+            if (g == k).any() and m.model == "data":
+                raise SceneError(f"{where}: material {k} '{m.name}' is a stress-strain curve (model 'data'), "
+                                 "whose modulus is the curve's; a per-voxel modulus applies to the other models")
 
     def _check_numbers(self) -> None:
         """Every scalar setting is a finite number in the range the engine's arithmetic is safe in."""
         where = f"scene '{self.name}'"
         for name, value in (("voxel_size", self.voxel_size), ("dt_frac", self.dt_frac), ("gravity", self.gravity),
-                            ("collision_rebuild_drift", self.collision_rebuild_drift)):
+                            ("collision_rebuild_drift", self.collision_rebuild_drift), ("drag", self.drag),
+                            ("rotation_damping", self.rotation_damping)):
             _finite(where, name, value)
+        if not self.rotation_damping >= 0:
+            raise SceneError(f"{where}: rotation_damping = {self.rotation_damping!r} must be >= 0 (a factor on "
+                             "the global damping of rotation)")
+        if self.friction not in FRICTION_RULES:
+            raise SceneError(f"{where}: friction must be one of {', '.join(FRICTION_RULES)}, not {self.friction!r}")
+        for name in ("collision_model", "bond_strain"):
+            if getattr(self, name) not in CVXS_CHOICES:
+                raise SceneError(f"{where}: {name} must be one of {', '.join(CVXS_CHOICES)}, "
+                                 f"not {getattr(self, name)!r}")
+        if not self.drag >= 0:
+            raise SceneError(f"{where}: drag = {self.drag!r} kg/m^3 must be >= 0 (a fluid's drag coefficient)")
         if not self.voxel_size > 0:
             raise SceneError(f"{where}: voxel_size = {self.voxel_size!r} must be > 0")
         if not self.dt_frac > 0:

@@ -128,8 +128,10 @@ def scene_from_dict(data, default_name: str = "scene") -> Scene:
         gravity=_number(env.get("gravity", 0.0), env.key("gravity")),
         floor=_flag(env.get("floor", False), env.key("floor")),
         collisions=_flag(env.get("collisions", False), env.key("collisions")),
+        drag=_number(env.get("drag", 0.0), env.key("drag")),
         actuation=_read_actuation(top.get("actuation"), top.key("actuation")),
         phase_offset=_read_phase(top.get("phase_offset"), top.key("phase_offset"), grid.shape),
+        voxel_stiffness=_read_phase(top.get("voxel_stiffness"), top.key("voxel_stiffness"), grid.shape),
         boundary_conditions=_read_bcs(top.get("boundary_conditions") or [], top.key("boundary_conditions")),
     )
     _apply_simulation(scene, sim)
@@ -149,6 +151,13 @@ def _apply_simulation(scene: Scene, sim: _Obj) -> None:
     scene.dt_frac = _number(sim.get("dt_frac", 1.0), sim.key("dt_frac"))
     scene.dt_rule = str(sim.get("dt_rule", "safe"))
     scene.volume_effects = _flag(sim.get("volume_effects", False), sim.key("volume_effects"))
+    # the voxel model's rules (Scene.rotation_damping, friction, collision_model; VoxCAD-era "cvxs")
+    scene.rotation_damping = _number(sim.get("rotation_damping", 1.0), sim.key("rotation_damping"))
+    for key in ("friction", "collision_model", "bond_strain"):
+        value = sim.get(key, "voxelyze")
+        if value not in ("voxelyze", "cvxs"):
+            raise SceneError(f"{sim.key(key)}: expected 'voxelyze' or 'cvxs', got {value!r}")
+        setattr(scene, key, value)
 
 
 def _read_materials(value, path: str) -> list[Material]:
@@ -270,7 +279,8 @@ def _read_actuation(value, path: str) -> Actuation | None:
 
 
 def _read_phase(value, path: str, shape: tuple[int, int, int]) -> np.ndarray | None:
-    """A number (every voxel) or nested lists [z][y][x] of fractions of a period."""
+    """A number (every voxel) or nested lists [z][y][x] of numbers: phase_offset (fractions of a
+    period), voxel_stiffness (Pa)."""
     if value is None:
         return None
     if not isinstance(value, list):
@@ -352,15 +362,25 @@ def scene_to_dict(scene: Scene) -> dict:
         data["grid"] = {"layers": layers.tolist()}
     data["environment"] = {"gravity": float(scene.gravity), "floor": bool(scene.floor),
                            "collisions": bool(scene.collisions)}
+    if scene.drag != 0.0:
+        data["environment"]["drag"] = float(scene.drag)
     if scene.actuation is not None:
         data["actuation"] = {k: v for k, v in dataclasses.asdict(scene.actuation).items()
                              if not (k == "max_length_factor" and v is None)}
     if scene.phase_offset is not None:
         data["phase_offset"] = np.asarray(scene.phase_offset, dtype=float).transpose(2, 1, 0).tolist()
+    if scene.voxel_stiffness is not None:
+        stiff = np.where(grid > 0, np.asarray(scene.voxel_stiffness, dtype=float), 0.0)
+        data["voxel_stiffness"] = stiff.transpose(2, 1, 0).tolist()
     data["boundary_conditions"] = [_bc_dict(bc, grid.shape) for bc in scene.boundary_conditions]
     data["simulation"] = {"stop_time": scene.stop_time, "stop_steps": scene.stop_steps,
                           "dt_frac": float(scene.dt_frac), "dt_rule": scene.dt_rule,
                           "volume_effects": bool(scene.volume_effects)}
+    if scene.rotation_damping != 1.0:
+        data["simulation"]["rotation_damping"] = float(scene.rotation_damping)
+    for key in ("friction", "collision_model", "bond_strain"):
+        if getattr(scene, key) != "voxelyze":
+            data["simulation"][key] = getattr(scene, key)
     return data
 
 

@@ -184,7 +184,7 @@ class Simulation:
         if bits & F_WIDE_LINKS and s.link_state.shape[1] < LS_COLS_FULL:  # volume effects, plasticity
             self.state = s = s._replace(link_state=wide_link_state(m, s.link_state))
         if bits & F_THERMAL and m.voxel_phase.shape[0] == 0:  # the actuation tables, left empty too
-            phases = phase_table(self.scene, m.voxel_index, m.voxel_mat)
+            phases = phase_table(self.scene, m.voxel_index)
             self.model = m._replace(voxel_phase=phases)
             self.state = s._replace(voxel_len=np.ones(m.n_voxels, np.float32))
         self._features = bits
@@ -204,7 +204,10 @@ class Simulation:
 
     @property
     def voxel_material(self) -> np.ndarray:
-        return self.model.voxel_mat + 1
+        """(n_voxels,) the scene's palette index (1-based) of each voxel, from the grid: the model's
+        voxel_mat indexes the builder's palette, one material per modulus with voxel_stiffness."""
+        i = self.model.voxel_index
+        return np.asarray(self.scene.grid)[i[:, 0], i[:, 1], i[:, 2]].astype(self.model.voxel_mat.dtype)
 
     @property
     def positions(self) -> np.ndarray:

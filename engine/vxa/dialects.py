@@ -50,6 +50,25 @@ def read_gravity(ctx: ReadContext, env: Node | None) -> tuple[float, bool]:
     return g + 0.0, grav.flag("FloorEnabled", False)
 
 
+def read_fluid(ctx: ReadContext, env: Node | None, gravity: float, floor: bool) -> tuple[float, float, bool]:
+    """Returns (drag kg/m^3, gravity, floor): evosoro _voxcad_land_water's FluidEnvironment = 1 turns
+    gravity and the floor off (CVXS_Voxel::CalcTotalForce, ::CalcFloorEffect: neutral buoyancy) and
+    adds drag on the surface, AggregateDragCoefficient (0 when absent, as that engine reads it)."""
+    if env is None or ctx.dialect == "1.1" or not env.flag("FluidEnvironment", False):
+        return 0.0, gravity, floor
+    if not env.has("AggregateDragCoefficient"):
+        ctx.warn(f"{env.path}/AggregateDragCoefficient: absent with FluidEnvironment 1; evosoro's "
+                 "_voxcad_land_water reads it as 0, so the body floats without gravity, floor or drag")
+    drag = env.num("AggregateDragCoefficient", 0.0)
+    if not drag >= 0:
+        raise SceneError(f"{env.path}/AggregateDragCoefficient: {drag!r} must be >= 0 (a drag "
+                         "coefficient, kg/m^3)")
+    if ctx.info.evosoro_engine != "land_water":
+        ctx.warn(f"{env.path}/FluidEnvironment: 1 is read by evosoro's _voxcad_land_water engine only; "
+                 "simulated as that engine does (drag, no gravity or floor)")
+    return drag, 0.0, False
+
+
 def read_collisions(ctx: ReadContext, sim: Node) -> bool:
     col = sim.sub("Collisions")
     ctx.info.col_system = col.int("ColSystem", 3) if col.has("ColSystem") else None
@@ -100,16 +119,65 @@ def _is_evosoro(sim: Node) -> bool:
     return sim.has("GA")
 
 
+# Elements only evosoro's second bundled engine, _voxcad_land_water, reads (CVX_Environment::ReadXML);
+# its Python side writes both into every file it makes for that engine, fluid or not.
+LAND_WATER_ELEMENTS = ("FluidEnvironment", "AggregateDragCoefficient")
+
+
+def evosoro_engine(ctx: ReadContext, env: Node | None, sim: Node) -> str | None:
+    """Which of evosoro's two bundled engines a VXA 1.0 file is for, from what the file holds.
+
+    "voxcad" (evosoro/_voxcad, the default engine): Simulator/GA, or Environment/GrowthAmplitude,
+    which only that engine reads. "land_water" (evosoro/_voxcad_land_water): Simulator/GA with
+    FluidEnvironment or AggregateDragCoefficient, which only that engine reads, and no
+    GrowthAmplitude. None: not an evosoro file (VoxCAD's, voxcraft's).
+    """
+    if ctx.dialect == "1.1" or env is None:
+        return "voxcad" if ctx.dialect != "1.1" and _is_evosoro(sim) else None
+    growth = env.has("GrowthAmplitude")
+    marks = [tag for tag in LAND_WATER_ELEMENTS if env.has(tag)]
+    if marks and growth:
+        ctx.warn(f"{env.path}: holds GrowthAmplitude (read only by evosoro's _voxcad engine) and "
+                 f"{'/'.join(marks)} (read only by its _voxcad_land_water engine); read as a _voxcad "
+                 "file (the growth cap applies)")
+    if growth:
+        return "voxcad"
+    if _is_evosoro(sim):
+        return "land_water" if marks else "voxcad"
+    return None
+
+
+def read_cvxs_rules(ctx: ReadContext, sim: Node) -> dict:
+    """The Scene fields of the voxel model: for evosoro files (either engine) the CVXS rules their
+    bundled Voxelyze applies (docs/vxa-dialects.md: CVXS_Voxel::EulerStep's angular damping 10 x
+    SlowDampingZ, CVXS_Voxel::CalcFloorEffect's friction, CVXS_BondCollision's contact,
+    CVXS_BondInternal's strain over the nominal size), Voxelyze
+    0.9's otherwise; a file voxevo wrote says which in Simulator/Features/Voxevo* (writer.py)."""
+    feats = sim.sub("Features")
+    evosoro = ctx.info.evosoro_engine is not None
+    rotation = feats.num("VoxevoRotationDamping", 10.0 if evosoro else 1.0)
+    if not rotation >= 0:
+        raise SceneError(f"{feats.path}/VoxevoRotationDamping: {rotation!r} must be >= 0")
+    out: dict = {"rotation_damping": rotation}
+    for field, tag in (("friction", "VoxevoFriction"), ("collision_model", "VoxevoCollisionModel"),
+                       ("bond_strain", "VoxevoBondStrain")):
+        out[field] = feats.text(tag, "cvxs" if evosoro else "voxelyze").strip()
+        if out[field] not in ("voxelyze", "cvxs"):
+            raise SceneError(f"{feats.path}/{tag}: {out[field]!r} must be 'voxelyze' or 'cvxs'")
+    return out
+
+
 def _evosoro_size_cap(ctx: ReadContext, env: Node | None, sim: Node) -> float | None:
-    """evosoro's cap on a voxel's size, 1 + Environment/GrowthAmplitude (CVXS_Voxel::EulerStep holds
-    the scale at its last value once it would rise past (1 + GrowthAmplitude) x nominal; the element
-    reads as 0 when absent, so an evosoro file's voxels only shrink). For evosoro files (Simulator/GA)
-    and files that give GrowthAmplitude (only evosoro reads it; voxevo's writer puts it there for a
-    capped scene); None (no cap, as in VoxCAD and voxcraft-sim) otherwise."""
-    if ctx.dialect == "1.1":
+    """evosoro's cap on a voxel's size, 1 + Environment/GrowthAmplitude (CVXS_Voxel::EulerStep in
+    evosoro/_voxcad holds the scale at its last value once it would rise past (1 + GrowthAmplitude) x
+    nominal; the element reads as 0 when absent, so such a file's voxels only shrink). Only for files
+    of that engine (VxaInfo.evosoro_engine "voxcad", set by the reader from evosoro_engine); None (no
+    cap) otherwise: VoxCAD, voxcraft-sim and evosoro's _voxcad_land_water engine have none (the last
+    clamps the length factor from below only, at MIN_TEMP_FACTOR 0.1, which no sample file reaches)."""
+    if ctx.info.evosoro_engine != "voxcad":
         return None
     if env is None or not env.has("GrowthAmplitude"):
-        return 1.0 if _is_evosoro(sim) else None  # evosoro reads an absent GrowthAmplitude as 0
+        return 1.0  # evosoro reads an absent GrowthAmplitude as 0
     growth = env.num("GrowthAmplitude", 0.0)
     if not 1.0 + growth > 0:
         raise SceneError(f"{env.path}/GrowthAmplitude: {growth!r} caps the voxel size at "

@@ -32,6 +32,8 @@ class VxaInfo:
     poissons_ratio: tuple[float, ...] = ()  # as written in the palette, before VolumeEffectsEnabled
     fitness_function: MathTree | None = None
     record_step_size: float | None = None
+    # which of evosoro's bundled engines the file is for: "voxcad", "land_water", or None (not evosoro's)
+    evosoro_engine: str | None = None
     voxel_fields: dict[str, np.ndarray] = field(default_factory=dict)  # other per-voxel layers
 
 

@@ -8,7 +8,15 @@ from pathlib import Path
 from engine.errors import SceneError
 from engine.scene import VOXEL_SIZE_RANGE, Scene
 from engine.scenefile import read_scene_file
-from engine.vxa.dialects import read_collisions, read_gravity, read_stop, read_thermal
+from engine.vxa.dialects import (
+    evosoro_engine,
+    read_collisions,
+    read_cvxs_rules,
+    read_fluid,
+    read_gravity,
+    read_stop,
+    read_thermal,
+)
 from engine.vxa.document import Node, ReadContext, VxaInfo, apply_vxd, parse_xml, read_bytes
 from engine.vxa.palette import read_palette
 from engine.vxa.regions import read_bcs
@@ -80,18 +88,19 @@ def _build_scene(root: ET.Element, name: str) -> tuple[Scene, VxaInfo]:
     if info.version and info.version not in ("1.0", "1.1") and info.dialect == "1.1":
         ctx.warn(f"VXA: Version {info.version} is newer than 1.1; read as voxcraft-sim 1.1")
     sim_n = sim or Node(ET.Element("Simulator"), "VXA/Simulator")
+    info.evosoro_engine = evosoro_engine(ctx, env, sim_n)
     materials = read_palette(ctx, vxc, sim_n, sim is not None)
-    grid, phase = read_structure(ctx, vxc, len(materials))
+    grid, phase, stiffness = read_structure(ctx, vxc, len(materials))
     actuation, period = read_thermal(ctx, env, sim_n)
-    gravity, floor = read_gravity(ctx, env)
+    drag, gravity, floor = read_fluid(ctx, env, *read_gravity(ctx, env))
     stop_time, stop_steps, formula = read_stop(ctx, sim_n, period)
     scene = Scene(
-        grid=grid, materials=materials, voxel_size=_read_lattice(vxc), gravity=gravity, floor=floor,
-        collisions=read_collisions(ctx, sim_n), actuation=actuation, phase_offset=phase,
+        grid=grid, materials=materials, voxel_size=_read_lattice(vxc), gravity=gravity, floor=floor, drag=drag,
+        collisions=read_collisions(ctx, sim_n), actuation=actuation, phase_offset=phase, voxel_stiffness=stiffness,
         boundary_conditions=read_bcs(ctx, env, grid), dt_frac=_read_dt_frac(sim_n),
         dt_rule=_read_dt_rule(sim_n),
         stop_time=stop_time, stop_steps=stop_steps, stop_formula=formula, name=name, warnings=ctx.warnings,
-        volume_effects=sim_n.sub("Features").flag("VolumeEffectsEnabled", False),
+        volume_effects=sim_n.sub("Features").flag("VolumeEffectsEnabled", False), **read_cvxs_rules(ctx, sim_n),
     )
     warn_unmodelled(ctx, root)
     return scene.validate(), info

@@ -15,8 +15,9 @@ from engine.scene import MAX_GRID_CELLS
 from engine.vxa.document import Node, ReadContext
 
 
-def read_structure(ctx: ReadContext, vxc: Node, n_materials: int) -> tuple[np.ndarray, np.ndarray | None]:
-    """Decodes Structure/Data into an (X, Y, Z) grid, plus the PhaseOffset layers if any."""
+def read_structure(ctx: ReadContext, vxc: Node,
+                   n_materials: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Decodes Structure/Data into an (X, Y, Z) grid, plus the PhaseOffset and Stiffness layers if any."""
     st = vxc.child("Structure")
     if st is None:
         raise SceneError(f"{vxc.path}/Structure: missing, the structure is empty")
@@ -43,7 +44,7 @@ def read_structure(ctx: ReadContext, vxc: Node, n_materials: int) -> tuple[np.nd
                              f"got {values.size}")
         _check_indices(values, n_materials, x, path, k)
         grid[:, :, k] = values.reshape(y, x).T
-    return grid, _read_voxel_fields(ctx, st, grid)
+    return grid, *_read_voxel_fields(ctx, st, grid)
 
 
 def _check_grid_size(st: Node, shape: tuple[int, int, int]) -> None:
@@ -114,9 +115,9 @@ def _check_indices(values: np.ndarray, n_materials: int, x_voxels: int, path: st
                          f"{int(values[p])} but the palette has {n_materials}")
 
 
-def _read_voxel_fields(ctx: ReadContext, st: Node, grid: np.ndarray) -> np.ndarray | None:
-    """Reads per-voxel float layers (siblings of Data); returns the PhaseOffset grid or None."""
-    phase = None
+def _read_voxel_fields(ctx: ReadContext, st: Node, grid: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Reads per-voxel float layers (siblings of Data); returns the PhaseOffset and Stiffness grids (or None)."""
+    phase = stiffness = None
     for el in st.el:
         if el.tag in ("X_Voxels", "Y_Voxels", "Z_Voxels", "Data"):
             continue
@@ -124,10 +125,26 @@ def _read_voxel_fields(ctx: ReadContext, st: Node, grid: np.ndarray) -> np.ndarr
         values = _cell_values(_float_list(el, path), grid, path)
         if el.tag == "PhaseOffset":
             phase = values
+        elif el.tag == "Stiffness":
+            stiffness = _check_stiffness(values, grid, path)
         else:
             ctx.info.voxel_fields[el.tag] = values
             ctx.warn(f"{path}: per-voxel field not modelled by voxevo, ignored")
-    return phase
+    return phase, stiffness
+
+
+def _check_stiffness(values: np.ndarray, grid: np.ndarray, path: str) -> np.ndarray:
+    """evosoro's Stiffness layers: each voxel's Young's modulus (Pa), which replaces its material's
+    (CVX_Sim::SetVoxData calls SetEMod; MinElasticMod/MaxElasticMod only colour VoxCAD's view).
+    A voxel's value must be > 0 (values in empty cells are not read, as evosoro skips them)."""
+    e = values[grid > 0]
+    bad = ~(np.isfinite(e) & (e > 0))
+    if bad.any():
+        x, y, z = (int(v) for v in np.argwhere(grid > 0)[int(np.argmax(bad))])
+        layer = values.shape[0] * y + x
+        raise SceneError(f"{path}/Layer[{z + 1}]: entry {layer + 1} (voxel x={x}, y={y}, z={z}) is "
+                         f"{float(values[x, y, z])!r}; a Young's modulus must be > 0 Pa")
+    return values
 
 
 def _float_list(el: ET.Element, path: str) -> list[float]:

@@ -12,7 +12,9 @@ from engine.vxa.document import ReadContext
 _QUIET = {
     "Simulator/Integration/DtFrac", "Simulator/Integration/VoxevoDtRule",
     "Simulator/Integration/VoxevoDtFrac",
-    "Simulator/Features/VoxevoPoissonInShear",
+    "Simulator/Features/VoxevoPoissonInShear", "Simulator/Features/VoxevoRotationDamping",
+    "Simulator/Features/VoxevoFriction", "Simulator/Features/VoxevoCollisionModel",
+    "Simulator/Features/VoxevoBondStrain",
     "Simulator/Damping", "Simulator/Collisions/SelfColEnabled",
     "Simulator/Collisions/ColSystem", "Simulator/Collisions/CollisionHorizon",
     "Simulator/Features/VolumeEffectsEnabled", "Simulator/Features/FluidDampEnabled",
@@ -35,6 +37,8 @@ _MECHANICAL_READ = ("MatModel", "Elastic_Mod", "Plastic_Mod", "Yield_Stress", "F
                     "uDynamic", "SSData")
 _QUIET.update(f"VXC/Palette/Material/Mechanical/{t}" for t in _MECHANICAL_READ)
 _QUIET.add("Environment/GrowthAmplitude")  # evosoro's size cap (_evosoro_size_cap)
+# evosoro _voxcad_land_water's fluid (dialects.read_fluid)
+_QUIET.update({"Environment/AggregateDragCoefficient", "Environment/FluidEnvironment"})  # read_fluid
 # Values that mean "nothing to model" for elements whose neutral value is not 0.
 _NEUTRAL = {"VXC/Voxel/Vox_Name": "BOX", "VXC/Palette/Material/Mechanical/isMeasured": 1.0}
 _NEUTRAL.update({f"VXC/Lattice/{a}_Dim_Adj": 1.0 for a in "XYZ"})

@@ -124,14 +124,16 @@ def _time_step_fields(scene: Scene) -> dict:
     if scene.dt_rule == "reference":
         return fields
     # the step as build_model sets it, from the same NumPy helpers (no Numba: the service exports too)
-    from engine.builder import _link_materials, _voxels_and_links, voxel_material_table
+    from engine.builder import _link_materials, _voxels_and_links, stiffness_materials, voxel_material_table
     from engine.timestep import reference_time_step, safe_time_step
 
     grid = np.asarray(scene.grid)
     index, _, voxel_links, link_ends = _voxels_and_links(grid)
     voxel_mat = grid[index[:, 0], index[:, 1], index[:, 2]].astype(np.int64) - 1
-    link_mat, mat_link = _link_materials(scene, voxel_mat, link_ends)
-    mat_voxel = voxel_material_table(scene.materials, scene.voxel_size, scene.gravity)
+    materials, voxel_mat = stiffness_materials(scene, index, voxel_mat)
+    link_mat, mat_link = _link_materials(scene, materials, voxel_mat, link_ends)
+    mat_voxel = voxel_material_table(materials, scene.voxel_size, scene.gravity,
+                                     rotation_damping=scene.rotation_damping)
     dt_ref = reference_time_step(mat_voxel, mat_link, voxel_mat, link_ends, link_mat)
     dt_safe = safe_time_step(mat_voxel, mat_link, voxel_mat, voxel_links, link_ends, link_mat, scene)
     dt = dt_safe * scene.dt_frac
@@ -151,9 +153,19 @@ def _write_simulator(out: _XmlOut, scene: Scene, lost: list[str]) -> None:
                                    map(float, damping), strict=True)))
     out.leaves("Collisions", {"SelfColEnabled": scene.collisions, "ColSystem": 3, "CollisionHorizon": 2.0})
     volume = bool(scene.volume_effects)  # without it the tools (and our reader) keep nu out of the stress
-    features = {"VolumeEffectsEnabled": volume, "MaxVelLimitEnabled": 0, "BlendingEnabled": 0}
+    features: dict[str, object] = {"VolumeEffectsEnabled": volume, "MaxVelLimitEnabled": 0, "BlendingEnabled": 0}
     if not volume and any(m.poissons_ratio != 0 for m in scene.materials):
         features["VoxevoPoissonInShear"] = 1  # read back with nu (shear modulus) and no volume effects
+    # the voxel model's rules where they are not Voxelyze 0.9's (read back by dialects.read_cvxs_rules;
+    # voxevo writes no Simulator/GA, so its files read as Voxelyze 0.9 otherwise)
+    if scene.rotation_damping != 1.0:
+        features["VoxevoRotationDamping"] = float(scene.rotation_damping)
+    if scene.friction != "voxelyze":
+        features["VoxevoFriction"] = scene.friction
+    if scene.collision_model != "voxelyze":
+        features["VoxevoCollisionModel"] = scene.collision_model
+    if scene.bond_strain != "voxelyze":
+        features["VoxevoBondStrain"] = scene.bond_strain
     out.leaves("Features", features)
     _write_stop(out, scene, lost)
     if scene.actuation is not None:
@@ -199,6 +211,12 @@ def _write_environment(out: _XmlOut, scene: Scene, lost: list[str]) -> None:
     if scene.actuation is not None and scene.actuation.max_length_factor is not None:
         # evosoro's size cap (1 + GrowthAmplitude); read back as the same cap
         out.leaf("GrowthAmplitude", float(scene.actuation.max_length_factor) - 1.0)
+    if scene.drag != 0.0:
+        # evosoro _voxcad_land_water's fluid, which also switches gravity and the floor off
+        out.leaf("FluidEnvironment", 1)
+        out.leaf("AggregateDragCoefficient", float(scene.drag))
+        if scene.gravity != 0.0 or scene.floor:
+            lost.append("gravity or the floor together with drag (FluidEnvironment turns both off)")
     out.close("Environment")
 
 
@@ -331,4 +349,10 @@ def _write_structure(out: _XmlOut, scene: Scene) -> None:
         for k in range(z):
             out.cdata("Layer", ", ".join(repr(float(v)) for v in phase[:, :, k].T.ravel()))
         out.close("PhaseOffset")
+    if scene.voxel_stiffness is not None:  # evosoro's per-voxel modulus, one value per cell (0: no voxel)
+        stiff = np.where(grid > 0, np.asarray(scene.voxel_stiffness, dtype=float), 0.0)
+        out.open("Stiffness")
+        for k in range(z):
+            out.cdata("Layer", ", ".join(repr(float(v)) for v in stiff[:, :, k].T.ravel()))
+        out.close("Stiffness")
     out.close("Structure")

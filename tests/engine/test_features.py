@@ -59,7 +59,7 @@ def test_unused_tables_are_left_empty_and_filled_on_demand():
     sim.step(5)
     assert sim.velocities[0, 2] < 0.0  # the load acts
     with pytest.raises(Exception, match="unknown feature bits"):
-        sim.features = 1 << 12
+        sim.features = F_ALL + 1
 
 
 def _trajectory(scene, extra=0, steps=300, spin=True):

@@ -554,7 +554,7 @@ def test_yaml_scene_file(tmp_path):
 
 @pytest.mark.parametrize(("change", "message"), [
     (("gravity: 9.81", "gravty: 9.81"),
-     r"walker.yaml: environment.gravty: unknown key \(allowed: collisions, floor, gravity\)"),
+     r"walker.yaml: environment.gravty: unknown key \(allowed: collisions, drag, floor, gravity\)"),
     (("cte: 0.01", "cte: 0.01, E: 5"), r"materials.soft.E: unknown key"),
     (("s: soft,", "s: sof,"), r"grid.legend.s: unknown material 'sof'"),
     (('"h.h"', '"h.x"'), r"grid.layers\[0\]\[1\]: character 'x' is not in the legend"),
