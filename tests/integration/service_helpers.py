@@ -1,4 +1,5 @@
-"""Helpers for the service integration tests: real server and worker processes on loopback, SQLite reads."""
+"""Helpers for the service integration tests: real server and worker processes on loopback, database reads
+(an SQLite file, or a PostgreSQL URL from tests/postgres.py)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import signal
 import sqlite3
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -32,12 +34,14 @@ class Server:
     """`voxevo serve` in a subprocess on a free loopback port."""
 
     def __init__(
-        self, db: Path, port: int | None = None, lease_s: float = 5.0, log: Path | None = None
+        self, db: Path | str, port: int | None = None, lease_s: float = 5.0, log: Path | None = None
     ) -> None:
         self.db = db
         self.port = port or free_port()
         self.lease_s = lease_s
-        self.log = log or db.with_suffix(f".server{self.port}.log")
+        if log is None and isinstance(db, str):  # a PostgreSQL URL: the log goes to a folder of its own
+            log = Path(tempfile.mkdtemp(prefix="voxevo-server-")) / f"server{self.port}.log"
+        self.log = log or Path(db).with_suffix(f".server{self.port}.log")
         self.proc: subprocess.Popen | None = None
 
     @property
@@ -141,8 +145,13 @@ def wait_until(predicate: Callable[[], Any], timeout_s: float, what: str, every_
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
-def rows(db: Path, sql: str, *params: Any) -> list[tuple]:
-    """Read rows straight from the database."""
+def rows(db: Path | str, sql: str, *params: Any) -> list[tuple]:
+    """Read rows straight from the database (`?` parameters, on either store)."""
+    if isinstance(db, str):
+        import psycopg
+
+        with psycopg.connect(db, autocommit=True) as pg_conn:
+            return [tuple(r) for r in pg_conn.execute(sql.replace("?", "%s"), params).fetchall()]
     conn = sqlite3.connect(db)
     try:
         return conn.execute(sql, params).fetchall()
@@ -150,20 +159,20 @@ def rows(db: Path, sql: str, *params: Any) -> list[tuple]:
         conn.close()
 
 
-def done_jobs(db: Path) -> int:
+def done_jobs(db: Path | str) -> int:
     """Jobs done so far; 0 while the database or its tables are not there yet (a server starting up
     creates the file before its migration has made the tables)."""
-    if not db.exists():
+    if isinstance(db, Path) and not db.exists():
         return 0
     try:
         return rows(db, "SELECT count(*) FROM job WHERE status = 'done'")[0][0]
-    except sqlite3.OperationalError as exc:
-        if "no such table" in str(exc):
+    except Exception as exc:  # sqlite3's "no such table", psycopg's UndefinedTable
+        if "no such table" in str(exc) or "does not exist" in str(exc):
             return 0
         raise
 
 
-def lineage_table(db: Path, run_id: int) -> list[tuple]:
+def lineage_table(db: Path | str, run_id: int) -> list[tuple]:
     """What must not depend on the workers: ids, births, parents, variations, genomes, results."""
     return rows(
         db,
@@ -173,7 +182,7 @@ def lineage_table(db: Path, run_id: int) -> list[tuple]:
     )
 
 
-def archive_table(db: Path, run_id: int) -> list[tuple]:
+def archive_table(db: Path | str, run_id: int) -> list[tuple]:
     """Every stored MAP-Elites archive of a run: (generation, cell, elite's local id, its fitness and
     measured body), by generation and cell."""
     return rows(
@@ -185,13 +194,13 @@ def archive_table(db: Path, run_id: int) -> list[tuple]:
     )
 
 
-def assert_each_evaluated_once(db: Path, run_id: int) -> None:
+def assert_each_evaluated_once(db: Path | str, run_id: int) -> None:
     """Every individual has a result; each simulated one by exactly one finished job, none twice."""
     pending = rows(db, "SELECT count(*) FROM individual WHERE run_id = ? AND status = 'pending'", run_id)
     assert pending == [(0,)]
     per_individual = rows(
         db,
-        "SELECT individual_id, count(*), sum(status = 'done') FROM job "
+        "SELECT individual_id, count(*), sum(CASE WHEN status = 'done' THEN 1 ELSE 0 END) FROM job "
         "WHERE run_id = ? AND kind = 'evaluate' GROUP BY individual_id",
         run_id,
     )

@@ -1,9 +1,9 @@
 """Fault injection: workers killed -9 and servers killed and restarted, aimed and at (seeded) random,
 and a MAP-Elites run paused, killed and resumed.
 
-Whatever the faults, the database must end with every individual evaluated exactly once (none lost to
-"failed", none evaluated twice) and the same lineage as a clean run of the same config (for
-MAP-Elites, the same archives too).
+The aimed faults run on SQLite and on PostgreSQL (tests/postgres.py). Whatever the faults, the database
+must end with every individual evaluated exactly once (none lost to "failed", none evaluated twice) and
+the same lineage as a clean run of the same config (for MAP-Elites, the same archives too).
 """
 
 from __future__ import annotations
@@ -69,9 +69,9 @@ def _held_by(db, pid: int) -> list[int]:
     return [job_id for job_id, worker in leased if (worker or "").endswith(f"-{pid}")]
 
 
-def test_the_same_job_killed_with_three_workers_is_still_evaluated(tmp_path, cleanup):
+def test_the_same_job_killed_with_three_workers_is_still_evaluated(tmp_path, cleanup, new_db):
     clean = _clean_lineage(tmp_path, cleanup, CONFIG)
-    server = Server(tmp_path / "kill.sqlite", lease_s=LEASE_S).start()
+    server = Server(new_db("kill"), lease_s=LEASE_S).start()
     cleanup.append(server)
     run_id = server.submit(CONFIG)
     first = None  # the job first in line (the costliest); it stays first after each expiry
@@ -93,9 +93,9 @@ def test_the_same_job_killed_with_three_workers_is_still_evaluated(tmp_path, cle
     _assert_nothing_lost(server.db, run_id, clean)
 
 
-def test_three_server_outages_longer_than_the_lease_cost_no_evaluation(tmp_path, cleanup):
+def test_three_server_outages_longer_than_the_lease_cost_no_evaluation(tmp_path, cleanup, new_db):
     clean = _clean_lineage(tmp_path, cleanup, CONFIG)
-    db = tmp_path / "outage.sqlite"
+    db = new_db("outage")
     server = Server(db, lease_s=LEASE_S).start()
     cleanup.append(server)
     run_id = server.submit(CONFIG)

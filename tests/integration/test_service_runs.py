@@ -1,4 +1,5 @@
-"""End-to-end: a real uvicorn server and real worker processes on loopback carry runs to the end."""
+"""End-to-end: a real uvicorn server and real worker processes on loopback carry runs to the end (the first
+three on SQLite and on PostgreSQL, tests/postgres.py)."""
 
 from __future__ import annotations
 
@@ -21,8 +22,8 @@ from service_helpers import (
 )
 
 
-def test_two_workers_carry_a_three_generation_run(tmp_path, cleanup):
-    server = Server(tmp_path / "a.sqlite").start()
+def test_two_workers_carry_a_three_generation_run(tmp_path, cleanup, new_db):
+    server = Server(new_db("a")).start()
     cleanup.append(server)
     workers = [start_worker(server.url, tmp_path / f"w{i}.log", batch=1, fake_eval_s=0.1) for i in range(2)]
     cleanup.extend(workers)
@@ -37,8 +38,8 @@ def test_two_workers_carry_a_three_generation_run(tmp_path, cleanup):
     assert [stop_process(w) for w in workers] == [0, 0]  # SIGTERM: a clean exit
 
 
-def test_killed_worker_leases_expire_and_jobs_rerun(tmp_path, cleanup):
-    server = Server(tmp_path / "k.sqlite", lease_s=1.5).start()
+def test_killed_worker_leases_expire_and_jobs_rerun(tmp_path, cleanup, new_db):
+    server = Server(new_db("k"), lease_s=1.5).start()
     cleanup.append(server)
     run_id = server.submit(TINY)
     doomed = start_worker(server.url, tmp_path / "doomed.log", batch=3, fake_eval_s=5.0)
@@ -59,8 +60,8 @@ def test_killed_worker_leases_expire_and_jobs_rerun(tmp_path, cleanup):
     ) == [(1,)]
 
 
-def test_restarted_server_resumes_the_run(tmp_path, cleanup):
-    db = tmp_path / "r.sqlite"
+def test_restarted_server_resumes_the_run(tmp_path, cleanup, new_db):
+    db = new_db("r")
     first = Server(db, lease_s=2.0).start()
     cleanup.append(first)
     run_id = first.submit(TINY)
