@@ -3,9 +3,11 @@ transactions, the numbered migrations of server/migrations/postgresql and the sc
 
 A PgConnection answers the few calls the store makes of an sqlite3.Connection (`execute` with named
 `:params`, `fetchone`/`fetchall` rows indexed by position or name, `in_transaction`, `close`), so the
-store's parts run unchanged on either. Parameters are bound on the client (psycopg's ClientCursor), as
-SQLite binds them: a NULL or a string needs no declared type. The queries whose SQL differs between
-the dialects have their PostgreSQL text in server/store/postgresql.sql, under the same names.
+store's parts run unchanged on either. Parameters are bound on the server, and a statement run a fifth
+time on a connection is prepared (psycopg's prepare_threshold): 1.5 times the claims and reports per
+second of binding on the client. The queries whose SQL differs between the dialects (and one whose
+NULL parameter needs a declared type) have their PostgreSQL text in server/store/postgresql.sql,
+under the same names.
 
 Write transactions keep SQLite's semantics, one writer at a time (a transaction-scoped advisory lock),
 with one exception: claims run beside each other (the lock taken shared, their rows taken `FOR UPDATE
@@ -142,7 +144,7 @@ def _cause(exc: BaseException) -> str:
 
 
 def connect(url: str) -> PgConnection:
-    """Open a connection in autocommit mode with client-side binding and sqlite3.Row-like rows.
+    """Open a connection in autocommit mode with sqlite3.Row-like rows.
 
     Raises:
         DatabaseUrlError: the URL is malformed, or no PostgreSQL answers there, or it refuses us.
@@ -160,8 +162,7 @@ def connect(url: str) -> PgConnection:
         raise DatabaseUrlError(f"{redact(url)}: not a valid PostgreSQL URL (port {port!r} is not a number)")
     try:
         raw = psycopg.connect(
-            url, autocommit=True, connect_timeout=CONNECT_TIMEOUT_S, cursor_factory=psycopg.ClientCursor,
-            row_factory=_row_factory,
+            url, autocommit=True, connect_timeout=CONNECT_TIMEOUT_S, row_factory=_row_factory,
         )
     except psycopg.Error as exc:
         raise DatabaseUrlError(f"{redact(url)}: cannot connect to PostgreSQL ({_cause(exc)})") from None

@@ -2,7 +2,8 @@
 -- query of queue.sql, runs.sql and renders.sql runs as written. Procrastinate's format, the same names.
 -- What differs: NULLs sort first in a descending order (NULLS LAST keeps unknown costs last), claims
 -- take their rows FOR UPDATE SKIP LOCKED (claims run beside each other), greatest() is SQLite's
--- two-argument max(), json_array_elements_text() its json_each(), and a CTE's seed needs its type.
+-- two-argument max(), json_array_elements_text() its json_each(), and a CTE's seed and a parameter
+-- that may be NULL need their type (parameters are bound on the server).
 
 -- next_claimable --
 -- The head of the queue (queue.sql), locked for this claim; a row another claim holds is skipped.
@@ -10,7 +11,7 @@ SELECT j.run_id, j.kind, j.dt_scale,
        EXISTS (SELECT 1 FROM lease_expiry e WHERE e.job_id = j.id) AS suspect
   FROM job j JOIN run r ON r.id = j.run_id
  WHERE j.status = 'queued' AND (r.status = 'running' OR j.kind = 'render')
-   AND (:only_run IS NULL OR j.run_id = :only_run)
+   AND (CAST(:only_run AS BIGINT) IS NULL OR j.run_id = :only_run)
  ORDER BY j.priority DESC, j.cost DESC NULLS LAST, j.id LIMIT 1
    FOR UPDATE OF j SKIP LOCKED;
 

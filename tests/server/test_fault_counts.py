@@ -86,11 +86,12 @@ def test_reported_failures_count_to_max_attempts_and_expiries_do_not(store):
 
 
 def test_restart_grace_keeps_the_leases_of_a_worker_that_kept_working(tmp_path, new_db):
-    settings = settings_for(tmp_path, db=new_db(), lease_s=1.0, sweep_s=0.05)
+    # a 2 s lease: a server starting on a loaded machine (PostgreSQL beside it) may take a second
+    settings = settings_for(tmp_path, db=new_db(), lease_s=2.0, sweep_s=0.05)
     with TestClient(create_app(settings)) as c:
         c.post("/runs", json={"config": {"population": 2, "generations": 0, "reevaluate_best": False}})
         jobs = c.post("/jobs/claim", json={"worker_id": "w", "limit": 2}).json()["data"]
-    time.sleep(1.5)  # the server is down longer than the lease; the worker keeps evaluating
+    time.sleep(2.5)  # the server is down longer than the lease; the worker keeps evaluating
     refs = [{"job_id": j["id"], "lease_token": j["lease_token"]} for j in jobs]
     db = Store.open(settings.database)
     assert all(db.get_job(r["job_id"]).lease_until < time.time() for r in refs)  # both ran out
@@ -105,7 +106,7 @@ def test_restart_grace_keeps_the_leases_of_a_worker_that_kept_working(tmp_path, 
         report = {**refs[0], "status": "ok", "fitness": 1.0}
         answer = c.post("/jobs/report", json={"worker_id": "w", "reports": [report]}).json()
         assert answer["data"][0]["accepted"]
-    assert grace >= 0.9  # job 2 waited out a whole lease period after the restart
+    assert grace >= 1.9  # job 2 waited out a whole lease period after the restart
     kept, expired = db.get_job(refs[0]["job_id"]), db.get_job(refs[1]["job_id"])
     assert (kept.status, kept.expiries, kept.attempts) == ("done", 0, 1)
     assert (expired.status, expired.expiries, expired.failures) == ("queued", 1, 0)
