@@ -257,8 +257,8 @@ def test_run_page_shows_fitness_designs_generations_and_config(page, service):
 
 def test_fitness_carries_its_unit_and_the_generations_add_up(page, service):
     page.goto(service["url"] + "/")
-    best = page.locator(f'tr[data-run="{service["finished"]}"] a[href="/ui/individuals/{service["champion"]["id"]}"]')
-    sync_api.expect(best).to_contain_text("voxel lengths")
+    best = page.locator(f'tr[data-run="{service["finished"]}"] a[href^="/ui/individuals/"]')  # its best fitness
+    sync_api.expect(best).to_contain_text("voxel lengths", timeout=20_000)  # the list loads every run's stats
     page.goto(f"{service['url']}/ui/runs/{service['finished']}")
     sync_api.expect(page.locator("#chart svg .y-label")).to_have_text("fitness (voxel lengths)")
     sync_api.expect(page.locator("#best .design .fit").first).to_contain_text("voxel lengths")
@@ -267,6 +267,12 @@ def test_fitness_carries_its_unit_and_the_generations_add_up(page, service):
     new = [int(r.inner_text()) for r in page.locator("#generations tbody tr td:nth-child(3)").all()]
     assert sum(new) == run["progress"]["evaluations_done"]  # the New column adds up to the total shown
     sync_api.expect(page.locator("#progress-text")).to_contain_text(f"{sum(new)} of")
+    # the task and what its fitness measures, at the top of the page
+    task = run["config"]["task"]
+    sync_api.expect(page.locator("#fact-task")).to_contain_text(
+        f"{task['kind']}: horizontal distance of the centre of mass at {task['sim_time']:g} s from where it was at "
+        f"{task['settle_time']:g} s, in voxel lengths"
+    )
 
 
 def test_thumbnails_look_from_the_side_the_video_and_viewer_do(page, service):

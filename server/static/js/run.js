@@ -26,6 +26,7 @@ function summary(run) {
     ? el("a", { href: `/ui/individuals/${p.best_individual_id}`, text: fitnessText(p.best_fitness, run.fitness_unit) })
     : fitnessText(p.best_fitness, run.fitness_unit);
   document.getElementById("facts").replaceChildren(
+    fact("Task", taskText(run.config && run.config.task, run.fitness_unit), { id: "fact-task" }),
     fact("Generation", `${p.generation} / ${p.generations}`, { id: "fact-generation" }),
     fact("Best fitness", best),
     fact("Fragile", String(p.fragile)),
@@ -41,6 +42,18 @@ function summary(run) {
   for (const button of document.querySelectorAll("[data-action]")) {
     button.disabled = !ALLOWED[button.dataset.action].includes(run.status);
   }
+}
+
+// What the run's fitness measures, in words (evolution/tasks.py).
+function taskText(task, fitnessUnit) {
+  if (!task || !task.kind) return "–";
+  const [t0, t1] = [`${fmt(task.settle_time ?? 0)} s`, `${fmt(task.sim_time)} s`];
+  const what = {
+    locomotion: `horizontal distance of the centre of mass at ${t1} from where it was at ${t0}`,
+    jumping: `peak height of the centre of mass above its height at ${t0}, until ${t1}`,
+    directed: `travel of the centre of mass along ${fmt(task.direction_deg ?? 0)}° from ${t0} to ${t1}`,
+  }[task.kind] || task.kind;
+  return `${task.kind}: ${what}, in ${fitnessUnit || "the task's unit"}`;
 }
 
 function config(run) {
