@@ -105,6 +105,14 @@ class StoreBase:
         """Close the connection."""
         self.conn.close()
 
+    def _refresh_statistics(self) -> None:
+        """After a generation's rows land (a new run, a bred generation): PostgreSQL plans from table
+        statistics that autovacuum refreshes only a minute or more later, and until then its plans
+        for the queue's queries assume empty tables (3 to 5 times slower claims and reports); SQLite
+        needs none."""
+        if self.dialect == "postgresql":
+            self.conn.execute("ANALYZE run, individual, parent, candidate, job")
+
     def _exec(self, query: str, /, **params: Any) -> None:
         self.conn.execute(self._q[query], params)
 

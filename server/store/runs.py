@@ -269,6 +269,7 @@ class RunStore(QueueStore):
             )
             for new in individuals:
                 self._add_individual(run_id, new, 0, max_attempts, now)
+        self._refresh_statistics()
         return int(run_id)
 
     def get_run(self, run_id: int) -> Run:
@@ -511,6 +512,7 @@ class RunStore(QueueStore):
             if again.breed_state() != inputs.run.breed_state():
                 return False
             self._write_plan(again, plan, max_attempts, now)
+        self._refresh_statistics()
         return True
 
     def _breed_inputs(self, run_id: int) -> BreedInput | None:

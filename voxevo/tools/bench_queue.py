@@ -19,19 +19,50 @@ if TYPE_CHECKING:
     import httpx  # imported where used: `voxevo --help` loads this module
 
 
+JOBS_DEFAULT = 4000
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Add `bench-queue` to the `voxevo` parser."""
     p = sub.add_parser("bench-queue", help="measure job-queue throughput with no-op evaluations")
-    p.add_argument("--jobs", type=int, default=4000, help="jobs per phase (default %(default)s)")
+    p.add_argument("--jobs", type=int, default=JOBS_DEFAULT,
+                   help="jobs per phase (default %(default)s; with --workers, 20 per worker, at least 2000)")
     p.add_argument("--clients", type=int, default=8, help="concurrent clients (default %(default)s)")
     p.add_argument(
-        "--batch", type=int, default=16, help="jobs per claim and per report (default %(default)s)"
+        "--batch", type=int, default=None, help="jobs per claim and per report (default 16; 4 with --workers)"
     )
+    p.add_argument(
+        "--workers", type=_counts, metavar="N[,N...]",
+        help="instead: drive N lightweight workers speaking the worker protocol (claim with a long poll, "
+        "fake evaluation, report) against one server, for each N given (voxevo/tools/bench_load.py)",
+    )
+    p.add_argument("--fake-eval", type=float, default=0.5, metavar="S",
+                   help="with --workers: seconds each job's evaluation takes (default %(default)s)")
+    p.add_argument(
+        "--store", action="append", metavar="sqlite|postgres|URL",
+        help="with --workers: the store, repeatable (default sqlite): 'postgres' makes a throwaway "
+        "cluster with Debian's binaries, a postgresql:// URL uses that database",
+    )
+    p.add_argument("--json", type=Path, metavar="PATH", help="with --workers: also write the figures here")
     p.set_defaults(func=_bench)
 
 
+def _counts(text: str) -> list[int]:
+    counts = [int(part) for part in text.split(",") if part.strip()]
+    if not counts or min(counts) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: one or more worker counts of 1 or more")
+    return counts
+
+
 def _bench(args: argparse.Namespace) -> int:
-    return main(["--jobs", str(args.jobs), "--clients", str(args.clients), "--batch", str(args.batch)])
+    if args.workers:
+        from voxevo.tools import bench_load
+
+        jobs = None if args.jobs == JOBS_DEFAULT else args.jobs
+        return bench_load.main(args.store or ["sqlite"], args.workers, args.fake_eval, args.batch or 4, jobs,
+                               args.json)
+    batch = args.batch or 16
+    return main(["--jobs", str(args.jobs), "--clients", str(args.clients), "--batch", str(batch)])
 
 
 def _start_server(db: Path, jobs: int) -> tuple[subprocess.Popen, str]:
