@@ -12,9 +12,10 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from server import package_version
+from server import package_version, pg
 from server.api import api_router
 from server.api.deps import ConnectionPool, document_limits, token_refusal
+from server.db import Connection
 from server.errors import add_handlers
 from server.evo import Evolution
 from server.orchestrator import Orchestrator
@@ -126,6 +127,7 @@ class Sweeper:
         self._orchestrator = orchestrator
         self._storage = storage
         self._every_s = every_s
+        self._unreachable = False  # PostgreSQL could not be reached at the last pass
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="voxevo-sweeper", daemon=True)
 
@@ -145,16 +147,33 @@ class Sweeper:
 
     def _loop(self) -> None:
         while not self._stop.wait(self._every_s):
-            conn = self._pool.acquire()
             try:
+                conn = self._pool.acquire()
+            except Exception as exc:  # PostgreSQL down: no connection; the next pass retries
+                self._failed(exc, None)
+                continue
+            try:
+                if self._unreachable:  # PostgreSQL is back: no heartbeat could land meanwhile
+                    log.warning("PostgreSQL can be reached again; every lease gets one more lease period")
+                    self._unreachable = False
+                    self._orchestrator.resume(Store(conn), after="PostgreSQL was unreachable")
                 self._sweep(Store(conn))
             except Exception as exc:  # keep sweeping; the next pass retries
-                if is_full_error(exc, self._pool.path.parent):
-                    self._storage.note_full(exc, conn)
-                else:
-                    log.exception("lease sweep failed")
+                self._failed(exc, conn)
             finally:
                 self._pool.give_back(conn)
+
+    def _failed(self, exc: Exception, conn: Connection | None) -> None:
+        """A sweep that failed: the database full, PostgreSQL unreachable (one line per outage), or a bug."""
+        if is_full_error(exc, self._pool.path.parent):
+            self._storage.note_full(exc, conn)
+        elif self._pool.url is not None and pg.is_unreachable(exc):
+            if not self._unreachable:
+                log.error("PostgreSQL cannot be reached (%s); expiring no lease until it is back, retrying "
+                          "every %.1f s", str(exc).splitlines()[0], self._every_s)
+            self._unreachable = True
+        else:
+            log.exception("lease sweep failed")
 
     def _sweep(self, store: Store) -> None:
         if not self._storage.full:

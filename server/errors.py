@@ -13,6 +13,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from server import pg
+from server.db import DatabaseUrlError
 from server.evo import EvolutionUnavailable
 from server.orchestrator import ConfigRefused
 from server.schemas import ErrorOut
@@ -28,7 +30,8 @@ _MEANING = {
     415: "the content type is not accepted",
     422: "a field is invalid: `detail` names it",
     501: "not available in this installation",
-    503: "the server cannot take this now (the database's disk or size limit is full): retry after Retry-After",
+    503: "the server cannot take this now (the database's disk or size limit is full, or PostgreSQL cannot "
+         "be reached): retry after Retry-After",
 }
 
 
@@ -92,6 +95,13 @@ async def _database(request: Request, exc: sqlite3.OperationalError) -> JSONResp
     return _full(request, cause)
 
 
+async def _unreachable(request: Request, exc: Exception) -> JSONResponse:
+    """PostgreSQL cannot be reached (down, restarting): 503 with Retry-After; nothing was written."""
+    if not pg.is_unreachable(exc):
+        raise exc
+    return _full(request, f"PostgreSQL cannot be reached now ({str(exc).splitlines()[0]})")
+
+
 async def _refused_full(request: Request, exc: DatabaseFull) -> JSONResponse:
     return _full(request, str(exc))
 
@@ -136,3 +146,8 @@ def add_handlers(app: FastAPI) -> None:
     app.add_exception_handler(EvolutionUnavailable, _unavailable)
     app.add_exception_handler(sqlite3.OperationalError, _database)
     app.add_exception_handler(DatabaseFull, _refused_full)
+    app.add_exception_handler(DatabaseUrlError, _unreachable)  # a new connection to PostgreSQL refused
+    if app.state.settings.database_url:  # psycopg is imported only for a PostgreSQL store
+        import psycopg
+
+        app.add_exception_handler(psycopg.OperationalError, _unreachable)

@@ -169,6 +169,18 @@ def connect(url: str) -> PgConnection:
     return PgConnection(raw, url)
 
 
+def is_unreachable(exc: BaseException) -> bool:
+    """Whether an exception says the PostgreSQL server cannot be reached now (it is down, restarting,
+    or the network to it is): not a fault of the request, and over once the server is back."""
+    from server.db import DatabaseUrlError
+
+    if isinstance(exc, DatabaseUrlError):
+        return True
+    import psycopg
+
+    return isinstance(exc, psycopg.OperationalError)
+
+
 def migration_files() -> list[tuple[int, str]]:
     """Return the packaged PostgreSQL migrations as `(number, sql)`, in order."""
     found = []

@@ -50,8 +50,9 @@ class ConnectionPool:
 
     def give_back(self, conn: Connection) -> None:
         """Keep a connection for reuse, or close it when enough are idle (or when it broke)."""
-        if getattr(conn, "broken", False):
+        if getattr(conn, "broken", False):  # PostgreSQL went away: the idle ones are from before, too
             conn.close()
+            self.close()
             return
         if conn.in_transaction:
             conn.execute("ROLLBACK")

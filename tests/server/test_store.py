@@ -457,3 +457,31 @@ def test_reevaluations_are_judged_after_the_commit_and_after_a_restart(new_db):
     Orchestrator(settings).resume(Store(connect(settings.database)))
     assert [s.get_individual(job.individual_id).fragile for job in rest] == [False, False]
     assert s.progress(run_id).fragile == 1
+
+
+def test_a_postgresql_outage_answers_503_and_the_server_carries_on_once_it_is_back(tmp_path):
+    from fastapi.testclient import TestClient
+    from server_helpers import settings_for
+
+    from server.app import create_app
+    from voxevo.tools.pgcluster import ClusterUnavailable, ThrowawayCluster
+
+    try:
+        cluster = ThrowawayCluster().start()  # a cluster of its own: this test stops it
+    except ClusterUnavailable as exc:
+        pytest.skip(f"PostgreSQL cases: {exc}")
+    try:
+        settings = settings_for(tmp_path, db=cluster.new_database(), full_retry_after_s=3)
+        with TestClient(create_app(settings)) as c:
+            run = {"config": {"population": 2, "generations": 0, "reevaluate_best": False}}
+            assert c.post("/runs", json=run).status_code == 201
+            cluster.pause()
+            answer = c.post("/jobs/claim", json={"worker_id": "w"})
+            assert answer.status_code == 503 and answer.headers["retry-after"] == "3", answer.text
+            assert answer.json()["detail"].startswith("database: PostgreSQL cannot be reached now (")
+            assert c.get("/runs/1").status_code == 503
+            cluster.resume()
+            answer = c.post("/jobs/claim", json={"worker_id": "w", "limit": 2})  # the dead connections are gone
+            assert answer.status_code == 200 and len(answer.json()["data"]) == 2
+    finally:
+        cluster.stop()

@@ -53,6 +53,8 @@ class LoadResult:
     doubled: int
     server_cpu_s: float
     server_rss_mb: float
+    server_wait_s: float = 0.0  # time the server's threads were ready to run and waited for a CPU
+    load_avg: float = 0.0  # the machine's 1-minute load average at the end (other work shares the CPUs)
     db_cpu_s: float | None = None  # PostgreSQL's processes (a throwaway cluster only)
     db_pss_mb: float | None = None
 
@@ -65,7 +67,8 @@ class LoadResult:
             f"{self.store:10s} N={self.workers:<4d} S={self.fake_eval_s:g} batch={self.batch}: "
             f"{self.jobs_per_s:7.1f} jobs/s, claim p50 {self.claim_p50_ms:6.1f} ms p99 {self.claim_p99_ms:7.1f} ms, "
             f"server {cores:.2f} cores {self.server_rss_mb:.0f} MB{db}; {self.failed_requests} failed requests, "
-            f"{self.lost} lost, {self.doubled} doubled ({self.jobs} jobs in {self.wall_s:.1f} s)"
+            f"{self.lost} lost, {self.doubled} doubled ({self.jobs} jobs in {self.wall_s:.1f} s; server waited "
+            f"{self.server_wait_s / self.wall_s:.2f} cores for a CPU, load average {self.load_avg:.1f})"
         )
 
 
@@ -147,6 +150,17 @@ def _cpu_s(pid: int, children: bool = False) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     ticks = int(fields[11]) + int(fields[12]) + (int(fields[13]) + int(fields[14]) if children else 0)
     return ticks / TICK
+
+
+def _run_delay_s(pid: int) -> float:
+    """Time a process's threads spent ready to run but waiting for a CPU (/proc/PID/task/*/schedstat)."""
+    total = 0
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            total += int((task / "schedstat").read_text().split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+    return total / 1e9
 
 
 def _status_kb(pid: int, key: str) -> int:
@@ -236,8 +250,9 @@ def run_load(db: str, store: str, workers: int, fake_eval_s: float, batch: int, 
     proc, url = _start_server(db, jobs)
     meter = _ClusterMeter(cluster_pid) if cluster_pid else None
     try:
-        answer = httpx.post(url + "/runs", json={"config": {"population": jobs, "generations": 0,
-                                                            "reevaluate_best": False}}, timeout=300.0)
+        config = {"population": jobs, "generations": 0, "reevaluate_best": False,
+                  "grid": {"x": 2, "y": 2, "z": 2}}  # a small lattice: 10,000 jobs within the breeding limit
+        answer = httpx.post(url + "/runs", json={"config": config}, timeout=300.0)
         if answer.status_code != 201:
             raise RuntimeError(f"POST /runs: {answer.status_code} {answer.text}")
         run_id = answer.json()["id"]
@@ -252,9 +267,9 @@ def run_load(db: str, store: str, workers: int, fake_eval_s: float, batch: int, 
 
         sampler = threading.Thread(target=sample, daemon=True)
         sampler.start()
-        cpu0, db0 = _cpu_s(proc.pid), meter.cpu_s() if meter else 0.0
+        cpu0, db0, wait0 = _cpu_s(proc.pid), meter.cpu_s() if meter else 0.0, _run_delay_s(proc.pid)
         state = asyncio.run(_drive(url, workers, batch, fake_eval_s, jobs))
-        cpu1, db1 = _cpu_s(proc.pid), meter.cpu_s() if meter else 0.0
+        cpu1, db1, wait1 = _cpu_s(proc.pid), meter.cpu_s() if meter else 0.0, _run_delay_s(proc.pid)
         stop.set()
         sampler.join()
         run = httpx.get(f"{url}/runs/{run_id}", timeout=60.0).json()
@@ -274,7 +289,8 @@ def run_load(db: str, store: str, workers: int, fake_eval_s: float, batch: int, 
         claim_p99_ms=1000 * latency[min(len(latency) - 1, int(0.99 * len(latency)))],
         claims=state.claims, failed_requests=state.failed,
         lost=jobs - len(state.accepted), doubled=sum(1 for n in state.claimed.values() if n > 1),
-        server_cpu_s=cpu1 - cpu0, server_rss_mb=max(peak_rss) / 1024,
+        server_cpu_s=cpu1 - cpu0, server_rss_mb=max(peak_rss) / 1024, server_wait_s=wait1 - wait0,
+        load_avg=os.getloadavg()[0],
         db_cpu_s=None if meter is None else db1 - db0,
         db_pss_mb=None if meter is None else meter.peak_pss_kb / 1024,
     )

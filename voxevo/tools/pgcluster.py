@@ -71,11 +71,19 @@ class ThrowawayCluster:
         """initdb, then pg_ctl start (waiting until it accepts connections)."""
         self._run(str(self.bindir / "initdb"), "-D", str(self.data), "-U", USER, "-A", "trust", "-E", "UTF8",
                   "--no-sync", "--no-instructions")
+        self.resume()
+        return self
+
+    def pause(self) -> None:
+        """Stop the server (fast shutdown), keeping its data: an outage that `resume` ends."""
+        self._run(str(self.bindir / "pg_ctl"), "-D", str(self.data), "-m", "fast", "-w", "stop")
+
+    def resume(self) -> None:
+        """pg_ctl start on the same port (waiting until it accepts connections)."""
         options = (f"-c listen_addresses=127.0.0.1 -p {self.port} -k {self.folder} -c fsync=off "
                    f"-c synchronous_commit=off -c full_page_writes=off -c max_connections={self.max_connections}")
         self._run(str(self.bindir / "pg_ctl"), "-D", str(self.data), "-o", options, "-l",
                   str(self.folder / "log"), "-w", "start")
-        return self
 
     def postmaster_pid(self) -> int:
         """The server's main process id (its backends are its children)."""
