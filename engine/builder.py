@@ -304,7 +304,10 @@ def _robot_params(scene: Scene, dt: float, ext, mat_voxel, voxel_mat) -> np.ndar
     actuated = act is not None and (act.amplitude != 0.0 or act.base != 0.0)
     # the energy budget applies when nothing but gravity can add energy: no actuation, no loads,
     # no prescribed motion
-    p[0, RP_ENERGY_CHECK] = float(not actuated and not np.abs(ext).any())
+    # (not with CVXS contact either: its 1.5-voxel spheres overlap diagonal neighbours more than 3 link hops
+    # apart at rest, a store of energy the budget does not count; collision_model "cvxs")
+    cvxs_contact = scene.collisions and scene.collision_model == "cvxs"
+    p[0, RP_ENERGY_CHECK] = float(not actuated and not np.abs(ext).any() and not cvxs_contact)
     p[0, RP_WEIGHT] = mat_voxel[voxel_mat, MV_WEIGHT].sum() if scene.gravity != 0.0 else 0.0
     p[0, RP_E_FLOOR] = 1e-9 * (mat_voxel[voxel_mat, MV_E] * scene.voxel_size**3).sum()
     p[0, RP_DT] = dt

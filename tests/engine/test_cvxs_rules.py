@@ -1,6 +1,7 @@
 """Tests the VoxCAD-era CVXS rules evosoro's bundled engines apply (Scene.rotation_damping, friction,
 collision_model): each rule's physics, its feature bit, and the VXA and scene-file round trips."""
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -125,3 +126,30 @@ def test_bad_rules_are_refused_naming_where():
         Scene(np.ones((1, 1, 1), int), [BLOCK], collision_model="soft").validate()
     with pytest.raises(SceneError, match=r"simulation.friction: expected 'voxelyze' or 'cvxs'"):
         parse_scene_text("materials: {a: {}}\ngrid: {layers: [['1']]}\nsimulation: {friction: ice}\n")
+
+
+# evosoro _voxcad_land_water (skriegman/evosoro @b95ec957, Voxelyze/*.cpp with g++ 12.2 -O3 -march=native,
+# driven like its voxelyzeMain; 2026-12-25): the fixture's COM height (m, plus half a voxel: evosoro's
+# voxel centres sit s/2 higher) after each 37 steps (0.0505 s) of the 367 it runs
+TABLE_NATIVE_Z = (0.130434, 0.107475, 0.081772, 0.059481, 0.054874, 0.062625, 0.065318, 0.063055, 0.062317)
+
+
+def _table_trace(model: str) -> np.ndarray:
+    scene = read_vxa(FIXTURES / "evosoro_table.vxa")
+    sim = Simulation(dataclasses.replace(scene, collision_model=model))
+    z = []
+    for _ in TABLE_NATIVE_Z:
+        sim.step(37)
+        assert sim.status == "ok", sim.reason  # the energy budget does not count contacts overlapping at rest
+        z.append(sim.com()[2] + 0.5 * scene.voxel_size)
+    return np.array(z)
+
+
+def test_a_folding_table_settles_as_evosoro_with_its_contact_rule():
+    """The belly voxels touch the legs at rest under evosoro's 1.5-voxel spheres (4 hops apart, over the
+    3-hop exemption) and push as the soft table sags onto them: with the CVXS contact the COM tracks
+    evosoro's to 1.5 % at every sample; with Voxelyze 0.9's (1.25 voxels, 5 hops) it is 3 % off or more."""
+    native = np.array(TABLE_NATIVE_Z)
+    cvxs, voxelyze = _table_trace("cvxs"), _table_trace("voxelyze")
+    assert np.abs(cvxs / native - 1).max() < 0.015
+    assert np.abs(voxelyze / native - 1).max() > 0.03
