@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sqlite3
-import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -38,9 +37,7 @@ def connect(path: str | Path) -> Connection:
         return pg.connect(str(path))
     if str(path) != ":memory:":
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-    conn = sqlite3.connect(str(path), isolation_level=None, timeout=BUSY_TIMEOUT_S, check_same_thread=False,
-                           factory=SqliteConnection)
-    conn.write_lock = _write_lock(path)
+    conn = sqlite3.connect(str(path), isolation_level=None, timeout=BUSY_TIMEOUT_S, check_same_thread=False)
     conn.row_factory = sqlite3.Row
     conn.execute("PRAGMA journal_mode=WAL")
     conn.execute("PRAGMA synchronous=NORMAL")
@@ -49,32 +46,6 @@ def connect(path: str | Path) -> Connection:
     # transactions are short: breeding, the one slow step, runs outside them (Store.breed).
     conn.execute(f"PRAGMA busy_timeout={int(BUSY_TIMEOUT_S * 1000):d}")
     return conn
-
-
-class SqliteConnection(sqlite3.Connection):
-    """An sqlite3 connection that knows the in-process lock its database's write transactions queue on.
-
-    SQLite's busy handler polls a held write lock with sleeps of up to 100 ms, so request threads that
-    contend for it (hundreds of workers claiming and reporting at once) mostly sleep while it is free:
-    at 200 workers a server answered claims in 7 s (p50) at 0.16 cores. Writers of one process queue
-    on this lock instead and each starts the moment the one before commits; SQLite's own lock still
-    orders them against other processes.
-    """
-
-    write_lock: threading.Lock | None = None
-
-
-_WRITE_LOCKS: dict[str, threading.Lock] = {}
-_WRITE_LOCKS_GUARD = threading.Lock()
-
-
-def _write_lock(path: str | Path) -> threading.Lock:
-    """The lock of one database file (each in-memory database is its own)."""
-    if str(path) == ":memory:":
-        return threading.Lock()
-    key = str(Path(path).resolve())
-    with _WRITE_LOCKS_GUARD:
-        return _WRITE_LOCKS.setdefault(key, threading.Lock())
 
 
 class DatabaseFileError(ValueError):
@@ -136,23 +107,16 @@ def transaction(conn: Connection, concurrent: bool = False) -> Iterator[Connecti
         with conn.transaction(concurrent):
             yield conn
         return
-    lock = getattr(conn, "write_lock", None)
-    # in turn with this process's other writers (SqliteConnection); past the busy timeout, SQLite decides
-    queued = lock is not None and lock.acquire(timeout=BUSY_TIMEOUT_S)
+    conn.execute("BEGIN IMMEDIATE")
     try:
-        conn.execute("BEGIN IMMEDIATE")
-        try:
-            yield conn
-        except BaseException:
-            # SQLite may have rolled the transaction back itself (SQLITE_FULL, SQLITE_IOERR, SQLITE_NOMEM
-            # can): a second ROLLBACK would raise and hide the error that ended it
-            if conn.in_transaction:
-                conn.execute("ROLLBACK")
-            raise
-        conn.execute("COMMIT")
-    finally:
-        if queued and lock is not None:
-            lock.release()
+        yield conn
+    except BaseException:
+        # SQLite may have rolled the transaction back itself (SQLITE_FULL, SQLITE_IOERR, SQLITE_NOMEM
+        # can): a second ROLLBACK would raise and hide the error that ended it
+        if conn.in_transaction:
+            conn.execute("ROLLBACK")
+        raise
+    conn.execute("COMMIT")
 
 
 def migration_files() -> list[tuple[int, str]]:
