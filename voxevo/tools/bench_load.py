@@ -223,7 +223,10 @@ def _start_server(db: str, jobs: int) -> tuple[subprocess.Popen, str]:
                VOXEVO_LEASE_S=str(LEASE_S))
     env.pop("VOXEVO_TOKEN", None)
     cmd = [sys.executable, "-m", "voxevo", "serve", "--db", db, "--port", str(port)]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # a session of its own: where the kernel groups CPU time by session (autogroup), the server then
+    # gets its own share, as on a head node, instead of one shared with the N clients
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     url = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
