@@ -1,7 +1,7 @@
 # The recommended walker search: evosoro's bodies, palette and task (configs/evosoro_walker.yaml: 6x6x6
 # CPPN bodies of four materials, 5 s runs with 1 s settling, self-collision, fitness = horizontal COM
-# travel in voxel lengths), searched better. At 1,000 fresh evaluations it beat random search on every
-# seed it ran, by 1.17x in the mean (docs/evolution-quality.md). What it changes:
+# travel in voxel lengths), searched better. At 1,000 fresh evaluations it beat random search on all 5
+# seeds, by 1.33x in the mean (median 1.22x; docs/evolution-quality.md). What it changes:
 #   - AFPO on fitness and age alone: the voxel-count and muscle-count objectives of evosoro's basic.py
 #     keep small, weak bodies on the Pareto front and take half its places;
 #   - output activations stay evosoro's sigmoid (mutation.output_functions: false): with evosoro's rule
