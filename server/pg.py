@@ -1,6 +1,11 @@
 """Provides the PostgreSQL side of the store: connections that run the store's named queries, write
 transactions, the numbered migrations of server/migrations/postgresql and the schema as text.
 
+A PgConnection borrows a real connection from the process's bounded pool (Pool, POOL_SIZE per
+database) for each statement, or from a transaction's BEGIN to its end, and never holds one while a
+request waits: a claim's long poll holds none. A connection held per request instead made 500 waiting
+workers ask PostgreSQL for 500 connections (683 requests refused at max_connections 300).
+
 A PgConnection answers the few calls the store makes of an sqlite3.Connection (`execute` with named
 `:params`, `fetchone`/`fetchall` rows indexed by position or name, `in_transaction`, `close`), so the
 store's parts run unchanged on either. Parameters are bound on the server, and a statement run a fifth
@@ -17,6 +22,7 @@ SKIP LOCKED`), so many workers claiming at once do not queue behind one another.
 from __future__ import annotations
 
 import re
+import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from functools import cache
@@ -82,59 +88,184 @@ def translate(sql: str) -> str:
     return _PARAM.sub(r"%(\1)s", sql.replace("%", "%%"))
 
 
-class PgConnection:
-    """A psycopg connection in autocommit mode that runs the store's SQL (see the module docstring).
+POOL_SIZE = 40  # connections open to one database at most (a server's request threads number 40)
+POOL_WAIT_S = 30.0  # how long a statement waits for one of them before it is answered 503
 
-    Args:
-        conn: the psycopg connection.
-        url: the database URL it was opened with (messages name it, without its password).
+
+class _Rows:
+    """A statement's rows, read to the end before its connection went back to the pool."""
+
+    def __init__(self, rows: list[Any]) -> None:
+        self._rows = rows
+
+    def fetchone(self) -> Any:
+        return self._rows[0] if self._rows else None
+
+    def fetchall(self) -> list[Any]:
+        return self._rows
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter(self._rows)
+
+
+class Pool:
+    """At most POOL_SIZE psycopg connections to one database, shared by every PgConnection on it.
+
+    A PgConnection holds one only for a statement, or for a transaction from BEGIN to COMMIT, never
+    while a request waits (a claim's long poll holds none), so hundreds of waiting workers need no
+    more connections than there are request threads (PostgreSQL's max_connections is 100 by default).
     """
 
-    def __init__(self, conn: psycopg.Connection, url: str) -> None:
-        self.raw = conn
+    def __init__(self, url: str, size: int = POOL_SIZE) -> None:
         self.url = url
+        self._idle: list[Any] = []
+        self._lock = threading.Lock()
+        self._slots = threading.BoundedSemaphore(size)
 
-    def execute(self, sql: str, params: dict[str, Any] | None = None) -> Any:
-        """Run one statement; "BEGIN" opens a read-only snapshot (SQLite's deferred read transaction).
+    def get(self) -> psycopg.Connection:
+        """An idle connection or a new one (waiting for a free slot).
+
+        Raises:
+            DatabaseUrlError: no slot came free within POOL_WAIT_S, or PostgreSQL cannot be reached.
+        """
+        from server.db import DatabaseUrlError
+
+        if not self._slots.acquire(timeout=POOL_WAIT_S):
+            raise DatabaseUrlError(f"{redact(self.url)}: all {POOL_SIZE} connections to PostgreSQL stayed "
+                                   f"busy for {POOL_WAIT_S:g} s")
+        with self._lock:
+            raw = self._idle.pop() if self._idle else None
+        if raw is not None:
+            return raw
+        try:
+            return _open(self.url)
+        except BaseException:
+            self._slots.release()
+            raise
+
+    def put(self, raw: psycopg.Connection) -> None:
+        """Take a connection back; a broken one is closed, and the idle ones with it (an outage)."""
+        import psycopg
+
+        status = raw.info.transaction_status
+        if raw.closed or status == psycopg.pq.TransactionStatus.UNKNOWN:
+            raw.close()
+            self.close_idle()
+        elif status != psycopg.pq.TransactionStatus.IDLE:
+            raw.close()  # a transaction left open: not to be reused
+        else:
+            with self._lock:
+                self._idle.append(raw)
+        self._slots.release()
+
+    def close_idle(self) -> None:
+        """Close every idle connection."""
+        with self._lock:
+            idle, self._idle = self._idle, []
+        for raw in idle:
+            raw.close()
+
+
+_POOLS: dict[str, Pool] = {}
+_POOLS_LOCK = threading.Lock()
+
+
+def pool(url: str) -> Pool:
+    """The process's pool of connections to one database URL."""
+    with _POOLS_LOCK:
+        return _POOLS.setdefault(url, Pool(url))
+
+
+class PgConnection:
+    """What the store runs its SQL on (see the module docstring): a connection of the pool borrowed
+    for each statement, or held from a transaction's BEGIN to its COMMIT or ROLLBACK.
+
+    Args:
+        url: the database URL (messages name it, without its password).
+    """
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self._pool = pool(url)
+        self._held: psycopg.Connection | None = None
+
+    def execute(self, sql: str, params: dict[str, Any] | None = None) -> _Rows:
+        """Run one statement; "BEGIN" opens a read-only snapshot (SQLite's deferred read transaction)
+        that holds its connection until "COMMIT" or "ROLLBACK".
 
         Returns:
-            The cursor (fetchone, fetchall).
+            Its rows (fetchone, fetchall).
         """
         if sql == "BEGIN":
-            sql = "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY"
-        return self.raw.execute(translate(sql) if params else sql, params or None)
+            self._hold().execute("BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY")
+            return _Rows([])
+        if sql in ("COMMIT", "ROLLBACK") and self._held is not None:
+            try:
+                self._held.execute(sql)
+            finally:
+                self._release()
+            return _Rows([])
+        with self.held() as raw:
+            cursor = raw.execute(translate(sql) if params else sql, params or None)
+            return _Rows(cursor.fetchall() if cursor.description is not None else [])
+
+    @contextmanager
+    def held(self) -> Iterator[psycopg.Connection]:
+        """The connection for a block: the one this transaction holds, or one borrowed for the block."""
+        if self._held is not None:
+            yield self._held
+            return
+        raw = self._pool.get()
+        try:
+            yield raw
+        finally:
+            self._pool.put(raw)
+
+    def _hold(self) -> psycopg.Connection:
+        if self._held is None:
+            self._held = self._pool.get()
+        return self._held
+
+    def _release(self) -> None:
+        raw, self._held = self._held, None
+        if raw is not None:
+            self._pool.put(raw)
 
     @property
     def in_transaction(self) -> bool:
         """Whether a transaction is open (or failed and not rolled back yet)."""
-        import psycopg
-
-        return self.raw.info.transaction_status != psycopg.pq.TransactionStatus.IDLE
+        return self._held is not None
 
     @contextmanager
     def transaction(self, concurrent: bool = False) -> Iterator[PgConnection]:
         """A write transaction: the write lock (shared for a claim), the block, COMMIT; ROLLBACK on error."""
-        self.raw.execute("BEGIN")
+        raw = self._hold()
         try:
+            raw.execute("BEGIN")
             lock = "pg_advisory_xact_lock_shared" if concurrent else "pg_advisory_xact_lock"
-            self.raw.execute(f"SELECT {lock}({WRITE_LOCK:d})")
+            raw.execute(f"SELECT {lock}({WRITE_LOCK:d})")
             yield self
+            raw.execute("COMMIT")
         except BaseException:
-            if self.in_transaction and not self.raw.closed:
-                self.raw.execute("ROLLBACK")
+            if not raw.closed and raw.info.transaction_status != _idle_status():
+                try:
+                    raw.execute("ROLLBACK")
+                except Exception:  # the connection is lost: the pool closes it
+                    pass
             raise
-        self.raw.execute("COMMIT")
-
-    @property
-    def broken(self) -> bool:
-        """Whether the connection is closed or lost (the server went away): not to be reused."""
-        import psycopg
-
-        return self.raw.closed or self.raw.info.transaction_status == psycopg.pq.TransactionStatus.UNKNOWN
+        finally:
+            self._release()
 
     def close(self) -> None:
-        """Close the connection."""
-        self.raw.close()
+        """Give back what this connection holds (a transaction left open is rolled back)."""
+        if self._held is not None:
+            self.execute("ROLLBACK")
+
+
+def _idle_status() -> Any:
+    import psycopg
+
+    return psycopg.pq.TransactionStatus.IDLE
 
 
 def _cause(exc: BaseException) -> str:
@@ -143,8 +274,25 @@ def _cause(exc: BaseException) -> str:
     return re.sub(r"^connection failed:\s*", "", text) or type(exc).__name__
 
 
+def _open(url: str) -> psycopg.Connection:
+    """A new psycopg connection in autocommit mode with sqlite3.Row-like rows.
+
+    Raises:
+        DatabaseUrlError: no PostgreSQL answers there, or it refuses us.
+    """
+    import psycopg
+
+    from server.db import DatabaseUrlError
+
+    try:
+        return psycopg.connect(url, autocommit=True, connect_timeout=CONNECT_TIMEOUT_S, row_factory=_row_factory)
+    except psycopg.Error as exc:
+        raise DatabaseUrlError(f"{redact(url)}: cannot connect to PostgreSQL ({_cause(exc)})") from None
+
+
 def connect(url: str) -> PgConnection:
-    """Open a connection in autocommit mode with sqlite3.Row-like rows.
+    """A connection to the database at `url` (its pool's; the first one opened here, so that a bad URL
+    or an unreachable server is said at once).
 
     Raises:
         DatabaseUrlError: the URL is malformed, or no PostgreSQL answers there, or it refuses us.
@@ -160,13 +308,10 @@ def connect(url: str) -> PgConnection:
         raise DatabaseUrlError(f"{redact(url)}: not a valid PostgreSQL URL ({_cause(exc)})") from None
     if not all(part.isdigit() for part in port.split(",")):
         raise DatabaseUrlError(f"{redact(url)}: not a valid PostgreSQL URL (port {port!r} is not a number)")
-    try:
-        raw = psycopg.connect(
-            url, autocommit=True, connect_timeout=CONNECT_TIMEOUT_S, row_factory=_row_factory,
-        )
-    except psycopg.Error as exc:
-        raise DatabaseUrlError(f"{redact(url)}: cannot connect to PostgreSQL ({_cause(exc)})") from None
-    return PgConnection(raw, url)
+    conn = PgConnection(url)
+    with conn.held():
+        pass
+    return conn
 
 
 def is_unreachable(exc: BaseException) -> bool:
@@ -218,14 +363,14 @@ def migrate(conn: PgConnection, newer_error: type[Exception]) -> int:
     for number, sql in files:
         if number <= version:
             continue
-        with conn.transaction():
-            conn.raw.execute(f"CREATE TABLE IF NOT EXISTS {VERSION_TABLE} (version BIGINT NOT NULL)")
+        with conn.transaction(), conn.held() as raw:
+            raw.execute(f"CREATE TABLE IF NOT EXISTS {VERSION_TABLE} (version BIGINT NOT NULL)")
             version = schema_version(conn)  # under the write lock
             if number <= version:
                 continue  # another connection applied it while this one waited
-            conn.raw.execute(sql.encode())  # a script: several statements
-            conn.raw.execute(f"DELETE FROM {VERSION_TABLE}")
-            conn.raw.execute(f"INSERT INTO {VERSION_TABLE} (version) VALUES ({number:d})")
+            raw.execute(sql.encode())  # a script: several statements
+            raw.execute(f"DELETE FROM {VERSION_TABLE}")
+            raw.execute(f"INSERT INTO {VERSION_TABLE} (version) VALUES ({number:d})")
         version = number
     return version
 
@@ -236,22 +381,22 @@ def check_writable(conn: PgConnection) -> str | None:
     import psycopg
 
     try:
-        with _rolled_back(conn):
-            if conn.raw.execute("SHOW transaction_read_only").fetchone()[0] == "on":  # type: ignore[index]
+        with conn.held() as raw, _rolled_back(raw):
+            if raw.execute("SHOW transaction_read_only").fetchone()[0] == "on":  # type: ignore[index]
                 return "the server is read-only: a standby, or default_transaction_read_only is on"
-            conn.raw.execute(f"CREATE TABLE IF NOT EXISTS {VERSION_TABLE} (version BIGINT NOT NULL)")
+            raw.execute(f"CREATE TABLE IF NOT EXISTS {VERSION_TABLE} (version BIGINT NOT NULL)")
     except psycopg.Error as exc:
         return _cause(exc)
     return None
 
 
 @contextmanager
-def _rolled_back(conn: PgConnection) -> Iterator[None]:
-    conn.raw.execute("BEGIN")
+def _rolled_back(raw: psycopg.Connection) -> Iterator[None]:
+    raw.execute("BEGIN")
     try:
         yield
     finally:
-        conn.raw.execute("ROLLBACK")
+        raw.execute("ROLLBACK")
 
 
 _COLUMNS = """

@@ -11,6 +11,7 @@ from typing import Annotated, Any
 from fastapi import Depends, HTTPException, Path, Request, Response
 from fastapi.routing import APIRoute
 
+from server import pg
 from server.db import Connection, connect
 from server.orchestrator import Orchestrator
 from server.schemas import ID_MAX, BadInput, parse_json
@@ -23,7 +24,7 @@ class ConnectionPool:
 
     Args:
         path: the database file.
-        size: idle connections kept (a PostgreSQL connection is a server process: 64 are kept).
+        size: idle SQLite connections kept (PostgreSQL's are server.pg.Pool's, POOL_SIZE at most).
         max_bytes: the database's size limit (SQLite's max_page_count, set on every connection handed
             out, so a changed limit holds from the next request on); None: SQLite's own.
         url: a PostgreSQL URL to connect to instead of the file (`path` then only places videos).
@@ -35,14 +36,16 @@ class ConnectionPool:
         self.path = path
         self.url = url
         self.max_bytes = max_bytes if url is None else None
-        self._idle: queue.LifoQueue[Connection] = queue.LifoQueue(maxsize=size if url is None else 64)
+        self._idle: queue.LifoQueue[Connection] = queue.LifoQueue(maxsize=size)
 
     def acquire(self) -> Connection:
         """Return an idle connection, or a new one."""
+        if self.url is not None:  # a handle on the process's bounded pool (server.pg.Pool): no I/O here
+            return pg.PgConnection(self.url)
         try:
             conn = self._idle.get_nowait()
         except queue.Empty:
-            conn = connect(self.url or self.path)
+            conn = connect(self.path)
         if self.max_bytes is not None:
             page_size = conn.execute("PRAGMA page_size").fetchone()[0]
             conn.execute(f"PRAGMA max_page_count = {max(self.max_bytes // page_size, 1):d}")
@@ -50,9 +53,8 @@ class ConnectionPool:
 
     def give_back(self, conn: Connection) -> None:
         """Keep a connection for reuse, or close it when enough are idle (or when it broke)."""
-        if getattr(conn, "broken", False):  # PostgreSQL went away: the idle ones are from before, too
-            conn.close()
-            self.close()
+        if self.url is not None:
+            conn.close()  # gives back what it holds
             return
         if conn.in_transaction:
             conn.execute("ROLLBACK")
@@ -63,6 +65,8 @@ class ConnectionPool:
 
     def close(self) -> None:
         """Close every idle connection."""
+        if self.url is not None:
+            pg.pool(self.url).close_idle()
         while True:
             try:
                 self._idle.get_nowait().close()

@@ -137,6 +137,7 @@ def test_a_read_only_postgresql_database_is_refused_in_one_line(postgres_cluster
     conn = connect(url)
     conn.execute(f"ALTER DATABASE {url.rsplit('/', 1)[1]} SET default_transaction_read_only = on")
     conn.close()
+    pg.pool(url).close_idle()  # the setting holds for new connections: as in a server started now
     with pytest.raises(DatabaseFileError, match=r"the database cannot be written \(the server is read-only"):
         Store.open(url)
     assert main(["serve", "--db", url, "--port", "0"]) == 2
