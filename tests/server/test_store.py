@@ -486,3 +486,37 @@ def test_a_postgresql_outage_answers_503_and_the_server_carries_on_once_it_is_ba
             assert answer.status_code == 200 and len(answer.json()["data"]) == 2
     finally:
         cluster.stop()
+
+
+def test_eight_workers_claiming_and_reporting_at_once_do_each_job_once(new_db):
+    """Claims beside each other (PostgreSQL: FOR UPDATE SKIP LOCKED under a shared lock) and reports
+    beside them: no job leased twice, every result accepted once."""
+    path = new_db("eight")
+    setup = Store.open(path)
+    run_id = _run_with_jobs(setup, 300)
+    claimed: list[list[int]] = [[] for _ in range(8)]
+    refused: list[str] = []
+    start = threading.Barrier(8)
+
+    def work(i: int) -> None:
+        s = Store(connect(path))
+        start.wait()
+        while True:
+            token, jobs = s.claim(f"w{i}", 3, lease_s=60, workers=8)
+            if not jobs:
+                break
+            claimed[i].extend(j.job.id for j in jobs)
+            items = [(LeaseRef(j.job.id, token), Outcome("ok", float(j.local_id))) for j in jobs]
+            refused.extend(r for _, r, _ in s.report_many(f"w{i}", items) if r is not None)
+        s.close()
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    ids = [job_id for c in claimed for job_id in c]
+    assert sorted(ids) == sorted(set(ids)) and len(ids) == 300 and refused == []
+    assert setup.progress(run_id).individuals == {"ok": 300}
+    assert setup.progress(run_id).jobs == {"done": 300}
+    setup.close()
