@@ -6,7 +6,7 @@ import ipaddress
 from pathlib import Path
 from typing import Annotated
 
-from pydantic import Field, PositiveInt, model_validator
+from pydantic import Field, PositiveInt, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from server import DEFAULT_PORT, pg
@@ -59,6 +59,13 @@ class ServerSettings(BaseSettings):
         if isinstance(data, dict) and pg.is_url(data.get("db")):
             data = {k: v for k, v in data.items() if k != "db"} | {"database_url": data["db"]}
         return data
+
+    @field_validator("database_url")
+    @classmethod
+    def _postgresql_url(cls, url: str | None) -> str | None:
+        if url is not None and not pg.is_url(url):
+            raise ValueError("must be a postgresql:// (or postgres://) URL, e.g. postgresql://user@host/dbname")
+        return url
 
     @property
     def database(self) -> Path | str:

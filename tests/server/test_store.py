@@ -520,3 +520,14 @@ def test_eight_workers_claiming_and_reporting_at_once_do_each_job_once(new_db):
     assert setup.progress(run_id).individuals == {"ok": 300}
     assert setup.progress(run_id).jobs == {"done": 300}
     setup.close()
+
+
+def test_a_database_url_that_is_not_postgresql_is_one_line(monkeypatch, tmp_path, capsys):
+    from voxevo.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("VOXEVO_DATABASE_URL", "garbage")
+    assert main(["serve", "--port", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "VOXEVO_DATABASE_URL 'garbage'" in err[0] and "postgresql://" in err[0], err
+    assert list(tmp_path.iterdir()) == []  # no SQLite file named after it
