@@ -68,6 +68,21 @@ def test_client_backs_off_while_the_server_is_unreachable(tmp_path):
     assert 0.5 < time.monotonic() - start < 5.0
 
 
+def test_a_worker_that_cannot_reach_the_server_says_so_once_not_per_try(tmp_path, caplog):
+    import logging
+
+    from server.local import free_port
+    from worker.client import ServiceClient, ServiceError
+
+    caplog.set_level(logging.INFO)
+    client = ServiceClient(f"http://127.0.0.1:{free_port()}", timeout_s=0.2)
+    with pytest.raises(ServiceError, match="ConnectError"):
+        client.request("GET", "/health", retry_for_s=2.5)  # four or five tries, backing off from 0.1 s
+    said = [r.getMessage() for r in caplog.records if "server unavailable" in r.getMessage()]
+    assert len(said) == 1 and "ConnectError" in said[0] and "then with back-off" in said[0], said
+    client.close()
+
+
 def test_an_idle_worker_says_so_once_then_keeps_quiet_until_work_arrives(caplog):
     import logging
 
