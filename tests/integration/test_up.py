@@ -20,6 +20,12 @@ def _up(*args: str) -> list[str]:
     return [sys.executable, "-m", "voxevo", "up", *args]
 
 
+def _ctrl_c_default() -> None:
+    """In the child before exec: Ctrl-C's default disposition, so its Python raises KeyboardInterrupt
+    on SIGINT even when the tests run as a background job (which inherits SIGINT ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_up_writes_the_champions_video_and_vxa_beside_the_database(tmp_path):
     from engine.vxa import read_vxa
 
@@ -54,7 +60,8 @@ def test_up_serve_keeps_the_server_up_after_the_run(tmp_path):
     config.write_text(TINY_YAML)
     db = tmp_path / "serve.sqlite"
     proc = subprocess.Popen(_up(str(config), "--db", str(db), "--workers", "1", "--fake-eval", "0.01", "--serve"),
-                            cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            cwd=ROOT, env=_env(), preexec_fn=_ctrl_c_default, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
     try:
         lines: list[str] = []
         deadline = time.monotonic() + 120
@@ -80,7 +87,8 @@ def test_ctrl_c_says_which_commands_carry_the_run_on(tmp_path):
     config.write_text("population: 4\ngenerations: 50\nseed: 2\ngrid: {x: 4, y: 4, z: 4}\n")
     db = tmp_path / "stop.sqlite"
     proc = subprocess.Popen(_up(str(config), "--db", str(db), "--workers", "1", "--fake-eval", "0.2"),
-                            cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            cwd=ROOT, env=_env(), preexec_fn=_ctrl_c_default, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
     try:
         wait_until(lambda: done_jobs(db) > 0, 60, "a first result")
         proc.send_signal(signal.SIGINT)
