@@ -11,6 +11,7 @@ import numpy as np
 from engine.errors import SceneError
 from engine.layout import (
     F_COLLIDE,
+    F_CVXS_BOND_MODE,
     F_CVXS_CONTACT,
     F_CVXS_FRICTION,
     F_CVXS_STRAIN,
@@ -52,6 +53,7 @@ from engine.layout import (
     MV_C_GLOBAL_ROT,
     MV_COLS,
     MV_CTE,
+    MV_CVXS_BOND_MODE,
     MV_CVXS_CONTACT,
     MV_CVXS_STRAIN,
     MV_E,
@@ -105,12 +107,13 @@ F32 = np.float32
 
 def voxel_material_table(materials: list[Material], s: float, gravity: float, volume: bool = False,
                          rotation_damping: float = 1.0, cvxs_contact: bool = False,
-                         cvxs_strain: bool = False) -> np.ndarray:
+                         cvxs_strain: bool = False, cvxs_bond_mode: bool = False) -> np.ndarray:
     """Derived per-material constants in float32 as Voxelyze keeps them (section 2.1); with `volume`
     (the scene's volume effects) each material's Poisson ratio enters MV_NU; `rotation_damping`
     (Scene.rotation_damping) scales the global damping of rotation, MV_C_GLOBAL_ROT (1: unchanged);
-    `cvxs_contact` (Scene.collision_model "cvxs") and `cvxs_strain` (Scene.bond_strain "cvxs") set
-    MV_CVXS_CONTACT and MV_CVXS_STRAIN, switches per robot of a batch (each has its own rows)."""
+    `cvxs_contact`, `cvxs_strain` and `cvxs_bond_mode` (Scene.collision_model, bond_strain, bond_mode
+    "cvxs") set MV_CVXS_CONTACT, MV_CVXS_STRAIN and MV_CVXS_BOND_MODE, switches per robot of a batch
+    (each robot has its own rows)."""
     t = np.zeros((len(materials), MV_COLS), np.float64)
     s32 = F32(s)
     for r, m in enumerate(materials):
@@ -137,6 +140,7 @@ def voxel_material_table(materials: list[Material], s: float, gravity: float, vo
         t[r, MV_NU] = F32(m.poissons_ratio) if volume else 0.0
         t[r, MV_CVXS_CONTACT] = float(cvxs_contact)
         t[r, MV_CVXS_STRAIN] = float(cvxs_strain)
+        t[r, MV_CVXS_BOND_MODE] = float(cvxs_bond_mode)
     return t
 
 
@@ -337,7 +341,8 @@ def scene_features(robot_param: np.ndarray, voxel_mat, dof, ext, n_surface: int,
 
     mat_link (the link-material table, rows only for the material pairs links use) gives F_POISSON
     (volume effects with nu != 0) and F_NONLINEAR (a link with a stress-strain curve); mat_voxel
-    gives F_CVXS_CONTACT and F_CVXS_STRAIN (their switches, with self-collision or actuation on).
+    gives F_CVXS_CONTACT, F_CVXS_STRAIN and F_CVXS_BOND_MODE (their switches; the first two with
+    self-collision or actuation on).
     """
     p = robot_param[0]
     bits = 0
@@ -353,6 +358,7 @@ def scene_features(robot_param: np.ndarray, voxel_mat, dof, ext, n_surface: int,
     if mat_voxel is not None and len(voxel_mat):
         bits |= F_CVXS_CONTACT if bits & F_COLLIDE and mat_voxel[voxel_mat[0], MV_CVXS_CONTACT] != 0.0 else 0
         bits |= F_CVXS_STRAIN if bits & F_THERMAL and mat_voxel[voxel_mat[0], MV_CVXS_STRAIN] != 0.0 else 0
+        bits |= F_CVXS_BOND_MODE if mat_voxel[voxel_mat[0], MV_CVXS_BOND_MODE] != 0.0 else 0
     if mat_link is not None and len(mat_link):
         bits |= F_POISSON if (mat_link[:, ML_NU] != 0.0).any() else 0
         bits |= F_NONLINEAR if (mat_link[:, ML_NPTS] > 0.0).any() else 0
@@ -380,7 +386,7 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     link_mat, mat_link = _link_materials(scene, materials, voxel_mat, link_ends)
     mat_voxel = voxel_material_table(materials, scene.voxel_size, scene.gravity, bool(scene.volume_effects),
                                      scene.rotation_damping, scene.collision_model == "cvxs",
-                                     scene.bond_strain == "cvxs")
+                                     scene.bond_strain == "cvxs", scene.bond_mode == "cvxs")
     dof, ext = _boundary_arrays(scene, ids, len(index))
     dt_ref = reference_time_step(mat_voxel, mat_link, voxel_mat, link_ends, link_mat)
     if dt is None:

@@ -24,6 +24,7 @@ from numba.extending import intrinsic
 from engine.jit import NJ as _NJ  # registers the kernel sources' cache stamp (engine.jit)
 from engine.layout import (
     F_COLLIDE,
+    F_CVXS_BOND_MODE,
     F_CVXS_CONTACT,
     F_CVXS_FRICTION,
     F_CVXS_STRAIN,
@@ -69,6 +70,7 @@ from engine.layout import (
     MV_C_GLOBAL_LIN,
     MV_C_GLOBAL_ROT,
     MV_CTE,
+    MV_CVXS_BOND_MODE,
     MV_CVXS_CONTACT,
     MV_CVXS_STRAIN,
     MV_E,
@@ -181,6 +183,26 @@ def _set_temperatures(r, t, model, state):
         voxel_len[i] = f32(factor)
 
 
+# CVXS_BondInternal's small-angle limits (PREC_MED, evosoro's build): the relative rotation of the two
+# voxels (quaternion w of 0.0173 rad, 1.1 x that to leave), the turn (|y| + |z|) / x (0.05, 1.1 x) and
+# the extension x / L0 (1.3, 1.1 x)
+CVXS_SMALL_W = math.cos(0.5 * 1.732e-2)
+CVXS_SMALLISH_W = math.cos(0.5 * 1.1 * 1.732e-2)
+
+
+@njit(inline="always", **_NJ)
+def _cvxs_large(large, dx, side, rest, q2w):
+    """Whether a link is in large-angle mode after this step by CVXS_BondInternal::CalcLinForce's rule:
+    a large link turns small when the relative rotation, the turn and the extension are all under
+    their limits; a small one turns large when any passes 1.1 x its limit. Voxelyze 0.9 tests the
+    turn and |1 - x / L0| only."""
+    turn = side / dx if dx != 0.0 else math.inf
+    perc = dx / rest
+    if large:
+        return not (q2w > CVXS_SMALL_W and turn < 0.05 and perc < 1.3)
+    return not (q2w > CVXS_SMALLISH_W) or turn > 0.055 or perc > 1.43
+
+
 @njit(inline="always", **_NJ)
 def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxel, link_ends, link_mat,
                  mat_link, voxel_size,
@@ -218,7 +240,11 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
     # the two divisions: side < 0.059 dx and |dx - L0| < 0.59 L0 cannot round to past 0.06 or 0.6; a
     # large one with side > 0.051 dx cannot round to under 0.05.
     side = abs(dz) + abs(dy)
-    if large:
+    if (features & F_CVXS_BOND_MODE) and mat_voxel[mn, MV_CVXS_BOND_MODE] != 0.0:
+        if _cvxs_large(large, dx, side, rest, q2w) != large:
+            large = not large
+            flags = ((flags | LF_LARGE) if large else (flags & ~LF_LARGE)) & ~LF_VEL_VALID
+    elif large:
         if not (dx > 0.0 and side > 0.051 * dx):  # else turn > 0.05 for sure: it stays large
             turn = f32(side / dx)
             ext = f32(abs(1.0 - dx / rest))

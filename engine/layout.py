@@ -25,7 +25,8 @@ MV_C_BOND = 15  # 2 sqrt(m) zeta / dt, bond damping per unit bond-frame velocity
 MV_NU = 16  # Poisson's ratio in the volume effects (0 unless the scene has them, section 11.3)
 MV_CVXS_CONTACT = 17  # 1 if the voxel's robot uses the CVXS self-contact (Scene.collision_model "cvxs")
 MV_CVXS_STRAIN = 18  # 1 if the voxel's robot strains its links over the nominal size (Scene.bond_strain "cvxs")
-MV_COLS = 19
+MV_CVXS_BOND_MODE = 19  # 1 if the voxel's robot switches link modes by the CVXS rule (Scene.bond_mode "cvxs")
+MV_COLS = 20
 
 # Link-material table `mat_link` (n_link_materials, ML_COLS): the composite of two voxel materials.
 ML_E = 0  # Pa, harmonic mean (springs in series)
@@ -124,12 +125,15 @@ F_CVXS_FRICTION = 1024
 F_CVXS_CONTACT = 2048
 # axial strain over the nominal voxel size (Scene.bond_strain "cvxs", CVXS_BondInternal; with actuation)
 F_CVXS_STRAIN = 4096
-F_ALL = 8191
+# the small/large-angle switch of CVXS_BondInternal (Scene.bond_mode "cvxs")
+F_CVXS_BOND_MODE = 8192
+F_ALL = 16383
 FEATURE_NAMES = {F_GRAVITY: "gravity", F_FLOOR: "floor", F_COLLIDE: "collisions", F_THERMAL: "actuation",
                  F_FIXED: "fixed", F_LOADS: "loads", F_MULTI: "materials", F_POISSON: "poisson",
                  F_NONLINEAR: "nonlinear", F_DRAG: "drag", F_CVXS_FRICTION: "cvxs_friction",
-                 F_CVXS_CONTACT: "cvxs_contact", F_CVXS_STRAIN: "cvxs_strain"}
+                 F_CVXS_CONTACT: "cvxs_contact", F_CVXS_STRAIN: "cvxs_strain",
+                 F_CVXS_BOND_MODE: "cvxs_bond_mode"}
 F_WIDE_LINKS = F_POISSON | F_NONLINEAR  # features that need the LS_COLS_FULL link state
 # bits each pass of a step reads (the rest do not change its code)
-F_LINK_PASS = F_THERMAL | F_MULTI | F_POISSON | F_NONLINEAR | F_CVXS_STRAIN
+F_LINK_PASS = F_THERMAL | F_MULTI | F_POISSON | F_NONLINEAR | F_CVXS_STRAIN | F_CVXS_BOND_MODE
 F_CONTACT_PASS = F_THERMAL | F_MULTI | F_CVXS_CONTACT

@@ -17,7 +17,7 @@ from engine.materials import MATERIAL_RANGES, Material
 
 STANDARD_GRAVITY = 9.80665  # m/s^2, Voxelyze's 1 g
 FRICTION_RULES = ("voxelyze", "cvxs")  # Scene.friction
-CVXS_CHOICES = ("voxelyze", "cvxs")  # Scene.collision_model, Scene.bond_strain
+CVXS_CHOICES = ("voxelyze", "cvxs")  # Scene.collision_model, bond_strain, bond_mode
 
 # Limits Scene.validate enforces so that building and stepping stay finite and in memory:
 # - grid cells (the bounding box, empty cells included): the reader and the builder allocate a few
@@ -183,6 +183,9 @@ class Scene:
     # bond_strain: a link's axial strain with actuation, "voxelyze" ((l - L0) / L0, L0 the thermal rest
     # length) or "cvxs" (CVXS_BondInternal::CalcLinForce: (l - L0) / s, s the nominal voxel size)
     bond_strain: str = "voxelyze"
+    # bond_mode: when a link leaves small-angle mode, "voxelyze" (turn over 0.06 or |1 - x / L0| over
+    # 0.6) or "cvxs" (CVXS_BondInternal::CalcLinForce: also once the voxels turn 0.019 rad apart)
+    bond_mode: str = "voxelyze"
     # which voxels take part in self-collision: "surface" (fewer than 6 links; Voxelyze) or "all"
     collision_voxels: str = "surface"
     # candidate lists are rebuilt once a voxel drifts this far (voxels; Voxelyze: 0.5); 0 = every step
@@ -282,7 +285,7 @@ class Scene:
                              "the global damping of rotation)")
         if self.friction not in FRICTION_RULES:
             raise SceneError(f"{where}: friction must be one of {', '.join(FRICTION_RULES)}, not {self.friction!r}")
-        for name in ("collision_model", "bond_strain"):
+        for name in ("collision_model", "bond_strain", "bond_mode"):
             if getattr(self, name) not in CVXS_CHOICES:
                 raise SceneError(f"{where}: {name} must be one of {', '.join(CVXS_CHOICES)}, "
                                  f"not {getattr(self, name)!r}")

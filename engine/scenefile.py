@@ -153,7 +153,7 @@ def _apply_simulation(scene: Scene, sim: _Obj) -> None:
     scene.volume_effects = _flag(sim.get("volume_effects", False), sim.key("volume_effects"))
     # the voxel model's rules (Scene.rotation_damping, friction, collision_model; VoxCAD-era "cvxs")
     scene.rotation_damping = _number(sim.get("rotation_damping", 1.0), sim.key("rotation_damping"))
-    for key in ("friction", "collision_model", "bond_strain"):
+    for key in ("friction", "collision_model", "bond_strain", "bond_mode"):
         value = sim.get(key, "voxelyze")
         if value not in ("voxelyze", "cvxs"):
             raise SceneError(f"{sim.key(key)}: expected 'voxelyze' or 'cvxs', got {value!r}")
@@ -378,7 +378,7 @@ def scene_to_dict(scene: Scene) -> dict:
                           "volume_effects": bool(scene.volume_effects)}
     if scene.rotation_damping != 1.0:
         data["simulation"]["rotation_damping"] = float(scene.rotation_damping)
-    for key in ("friction", "collision_model", "bond_strain"):
+    for key in ("friction", "collision_model", "bond_strain", "bond_mode"):
         if getattr(scene, key) != "voxelyze":
             data["simulation"][key] = getattr(scene, key)
     return data

@@ -151,7 +151,7 @@ def read_cvxs_rules(ctx: ReadContext, sim: Node) -> dict:
     """The Scene fields of the voxel model: for evosoro files (either engine) the CVXS rules their
     bundled Voxelyze applies (docs/vxa-dialects.md: CVXS_Voxel::EulerStep's angular damping 10 x
     SlowDampingZ, CVXS_Voxel::CalcFloorEffect's friction, CVXS_BondCollision's contact,
-    CVXS_BondInternal's strain over the nominal size), Voxelyze
+    CVXS_BondInternal's strain over the nominal size and small-angle rule), Voxelyze
     0.9's otherwise; a file voxevo wrote says which in Simulator/Features/Voxevo* (writer.py)."""
     feats = sim.sub("Features")
     evosoro = ctx.info.evosoro_engine is not None
@@ -160,7 +160,7 @@ def read_cvxs_rules(ctx: ReadContext, sim: Node) -> dict:
         raise SceneError(f"{feats.path}/VoxevoRotationDamping: {rotation!r} must be >= 0")
     out: dict = {"rotation_damping": rotation}
     for field, tag in (("friction", "VoxevoFriction"), ("collision_model", "VoxevoCollisionModel"),
-                       ("bond_strain", "VoxevoBondStrain")):
+                       ("bond_strain", "VoxevoBondStrain"), ("bond_mode", "VoxevoBondMode")):
         out[field] = feats.text(tag, "cvxs" if evosoro else "voxelyze").strip()
         if out[field] not in ("voxelyze", "cvxs"):
             raise SceneError(f"{feats.path}/{tag}: {out[field]!r} must be 'voxelyze' or 'cvxs'")

@@ -14,7 +14,7 @@ _QUIET = {
     "Simulator/Integration/VoxevoDtFrac",
     "Simulator/Features/VoxevoPoissonInShear", "Simulator/Features/VoxevoRotationDamping",
     "Simulator/Features/VoxevoFriction", "Simulator/Features/VoxevoCollisionModel",
-    "Simulator/Features/VoxevoBondStrain",
+    "Simulator/Features/VoxevoBondStrain", "Simulator/Features/VoxevoBondMode",
     "Simulator/Damping", "Simulator/Collisions/SelfColEnabled",
     "Simulator/Collisions/ColSystem", "Simulator/Collisions/CollisionHorizon",
     "Simulator/Features/VolumeEffectsEnabled", "Simulator/Features/FluidDampEnabled",

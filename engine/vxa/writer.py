@@ -166,6 +166,8 @@ def _write_simulator(out: _XmlOut, scene: Scene, lost: list[str]) -> None:
         features["VoxevoCollisionModel"] = scene.collision_model
     if scene.bond_strain != "voxelyze":
         features["VoxevoBondStrain"] = scene.bond_strain
+    if scene.bond_mode != "voxelyze":
+        features["VoxevoBondMode"] = scene.bond_mode
     out.leaves("Features", features)
     _write_stop(out, scene, lost)
     if scene.actuation is not None:

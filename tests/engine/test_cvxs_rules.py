@@ -1,5 +1,6 @@
 """Tests the VoxCAD-era CVXS rules evosoro's bundled engines apply (Scene.rotation_damping, friction,
-collision_model): each rule's physics, its feature bit, and the VXA and scene-file round trips."""
+collision_model, bond_strain, bond_mode): each rule's physics, its feature bit, and the VXA and
+scene-file round trips."""
 
 import dataclasses
 import math
@@ -8,8 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine import Material, Scene, SceneError, Simulation
-from engine.layout import F_COLLIDE, F_CVXS_CONTACT, F_CVXS_FRICTION, F_FLOOR, F_GRAVITY
+from engine import Actuation, Material, Scene, SceneError, Simulation
+from engine.layout import (
+    F_COLLIDE,
+    F_CVXS_BOND_MODE,
+    F_CVXS_CONTACT,
+    F_CVXS_FRICTION,
+    F_CVXS_STRAIN,
+    F_FLOOR,
+    F_GRAVITY,
+    LF_LARGE,
+    LS_STRAIN,
+)
 from engine.scenefile import parse_scene_text, scene_from_dict, scene_to_dict
 from engine.vxa import parse_vxa, read_vxa, scene_to_vxa
 
@@ -94,6 +105,19 @@ def test_cvxs_contact_reaches_one_and_a_half_voxels_with_stiffness_e_s():
     assert np.array_equal(voxelyze.state.voxel_mom, np.zeros((2, 3)))
 
 
+def test_cvxs_bond_mode_leaves_small_angles_once_the_voxels_turn_apart():
+    """CVXS_BondInternal: a link whose voxels turn 0.03 rad apart (about the link axis, so no turn of
+    the bond line and no extension) goes to large-angle mode; Voxelyze 0.9's rule keeps it small."""
+    flags = {}
+    for mode in ("cvxs", "voxelyze"):
+        sim = Simulation(Scene(np.ones((2, 1, 1), int), [SPINNER], voxel_size=S, bond_mode=mode))
+        assert bool(sim.features & F_CVXS_BOND_MODE) == (mode == "cvxs")
+        sim.state.voxel_q[1] = [math.cos(0.015), math.sin(0.015), 0.0, 0.0]  # 0.03 rad about x
+        sim.step(1)
+        flags[mode] = int(sim.state.link_flags[0]) & LF_LARGE
+    assert flags == {"cvxs": LF_LARGE, "voxelyze": 0}
+
+
 def test_without_the_rules_nothing_is_compiled_in():
     scene = Scene(np.array([1, 0, 1]).reshape(3, 1, 1), [BLOCK], voxel_size=S, gravity=G, floor=True,
                   collisions=True)
@@ -103,15 +127,18 @@ def test_without_the_rules_nothing_is_compiled_in():
 def test_evosoro_files_read_with_the_cvxs_rules_and_others_without():
     for name in ("evosoro_walker.vxa", "evosoro_land_water.vxa"):
         scene = read_vxa(FIXTURES / name)
-        assert (scene.rotation_damping, scene.friction, scene.collision_model) == (10.0, "cvxs", "cvxs")
+        assert (scene.rotation_damping, scene.friction, scene.collision_model, scene.bond_strain,
+                scene.bond_mode) == (10.0, "cvxs", "cvxs", "cvxs", "cvxs")
     scene = read_vxa(FIXTURES / "voxcad_cantilever.vxa")
-    assert (scene.rotation_damping, scene.friction, scene.collision_model) == (1.0, "voxelyze", "voxelyze")
+    assert (scene.rotation_damping, scene.friction, scene.collision_model, scene.bond_strain,
+            scene.bond_mode) == (1.0, "voxelyze", "voxelyze", "voxelyze", "voxelyze")
 
 
 def test_the_rules_round_trip_through_vxa_and_scene_files():
     scene = read_vxa(FIXTURES / "evosoro_walker.vxa")  # voxevo's writer writes no Simulator/GA
     for back in (parse_vxa(scene_to_vxa(scene)), scene_from_dict(scene_to_dict(scene))):
-        assert (back.rotation_damping, back.friction, back.collision_model) == (10.0, "cvxs", "cvxs")
+        assert (back.rotation_damping, back.friction, back.collision_model, back.bond_strain,
+                back.bond_mode) == (10.0, "cvxs", "cvxs", "cvxs", "cvxs")
     plain = scene_to_vxa(read_vxa(FIXTURES / "voxcad_cantilever.vxa"))
     assert "Voxevo" + "Friction" not in plain and "VoxevoRotationDamping" not in plain
 
@@ -153,3 +180,21 @@ def test_a_folding_table_settles_as_evosoro_with_its_contact_rule():
     cvxs, voxelyze = _table_trace("cvxs"), _table_trace("voxelyze")
     assert np.abs(cvxs / native - 1).max() < 0.015
     assert np.abs(voxelyze / native - 1).max() > 0.03
+
+
+def test_cvxs_bond_strain_is_over_the_nominal_size():
+    """CVXS_BondInternal::CalcLinForce: an actuated link's strain is (l - L0) / s, s the nominal size;
+    Voxelyze 0.9's (l - L0) / L0. Both voxels at length factor 1.1 (L0 = 1.1 s), pulled to l = 1.12 s."""
+    strain = {}
+    for rule in ("cvxs", "voxelyze"):
+        mat = Material(youngs_modulus=E, density=RHO, cte=0.01)
+        act = Actuation(amplitude=10.0, period=1.0, clock="absolute")  # T = 10 sin(2 pi (t + 0.25)) = 10 at t = 0
+        scene = Scene(np.ones((2, 1, 1), int), [mat], voxel_size=S, actuation=act, bond_strain=rule,
+                      phase_offset=np.full((2, 1, 1), 0.25))
+        sim = Simulation(scene)
+        assert bool(sim.features & F_CVXS_STRAIN) == (rule == "cvxs")
+        sim.state.voxel_pos[1, 0] = 1.12 * S
+        sim.step(1)
+        strain[rule] = sim.state.link_state[0, LS_STRAIN]
+    assert strain["cvxs"] == pytest.approx(0.02, rel=1e-5)
+    assert strain["voxelyze"] == pytest.approx(0.02 / 1.1, rel=1e-5)

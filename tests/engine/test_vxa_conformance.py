@@ -153,15 +153,15 @@ def test_evosoro_walker_settles_in_place_then_walks_straight():
 
     - While InitCmTime holds the actuation off, the body only settles onto the floor: by the x mirror
       symmetry its COM does not move horizontally (bound: 1% of a voxel).
+    - Actuated, the phase lag along x breaks the x symmetry only: it travels along x, and by the
+      y mirror symmetry its sideways drift stays a small fraction of the travel.
     - Stride: 5 cycles from InitCmTime to the stop; a cycle's stride cannot exceed the stroke of the body,
       6 voxels x CTE 0.01 x 14 degC = 0.84 voxel.
     - Under evosoro's size cap (voxels only shrink) it barely moves: evosoro's voxelyzeMain gives
-      (+0.00575, +0.00002) voxel (EVOSORO_FINAL_DIST); ours, with evosoro's CVXS rules (angular damping,
-      friction, contact, bond strain; docs/vxa-dialects.md), (+0.00007, -0.00062), within the 0.1 voxel
-      of issue 22's floor. Under Voxelyze 0.9's rules it went -0.0090 along x, and its sideways drift
-      was -0.0002 then too: the y mirror symmetry holds to rounding, which the stick-slip of so small a
-      gait amplifies to a few ten-thousandths of a voxel. Both components stay under 0.0025 of the
-      stroke bound (the crawlers' bound, test_evosoro_crawlers_stay_put_under_its_size_cap).
+      (+0.00575, +0.00002) voxel (EVOSORO_FINAL_DIST); ours, with evosoro's CVXS rules
+      (docs/vxa-dialects.md), (+0.00607, +0.00001). Under Voxelyze 0.9's rules it went -0.0090 along
+      x (the direction hangs on the floor friction rule, test_evosoro_crawlers_stay_put_under_its_size_cap),
+      and with the CVXS rules but Voxelyze 0.9's small-angle switch it drifted -0.0006 sideways.
     """
     scene = _load(FIXTURES / "evosoro_walker.vxa")
     sim, c0, settled, end = _run(scene)
@@ -170,10 +170,11 @@ def test_evosoro_walker_settles_in_place_then_walks_straight():
     assert np.abs(settled[:2] - c0[:2]).max() < 0.01 * s
     travel = (end - settled) / s
     cycles = (1.2 - 0.2) / 0.2
-    assert np.abs(travel[:2]).max() < 0.0025 * cycles * 6 * 0.01 * 14
-    assert np.abs(travel[:2] - [0.00575, 0.00002]).max() < 0.1  # issue 22's floor: 0.1 voxel of evosoro's
-    # pinned: (+0.0000741, -0.000623) voxel in 5 cycles
-    assert travel[:2] == pytest.approx([0.0000741, -0.000623], rel=0.05)
+    assert abs(travel[0]) / cycles < 6 * 0.01 * 14
+    assert abs(travel[1]) < 0.05 * abs(travel[0])
+    assert travel[0] == pytest.approx(0.00575, rel=0.25)  # issue 22's floor: 25 % of evosoro's
+    # pinned: +0.00607 voxel in 5 cycles (0.43 without the cap, as VoxCAD would run it)
+    assert travel[0] == pytest.approx(0.00607, rel=0.05)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -293,15 +294,15 @@ def test_evosoro_example_1_walks_a_sensible_distance():
     """Example_1: 1 s at TempPeriod 0.025 s (40 cycles) of a 10-voxel-long body with CTE 0.01 and
     14 degC: a cycle's stride cannot exceed the body's stroke, 10 x 0.14 = 1.4 voxels. Under evosoro's
     size cap (GrowthAmplitude 0: voxels only shrink) it barely moves: evosoro's voxelyzeMain 0.0796
-    voxel (EVOSORO_FINAL_DIST), ours 0.0355 with evosoro's CVXS rules (0.0289 under Voxelyze 0.9's,
-    0.676 without the cap), within the 0.1 voxel of issue 22's floor."""
+    voxel (EVOSORO_FINAL_DIST), ours 0.0734 with evosoro's CVXS rules (0.0289 under Voxelyze 0.9's,
+    0.676 without the cap), within 25 % of evosoro's (issue 22's floor)."""
     scene = _load(SHARED / "evosoro" / "Example_1.vxa")
     assert scene.actuation.max_length_factor == 1.0
     _, c0, _, end = _run(scene)
     travel = np.hypot(*(end[:2] - c0[:2])) / scene.voxel_size
     assert travel / 40 < 1.4
-    assert abs(travel - 0.0796) < 0.1  # issue 22's floor
-    assert travel == pytest.approx(0.0355, rel=0.05)  # pinned (voxels)
+    assert travel == pytest.approx(0.0796, rel=0.25)  # issue 22's floor
+    assert travel == pytest.approx(0.0734, rel=0.05)  # pinned (voxels)
 
 
 @needs_shared
@@ -377,16 +378,16 @@ def test_evosoro_walkers_travel_as_voxelyzemain_under_its_size_cap(name):
 
 
 @pytest.mark.parametrize(("name", "cycles", "stroke", "ours"), [
-    pytest.param("evosoro_walker", 5, 6 * 0.14, 0.000628, id="evosoro_walker"),
-    pytest.param("Example_1", 40, 10 * 0.14, 0.0355, id="Example_1", marks=needs_shared),
+    pytest.param("evosoro_walker", 5, 6 * 0.14, 0.00607, id="evosoro_walker"),
+    pytest.param("Example_1", 40, 10 * 0.14, 0.0734, id="Example_1", marks=needs_shared),
 ])
 def test_evosoro_crawlers_stay_put_under_its_size_cap(name, cycles, stroke, ours):
     """Contracting only, these two barely move in voxelyzeMain: 0.14% of the stroke bound (a stride per
     cycle no longer than the body's stroke, 6 or 10 voxels x CTE 0.01 x 14 degC) over their cycles;
     without the cap ours go 0.43 and 0.676 voxel (51% and 1.2% of the bound). Ours, capped as read and
-    with evosoro's CVXS rules, stay under 0.25%: walker 0.00063 (evosoro 0.0058), Example_1 0.035
-    (evosoro 0.080), pinned; both within 0.1 voxel of evosoro's (issue 22's floor for so small a
-    travel). Under Voxelyze 0.9's rules they went 0.0090 and 0.029. The direction and the exact figure
+    with evosoro's CVXS rules, stay under 0.25%: walker 0.0061 (evosoro 0.0058), Example_1 0.073
+    (evosoro 0.080), pinned; both within 25 % of evosoro's (issue 22's floor). Under Voxelyze 0.9's
+    rules they went 0.0090 and 0.029. The direction and the exact figure
     hang on model details in which evosoro's VoxCAD-era simulator and Voxelyze 0.9 differ
     (docs/vxa-dialects.md): with its floor friction rule replaced by Voxelyze 0.9's, voxelyzeMain's
     walker turns round (+0.0059 -> -0.0035 voxel). The cap is a hold, not a clamp: a
