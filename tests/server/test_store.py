@@ -224,13 +224,18 @@ def test_two_connections_migrating_a_fresh_database_at_once_both_open_it(new_db,
     latest = migration_files()[-1][0]
     for attempt in range(8):
         path = new_db(f"race{attempt}")
-        barrier = threading.Barrier(2)
+        barrier = threading.Barrier(2, timeout=30)  # a thread that fails before it fails the other too
         outcomes: list = []
 
         def open_it(path=path, barrier=barrier, outcomes=outcomes):
-            conn = connect(path)
-            barrier.wait()
             try:
+                conn = connect(path)
+            except Exception as exc:
+                outcomes.append(exc)
+                barrier.abort()
+                return
+            try:
+                barrier.wait()
                 outcomes.append(migrate(conn))
             except Exception as exc:  # the race's loser used to fail: "table run already exists"
                 outcomes.append(exc)
