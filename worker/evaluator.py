@@ -179,16 +179,22 @@ class EvaluatorProcess:
         """Stop the child and wait for it."""
         if self._proc is None:
             return
-        try:
-            self._conn.send(("stop", None))
-        except OSError:
-            pass
-        self._proc.join(timeout=5.0)
-        if self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join()
-        self._conn.close()
+        stop_child(self._proc, self._conn, ("stop", None))
         self._proc, self._conn = None, None
+
+
+def stop_child(proc: Any, conn: Any, stop_message: Any) -> None:
+    """Ask a helper process to stop over its pipe, wait 5 s for it, kill it if it is still alive, and
+    close the pipe (the worker's evaluator and heartbeat processes)."""
+    try:
+        conn.send(stop_message)
+    except OSError:
+        pass
+    proc.join(timeout=5.0)
+    if proc.is_alive():
+        proc.kill()
+        proc.join()
+    conn.close()
 
 
 def _die_with_parent() -> None:

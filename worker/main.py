@@ -20,7 +20,14 @@ from pathlib import Path
 from typing import Any
 
 from worker.client import ServiceClient, ServiceError
-from worker.evaluator import EVAL_BASE_S, EVAL_FLOOR, EvaluatorFactory, EvaluatorProcess, WallLimit
+from worker.evaluator import (
+    EVAL_BASE_S,
+    EVAL_FLOOR,
+    EvaluatorFactory,
+    EvaluatorProcess,
+    WallLimit,
+    stop_child,
+)
 from worker.health import HealthBeat
 from worker.render import render_job, trajectory_job
 from worker.runner import Evaluator, Report, Task, choose_evaluator, failed_report, run_batch
@@ -118,15 +125,7 @@ class Heartbeat:
 
     def close(self) -> None:
         """Stop the helper process and wait for it."""
-        try:
-            self._conn.send(("stop", self._seq))
-        except OSError:
-            pass
-        self._proc.join(timeout=5.0)
-        if self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join()
-        self._conn.close()
+        stop_child(self._proc, self._conn, ("stop", self._seq))
 
 
 def _heartbeat_main(conn: Any, server: str, token: str | None, worker_id: str, parent: int) -> None:

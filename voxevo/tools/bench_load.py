@@ -214,8 +214,6 @@ class _ClusterMeter:
 
 
 def _start_server(db: str, jobs: int) -> tuple[subprocess.Popen, str]:
-    import httpx
-
     from server.local import free_port
 
     port = free_port()
@@ -228,13 +226,22 @@ def _start_server(db: str, jobs: int) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
+    wait_for_server(proc, url, 60.0)
+    return proc, url
+
+
+def wait_for_server(proc: subprocess.Popen, url: str, timeout_s: float) -> None:
+    """Block until the server process at `url` answers /health; RuntimeError when it exits first or
+    does not answer within `timeout_s` (then it is killed)."""
+    import httpx
+
+    deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if proc.poll() is not None:
             raise RuntimeError(f"the bench server exited: {proc.stderr.read().strip() if proc.stderr else ''}")
         try:
             httpx.get(url + "/health", timeout=1.0).raise_for_status()
-            return proc, url
+            return
         except httpx.HTTPError:
             time.sleep(0.1)
     proc.kill()

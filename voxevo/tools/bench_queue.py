@@ -66,7 +66,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _start_server(db: Path, jobs: int) -> tuple[subprocess.Popen, str]:
-    import httpx
+    from voxevo.tools import bench_load
 
     port = free_port()
     env = dict(
@@ -78,15 +78,8 @@ def _start_server(db: Path, jobs: int) -> tuple[subprocess.Popen, str]:
     cmd = [sys.executable, "-m", "voxevo", "serve", "--db", str(db), "--port", str(port)]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        try:
-            httpx.get(url + "/health", timeout=1.0).raise_for_status()
-            return proc, url
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    proc.kill()
-    raise RuntimeError("bench server did not start")
+    bench_load.wait_for_server(proc, url, 30.0)
+    return proc, url
 
 
 def _new_run(url: str, jobs: int) -> int:
