@@ -15,20 +15,14 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
-import shutil
 from urllib.parse import urlsplit
 
 import httpx
 import numpy as np
 import pytest
+from browser import chromium  # skips this module where chromium is absent
 
-IN_CI = os.environ.get("CI", "").lower() == "true"
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-if CHROMIUM is None and not IN_CI:
-    pytest.skip("chromium is not installed (apt-get install chromium)", allow_module_level=True)
-if CHROMIUM is None:
-    pytest.fail("CI=true but chromium is not installed: .ci/run installs it", pytrace=False)
+CHROMIUM = chromium()
 from PIL import Image
 from playwright import sync_api
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -27,16 +26,12 @@ from urllib.parse import urlsplit
 
 import httpx
 import pytest
+from browser import chromium  # skips this module where chromium is absent
 from playwright import sync_api
 
 from server.local import LocalServer, free_port
 
-IN_CI = os.environ.get("CI", "").lower() == "true"
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-if CHROMIUM is None and not IN_CI:
-    pytest.skip("chromium is not installed (apt-get install chromium)", allow_module_level=True)
-if CHROMIUM is None:
-    pytest.fail("CI=true but chromium is not installed: .ci/run installs it", pytrace=False)
+CHROMIUM = chromium()
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = {

@@ -21,15 +21,14 @@ from __future__ import annotations
 
 import base64
 import io
-import os
 import re
-import shutil
 from pathlib import Path
 from types import SimpleNamespace
 from urllib.parse import urlsplit
 
 import numpy as np
 import pytest
+from browser import chromium  # skips this module where chromium is absent
 from PIL import Image, ImageDraw, ImageFilter
 from playwright import sync_api
 
@@ -37,12 +36,7 @@ from engine.render import CUBE_FACES, build_mesh, cube_corners, hex_corners
 from server.trajectories import read_header
 from worker.render import pack_trajectory
 
-IN_CI = os.environ.get("CI", "").lower() == "true"
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-if CHROMIUM is None and not IN_CI:
-    pytest.skip("chromium is not installed (apt-get install chromium)", allow_module_level=True)
-if CHROMIUM is None:
-    pytest.fail("CI=true but chromium is not installed: .ci/run installs it", pytrace=False)
+CHROMIUM = chromium()
 
 STATIC = Path(__file__).resolve().parents[2] / "server" / "static"
 ORIGIN = "http://127.0.0.1:8799"  # nothing listens here: the route answers every request
