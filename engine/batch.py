@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from engine.builder import Model, State, build_model, initial_state, wide_link_state
+from engine.builder import Model, State, build_model, initial_state, lattice_neighbours, wide_link_state
 from engine.drivers import OK, _run_batch, literal_entry
 from engine.errors import SceneError
 from engine.layout import F_MULTI, F_POISSON, F_WIDE_LINKS
@@ -69,6 +69,7 @@ def concat_models(models: list[Model]) -> Model:
     special.update(
         voxel_ext=_per_voxel([m.voxel_ext for m in models], models, 0.0),  # loads and fixed voxels
         voxel_phase=_per_voxel([m.voxel_phase for m in models], models, 0.0),  # actuation
+        voxel_nbr=_neighbours(models, nv),  # the drag mesh
         link_ends=np.concatenate([np.column_stack([m.link_ends[:, :2] + nv[r], m.link_ends[:, 2]])
                                   for r, m in enumerate(models)]).astype(models[0].link_ends.dtype),
         excl_ptr=np.concatenate([models[0].excl_ptr[:1] * 0] + [m.excl_ptr[1:] + ne[r] for r, m in enumerate(models)]),
@@ -84,9 +85,19 @@ def concat_states(models: list[Model], states: list[State]) -> State:
     if any(m.features & F_WIDE_LINKS for m in models):
         states = [s._replace(link_state=wide_link_state(m, s.link_state)) for s, m in zip(states, models, strict=True)]
     special = {"voxel_col": _per_voxel([s.voxel_col for s in states], models, 0.0),  # contact forces
+               "voxel_corner": _per_voxel([s.voxel_corner for s in states], models, 0.0),  # drag mesh corners
                "voxel_len": _per_voxel([s.voxel_len for s in states], models, 1.0)}  # length factors at T = 0
     return State(**{f: special[f] if f in special else np.concatenate([getattr(s, f) for s in states])
                     for f in State._fields})
+
+
+def _neighbours(models: list[Model], nv: np.ndarray) -> np.ndarray:
+    """The batch's Model.voxel_nbr: empty if no robot has drag, else every robot's table (built for
+    those that lack it) with its voxel ids shifted by the robot's offset nv[r]."""
+    if all(m.voxel_nbr.shape[0] == 0 for m in models):
+        return models[0].voxel_nbr
+    parts = [m.voxel_nbr if m.voxel_nbr.shape[0] else lattice_neighbours(m.voxel_index) for m in models]
+    return np.concatenate([np.where(a >= 0, a + nv[r], a).astype(a.dtype) for r, a in enumerate(parts)])
 
 
 def _per_voxel(parts: list[np.ndarray], models: list[Model], fill: float) -> np.ndarray:

@@ -235,6 +235,27 @@ def _voxels_and_links(grid: np.ndarray):
     return index, ids, voxel_links, link_ends
 
 
+def lattice_neighbours(index: np.ndarray) -> np.ndarray:
+    """Each voxel's 3 x 3 x 3 block of lattice neighbours, for the drag mesh (Model.voxel_nbr).
+
+    Args:
+        index: (n_voxels, 3) lattice indices.
+
+    Returns:
+        (n_voxels, 27) int32: column 13 + dx + 3 dy + 9 dz holds the voxel at offset (dx, dy, dz), or -1.
+    """
+    n = len(index)
+    out = np.full((n, 27), -1, np.int32)
+    if n == 0:
+        return out
+    ids = np.full(tuple(index.max(axis=0) + 3), -1, np.int64)  # one empty cell of margin on each side
+    ids[index[:, 0] + 1, index[:, 1] + 1, index[:, 2] + 1] = np.arange(n)
+    for col in range(27):
+        dx, dy, dz = col % 3 - 1, (col // 3) % 3 - 1, col // 9 - 1
+        out[:, col] = ids[index[:, 0] + 1 + dx, index[:, 1] + 1 + dy, index[:, 2] + 1 + dz]
+    return out
+
+
 def stiffness_materials(scene: Scene, index: np.ndarray, voxel_mat: np.ndarray) -> tuple[list[Material], np.ndarray]:
     """The palette and voxel materials the builder uses: the scene's, or with `voxel_stiffness` one
     material per distinct (material, modulus) pair, its Young's modulus replaced by the voxel's.
@@ -413,7 +434,9 @@ def build_model(scene: Scene, dt: float | None = None) -> Model:
     robot_range = np.array([[0, len(index), 0, len(link_ends), 0, len(surf)]], np.int64)
     return Model(
         voxel_index=index, voxel_rest_pos=index * float(scene.voxel_size), voxel_mat=voxel_mat.astype(i32),
-        voxel_links=voxel_links.astype(i32), voxel_dof=dof.astype(i32), voxel_ext=ext,
+        voxel_links=voxel_links.astype(i32),
+        voxel_nbr=lattice_neighbours(index) if features & F_DRAG else np.zeros((0, 27), i32),
+        voxel_dof=dof.astype(i32), voxel_ext=ext,
         voxel_phase=phase_table(scene, index) if features & F_THERMAL else np.zeros((0, 2)),
         mat_voxel=mat_voxel, link_ends=link_ends.astype(i32),
         link_mat=link_mat.astype(i32), mat_link=mat_link, surf_ids=surf.astype(i32), excl_ptr=excl_ptr,
@@ -447,6 +470,7 @@ def initial_state(model: Model) -> State:
         voxel_ang=np.zeros((n, 3)), voxel_static=np.ones(n, np.bool_), voxel_temp=np.zeros(n),
         voxel_len=np.ones(n if model.features & F_THERMAL else 0, np.float32),
         voxel_col=np.zeros((n if model.features & F_COLLIDE else 0, 3)),
+        voxel_corner=np.zeros((n if model.features & F_DRAG else 0, 8, 3)),  # written before each step's use
         link_state=wide_link_state(model, np.zeros((nl, LS_COLS))) if model.features & F_WIDE_LINKS
         else np.zeros((nl, LS_COLS)),
         link_flags=np.zeros(nl, np.int32), link_out=np.zeros((nl, 4, 3)), surf_watch=np.full((ns, 3), np.inf),
@@ -463,4 +487,4 @@ def initial_budget(robot_param: np.ndarray) -> np.ndarray:
     return budget
 
 
-__all__ = ["RR_COLS", "Model", "State", "build_model", "initial_state"]
+__all__ = ["RR_COLS", "Model", "State", "build_model", "initial_state", "lattice_neighbours"]

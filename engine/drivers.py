@@ -1,12 +1,12 @@
 """Provides the step loops: one scene parallel over its elements, or a batch parallel over robots.
 
 Both run `_run_robot`, the one definition of a step's order (Voxelyze's doTimeStep, physics.md
-section 3): temperatures for this time, all link forces from the previous state, the collision
-candidates where surface voxels drifted, contact forces from the start-of-step state, all voxels,
-then the transverse strains of the volume effects for the next link pass; every `check_every` steps a
-divergence check. The drivers differ only in the passes they hand it: parallel over elements
-(`_*_pass`, one scene) or serial over one robot's ranges (`_*_serial`, inlined into the batch's
-loop over robots, which runs each robot on one thread).
+section 3): temperatures for this time, in a fluid the voxels' corners on the drag mesh, all link
+forces from the previous state, the collision candidates where surface voxels drifted, contact
+forces from the start-of-step state, all voxels, then the transverse strains of the volume effects
+for the next link pass; every `check_every` steps a divergence check. The drivers differ only in
+the passes they hand it: parallel over elements (`_*_pass`, one scene) or serial over one robot's
+ranges (`_*_serial`, inlined into the batch's loop over robots, which runs each robot on one thread).
 
 Kernels take the arrays grouped: `model` (builder.Model, what the scenes are; kernels only read it)
 and `state` (builder.State, what the steps change), named tuples of arrays; row r of
@@ -28,10 +28,12 @@ from engine.kernels import (
     _link_forces,
     _link_transverse,
     _set_temperatures,
+    _voxel_corners,
     _voxel_step,
 )
 from engine.layout import (
     F_COLLIDE,
+    F_DRAG,
     F_FIXED,
     F_THERMAL,
     LF_FAILED,
@@ -44,6 +46,7 @@ from engine.layout import (
     RB_Z0,
     RP_ACTUATED,
     RP_COLLISIONS,
+    RP_DRAG,
     RP_DT,
     RP_E_FLOOR,
     RP_REBUILD_DRIFT,
@@ -66,6 +69,7 @@ from engine.model import (  # state arrays by index (engine.model)
     S_SURF_WATCH,
     S_VOXEL_ANG,
     S_VOXEL_COL,
+    S_VOXEL_CORNER,
     S_VOXEL_LEN,
     S_VOXEL_MOM,
     S_VOXEL_POS,
@@ -271,6 +275,21 @@ def _contacts_pass(features, s, s0, s1, model, state):
 
 
 @njit(parallel=True, **_NJ)
+def _corners_pass(features, p, v0, v1, model, state):
+    """Surface-mesh corners of voxels [v0, v1) for the fluid drag, in parallel: each voxel writes only
+    its own rows of voxel_corner, from its own pose and links (read, not written, here)."""
+    voxel_pos = state[S_VOXEL_POS]
+    voxel_q = state[S_VOXEL_Q]
+    link_state = state[S_LINK_STATE]
+    voxel_corner = state[S_VOXEL_CORNER]
+    voxel_mat, mat_voxel, voxel_links, link_ends = model.voxel_mat, model.mat_voxel, model.voxel_links, model.link_ends
+    s = p[RP_VOXEL_SIZE]
+    for i in prange(v0, v1):
+        _voxel_corners(i, features, s, voxel_links, link_ends, link_state, voxel_mat, mat_voxel, voxel_pos, voxel_q,
+                       voxel_corner)
+
+
+@njit(parallel=True, **_NJ)
 def _voxels_pass(features, p, v0, v1, model, state):
     """Integrates voxels [v0, v1) of the robot whose parameter row is p, in parallel (each gathers its
     own links' outputs); fixed degrees of freedom after the free step (all fixed: instead of it)."""
@@ -282,13 +301,14 @@ def _voxels_pass(features, p, v0, v1, model, state):
     voxel_q = state[S_VOXEL_Q]
     voxel_ang = state[S_VOXEL_ANG]
     voxel_static = state[S_VOXEL_STATIC]
+    voxel_corner = state[S_VOXEL_CORNER]
     voxel_mat, mat_voxel, voxel_links, voxel_ext = model.voxel_mat, model.mat_voxel, model.voxel_links, model.voxel_ext
-    voxel_dof, voxel_rest_pos = model.voxel_dof, model.voxel_rest_pos
+    voxel_dof, voxel_rest_pos, voxel_nbr = model.voxel_dof, model.voxel_rest_pos, model.voxel_nbr
     for i in prange(v0, v1):
         dof = voxel_dof[i] if features & F_FIXED else 0
         if dof != 63:
             _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, voxel_ext, voxel_len, voxel_col,
-                        voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
+                        voxel_nbr, voxel_corner, voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
         if dof != 0:
             _fix_voxel(i, dof, voxel_ext, voxel_rest_pos, voxel_pos, voxel_mom, voxel_q, voxel_ang)
 
@@ -337,6 +357,19 @@ def _contacts_serial(features, s, s0, s1, model, state):
 
 
 @njit(inline="always", **_NJ)
+def _corners_serial(features, p, v0, v1, model, state):
+    voxel_pos = state[S_VOXEL_POS]
+    voxel_q = state[S_VOXEL_Q]
+    link_state = state[S_LINK_STATE]
+    voxel_corner = state[S_VOXEL_CORNER]
+    voxel_mat, mat_voxel, voxel_links, link_ends = model.voxel_mat, model.mat_voxel, model.voxel_links, model.link_ends
+    s = p[RP_VOXEL_SIZE]
+    for i in range(v0, v1):
+        _voxel_corners(i, features, s, voxel_links, link_ends, link_state, voxel_mat, mat_voxel, voxel_pos, voxel_q,
+                       voxel_corner)
+
+
+@njit(inline="always", **_NJ)
 def _voxels_serial(features, p, v0, v1, model, state):
     voxel_len = state[S_VOXEL_LEN]
     voxel_col = state[S_VOXEL_COL]
@@ -346,30 +379,31 @@ def _voxels_serial(features, p, v0, v1, model, state):
     voxel_q = state[S_VOXEL_Q]
     voxel_ang = state[S_VOXEL_ANG]
     voxel_static = state[S_VOXEL_STATIC]
+    voxel_corner = state[S_VOXEL_CORNER]
     voxel_mat, mat_voxel, voxel_links, voxel_ext = model.voxel_mat, model.mat_voxel, model.voxel_links, model.voxel_ext
-    voxel_dof, voxel_rest_pos = model.voxel_dof, model.voxel_rest_pos
+    voxel_dof, voxel_rest_pos, voxel_nbr = model.voxel_dof, model.voxel_rest_pos, model.voxel_nbr
     for i in range(v0, v1):
         dof = voxel_dof[i] if features & F_FIXED else 0
         if dof != 63:
             _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, voxel_ext, voxel_len, voxel_col,
-                        voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
+                        voxel_nbr, voxel_corner, voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
         if dof != 0:
             _fix_voxel(i, dof, voxel_ext, voxel_rest_pos, voxel_pos, voxel_mom, voxel_q, voxel_ang)
 
 
 @njit(inline="always", **_NJ)
 def _no_pass(features, s, lo, hi, model, state):
-    """The transverse pass of scenes without volume effects: nothing."""
+    """The transverse pass of scenes without volume effects, the corner pass of scenes without drag: nothing."""
 
 
 @njit(inline="always", **_NJ)
 def _run_robot(f_links, f_contacts, f_voxels, r, step0, n_steps, check_every, strain_limit, model, state,
-               links, transverse, contacts, voxels):
+               corners, links, transverse, contacts, voxels):
     """Advances robot r from step `step0` by up to n_steps: the step order of both drivers.
 
     f_links, f_contacts, f_voxels: the feature bits (layout.F_*) that each pass is compiled for;
-    links, transverse, contacts, voxels: the passes (parallel or serial). Each robot's own switches
-    (gravity, floor, actuation, collisions) still apply. The energy budget starts at step 0.
+    corners, links, transverse, contacts, voxels: the passes (parallel or serial). Each robot's own
+    switches (gravity, floor, actuation, collisions, drag) still apply. The energy budget starts at step 0.
     Returns (steps taken, divergence code, voxel).
     """
     p = model.robot_param[r]
@@ -379,12 +413,15 @@ def _run_robot(f_links, f_contacts, f_voxels, r, step0, n_steps, check_every, st
     s = p[RP_VOXEL_SIZE]
     actuated = (f_voxels & F_THERMAL) != 0 and p[RP_ACTUATED] != 0.0
     collide = (f_voxels & F_COLLIDE) != 0 and p[RP_COLLISIONS] != 0.0 and s1 > s0
+    drag = (f_voxels & F_DRAG) != 0 and p[RP_DRAG] != 0.0
     if step0 == 0:
         _start_budget(r, model, state)
     pairs = collide and _has_pairs(s0, s1, state[S_COL_COUNT])  # the lists change only at a rebuild
     for n in range(n_steps):
         if actuated:
             _set_temperatures(r, (step0 + n) * dt, model, state)
+        if drag:  # the drag mesh's corners from the poses now and, before the link pass, the last strains
+            corners(f_voxels, p, v0, v1, model, state)
         links(f_links, s, l0, l1, model, state)
         if collide:
             if _needs_rebuild(s0, s1, model.surf_ids, state[S_SURF_WATCH], state[S_VOXEL_POS], p[RP_REBUILD_DRIFT]):
@@ -406,23 +443,30 @@ def _run_robot(f_links, f_contacts, f_voxels, r, step0, n_steps, check_every, st
 
 
 @njit(**_NJ)
-def _advance(f_links, f_contacts, f_voxels, poisson, n_steps, step0, check_every, strain_limit, model, state):
+def _advance(f_links, f_contacts, f_voxels, poisson, drag, n_steps, step0, check_every, strain_limit, model, state):
     """Advances one scene (robot 0 of the tables) by up to n_steps; each pass runs in parallel.
 
     f_links, f_contacts, f_voxels: the scene's feature bits that each pass reads (layout.F_*),
     passed as literals so that each pass is compiled for them. poisson: None for a scene without
     volume effects, so that Numba prunes the transverse pass at typing time (it prunes `is None` tests
     of arguments, not bit tests of literals: compiling that parallel pass into every variant made each
-    new feature set take about 5x as long to compile), else 1. Returns (steps taken, code, voxel).
+    new feature set take about 5x as long to compile), else 1; drag: the same for the corner pass of
+    the fluid drag (None without F_DRAG). Returns (steps taken, code, voxel).
     """
     literally(f_links)
     literally(f_contacts)
     literally(f_voxels)
+    if drag is None:
+        if poisson is None:
+            return _run_robot(f_links, f_contacts, f_voxels, 0, step0, n_steps, check_every, strain_limit, model,
+                              state, _no_pass, _links_pass, _no_pass, _contacts_pass, _voxels_pass)
+        return _run_robot(f_links, f_contacts, f_voxels, 0, step0, n_steps, check_every, strain_limit, model, state,
+                          _no_pass, _links_pass, _transverse_pass, _contacts_pass, _voxels_pass)
     if poisson is None:
         return _run_robot(f_links, f_contacts, f_voxels, 0, step0, n_steps, check_every, strain_limit, model, state,
-                          _links_pass, _no_pass, _contacts_pass, _voxels_pass)
+                          _corners_pass, _links_pass, _no_pass, _contacts_pass, _voxels_pass)
     return _run_robot(f_links, f_contacts, f_voxels, 0, step0, n_steps, check_every, strain_limit, model, state,
-                      _links_pass, _transverse_pass, _contacts_pass, _voxels_pass)
+                      _corners_pass, _links_pass, _transverse_pass, _contacts_pass, _voxels_pass)
 
 
 @njit(**_NJ)
@@ -442,7 +486,8 @@ def _run_batch(features, poisson, robot_steps, robot_sample_every, check_every, 
 @njit(parallel=True, **_NJ)
 def _batch_robots(features, poisson, robot_steps, robot_sample_every, check_every, strain_limit, model, state, out):
     """The robot loop of _run_batch (features arrives as a literal). Each robot steps in chunks that
-    end at its sample times, as Simulation.run steps a lone scene (the same divergence checks)."""
+    end at its sample times, as Simulation.run steps a lone scene (the same divergence checks). The
+    serial corner pass is inlined whatever the features: without F_DRAG its call is dead code."""
     # Robots are taken one at a time from a shared queue, longest first: a thread that finishes a robot
     # takes the next, so the short robots fill the gaps of the long ones (Numba's prange hands each
     # thread a fixed block; run-time costs differ from any estimate by up to 2x). Each thread's first
@@ -469,12 +514,12 @@ def _batch_robots(features, poisson, robot_steps, robot_sample_every, check_ever
                 chunk = min(every - done % every, n_steps - done)
                 if poisson is None:
                     taken, code, bad = _run_robot(features, features, features, r, done, chunk, check_every,
-                                                  strain_limit, model, state, _links_serial, _no_pass,
-                                                  _contacts_serial, _voxels_serial)
+                                                  strain_limit, model, state, _corners_serial, _links_serial,
+                                                  _no_pass, _contacts_serial, _voxels_serial)
                 else:
                     taken, code, bad = _run_robot(features, features, features, r, done, chunk, check_every,
-                                                  strain_limit, model, state, _links_serial, _transverse_serial,
-                                                  _contacts_serial, _voxels_serial)
+                                                  strain_limit, model, state, _corners_serial, _links_serial,
+                                                  _transverse_serial, _contacts_serial, _voxels_serial)
                 done += taken
                 _record(r, k, done * dt, model, state, out)
                 k += 1

@@ -2,12 +2,14 @@
 
 Kernels follow Voxelyze's doTimeStep (physics.md section 3): every link computes its forces from the
 state at the end of the previous step; then every voxel gathers the forces of its own <= 6 links and
-integrates. Nothing writes another element's data, so the loops can run in `prange` without races.
-Element functions (`_link_forces`, `_voxel_step`) are shared by the single-scene driver, which runs
-them in parallel over elements, and the batch driver, which runs whole robots in parallel. They take
-arrays, inputs first and outputs last: the drivers' passes take the grouped Model and State
-(engine.model) and bind the arrays they need before their element loops, because an array taken out
-of a tuple inside a hot loop costs a reference-count update per element.
+integrates. In a fluid (F_DRAG) every voxel first writes its corners (`_voxel_corners`), and each
+voxel's drag gathers the surface mesh from its neighbours' corners (`_surface_drag`). Nothing writes
+another element's data, so the loops can run in `prange` without races. Element functions
+(`_link_forces`, `_voxel_step`) are shared by the single-scene driver, which runs them in parallel
+over elements, and the batch driver, which runs whole robots in parallel. They take arrays, inputs
+first and outputs last: the drivers' passes take the grouped Model and State (engine.model) and bind
+the arrays they need before their element loops, because an array taken out of a tuple inside a hot
+loop costs a reference-count update per element.
 
 Each takes `features`, the scene's feature bits (layout.F_*). The drivers pass it as a Numba literal,
 so every `if features & F_...` is decided at compile time: a scene without a floor runs kernels with
@@ -211,6 +213,11 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
     """Beam forces and moments of link k in each end's local frame (sections 4.1-4.6).
 
     link_out[k] rows: force on neg, force on pos, moment on neg, moment on pos.
+
+    Under the CVXS mode rule (F_CVXS_BOND_MODE) a link whose mode changes takes no damping in that
+    step and keeps the kinematics of the step before, so the next step damps the difference across
+    two steps and both modes' bond frames: CVXS_BondInternal::UpdateBond skips AddDampForces in the
+    step of a change, and with it the update of _LastPos2, _LastAngle1 and _LastAngle2.
     """
     n, p, axis = link_ends[k, 0], link_ends[k, 1], link_ends[k, 2]
     if features & F_MULTI:
@@ -240,10 +247,12 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
     # the two divisions: side < 0.059 dx and |dx - L0| < 0.59 L0 cannot round to past 0.06 or 0.6; a
     # large one with side > 0.051 dx cannot round to under 0.05.
     side = abs(dz) + abs(dy)
+    switched = False  # CVXS rule: the mode changed this step
     if (features & F_CVXS_BOND_MODE) and mat_voxel[mn, MV_CVXS_BOND_MODE] != 0.0:
         if _cvxs_large(large, dx, side, rest, q2w) != large:
             large = not large
-            flags = ((flags | LF_LARGE) if large else (flags & ~LF_LARGE)) & ~LF_VEL_VALID
+            flags = (flags | LF_LARGE) if large else (flags & ~LF_LARGE)
+            switched = True
     elif large:
         if not (dx > 0.0 and side > 0.051 * dx):  # else turn > 0.05 for sure: it stays large
             turn = f32(side / dx)
@@ -274,9 +283,10 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
     ddx, ddy, ddz = 0.5 * (x - st[k, LS_POS2]), 0.5 * (y - st[k, LS_POS2 + 1]), 0.5 * (z - st[k, LS_POS2 + 2])
     d1x, d1y, d1z = 0.5 * (t1x - st[k, LS_ANG1]), 0.5 * (t1y - st[k, LS_ANG1 + 1]), 0.5 * (t1z - st[k, LS_ANG1 + 2])
     d2x, d2y, d2z = 0.5 * (t2x - st[k, LS_ANG2]), 0.5 * (t2y - st[k, LS_ANG2 + 1]), 0.5 * (t2z - st[k, LS_ANG2 + 2])
-    st[k, LS_POS2], st[k, LS_POS2 + 1], st[k, LS_POS2 + 2] = x, y, z
-    st[k, LS_ANG1], st[k, LS_ANG1 + 1], st[k, LS_ANG1 + 2] = t1x, t1y, t1z
-    st[k, LS_ANG2], st[k, LS_ANG2 + 1], st[k, LS_ANG2 + 2] = t2x, t2y, t2z
+    if not switched:
+        st[k, LS_POS2], st[k, LS_POS2 + 1], st[k, LS_POS2 + 2] = x, y, z
+        st[k, LS_ANG1], st[k, LS_ANG1 + 1], st[k, LS_ANG1 + 2] = t1x, t1y, t1z
+        st[k, LS_ANG2], st[k, LS_ANG2 + 1], st[k, LS_ANG2 + 2] = t2x, t2y, t2z
     if (features & F_CVXS_STRAIN) and mat_voxel[mn, MV_CVXS_STRAIN] != 0.0:
         strain = float(f32(x / voxel_size))  # CVXS_BondInternal: (l - L0) over the nominal length
     else:
@@ -315,7 +325,9 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
     mpx = m[ml, ML_A2] * (t1x - t2x)
     mpy = -m[ml, ML_B2] * z - m[ml, ML_B3] * (t1y + 2.0 * t2y)
     mpz = m[ml, ML_B2] * y - m[ml, ML_B3] * (t1z + 2.0 * t2z)
-    if (flags & LF_VEL_VALID) != 0:
+    if switched:
+        pass  # no damping in the step of a CVXS mode change (see the docstring)
+    elif (flags & LF_VEL_VALID) != 0:
         # bond damping from the bond-frame differences, each end with its own sqrt(m) and zeta (4.5)
         cn = mat_voxel[mn, MV_C_BOND]
         cp = mat_voxel[mp, MV_C_BOND]
@@ -571,6 +583,7 @@ def _contact_force(si, features, surf_ids, col_nbr, col_count, voxel_pos, voxel_
 
 @njit(inline="always", **_NJ)
 def _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, voxel_ext, voxel_len, voxel_col,
+                voxel_nbr, voxel_corner,
                 # outputs
                 voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static):
     """Semi-implicit Euler for voxel i: momentum first, then position; floor and friction (5-9).
@@ -620,9 +633,8 @@ def _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, vox
         fx, fy, fz = fx + voxel_col[i, 0], fy + voxel_col[i, 1], fz + voxel_col[i, 2]
     if (features & F_GRAVITY) and gravity:
         fz -= mt[mi, MV_WEIGHT]
-    if features & F_DRAG:
-        side = voxel_size * voxel_len[i] if features & F_THERMAL else voxel_size
-        dgx, dgy, dgz = _surface_drag(i, p[RP_DRAG] * side * side, vx, vy, vz, qw, qx, qy, qz, voxel_links)
+    if (features & F_DRAG) and p[RP_DRAG] != 0.0:
+        dgx, dgy, dgz = _surface_drag(i, p[RP_DRAG], vx, vy, vz, voxel_nbr, voxel_corner)
         fx, fy, fz = fx + dgx, fy + dgy, fz + dgz
     # floor contact and Coulomb friction (section 7)
     frx = 0.0
@@ -740,33 +752,158 @@ def _cvxs_floor(pen, dt, mass, k_pen, c_coll, mu_s, mu_k, vx, vy, vz, fx, fy, fz
     return fx, fy, fz, stop
 
 
-@njit(inline="always", **_NJ)
-def _surface_drag(i, c_area, vx, vy, vz, qw, qx, qy, qz, voxel_links):
-    """Quadratic fluid drag on voxel i's exposed faces (the faces without a link), global frame.
+# The deformed surface mesh of the fluid drag. A voxel's corner c = cx + 2 cy + 4 cz (cx = 1 on its
+# +x side); the voxel at lattice offset (dx, dy, dz) from voxel i is voxel_nbr[i, NBR_SELF + dx + 3 dy + 9 dz].
+NBR_SELF = 13
 
-    A face of outward normal n (its local axis turned by the voxel's orientation q) that moves into
-    the fluid, u = v . n > 0, takes F = -c A u^2 n, with c A = c_area (the drag coefficient times the
-    face area, (s x length factor)^2 on the voxel's own rotated, thermally scaled cube); a face moving
-    away takes none. This is evosoro _voxcad_land_water's CVX_Sim::TimeStep drag per surface facet,
-    -c A |v_n|^2 v_n / |v_n| with v_n the voxel velocity projected on the facet normal, when the angle
-    between v and n is under pi/2. Each voxel reads only its own links: no race.
+
+@njit(inline="always", **_NJ)
+def _end_strain(k, end, features, link_ends, link_state, voxel_mat, mat_voxel):
+    """Strain of link k on its end `end` (0: the neg voxel, 1: the pos voxel), for the mesh corners.
+
+    CVXS_BondInternal::UpdateBondStrain shares a link's strain eps between voxels of different
+    moduli so that both carry one stress (linear materials, converged in one refinement): the neg
+    end strains 2 E_pos / (E_neg + E_pos) eps, the pos end 2 E_neg / (E_neg + E_pos) eps, the softer
+    more; when the moduli differ by 0.05 % of their sum or less (its stopping test), both take eps.
+    """
+    eps = link_state[k, LS_STRAIN]
+    if features & F_MULTI:
+        en = mat_voxel[voxel_mat[link_ends[k, 0]], MV_E]
+        ep = mat_voxel[voxel_mat[link_ends[k, 1]], MV_E]
+        if abs(en - ep) > 0.0005 * (en + ep):
+            return 2.0 * (ep if end == 0 else en) / (en + ep) * eps
+    return eps
+
+
+@njit(inline="always", **_NJ)
+def _half_extent(i, d, h, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel):
+    """(1 + eps) h on voxel i's side d, eps the strain of its link there (its end d & 1), 0 without one."""
+    k = voxel_links[i, d]
+    if k < 0:
+        return h
+    return (1.0 + _end_strain(k, d & 1, features, link_ends, link_state, voxel_mat, mat_voxel)) * h
+
+
+@njit(inline="always", **_NJ)
+def _voxel_corners(i, features, voxel_size, voxel_links, link_ends, link_state, voxel_mat, mat_voxel, voxel_pos,
+                   voxel_q,
+                   # outputs
+                   voxel_corner):
+    """Global positions of voxel i's 8 corners, voxel_corner[i, c] (c = cx + 2 cy + 4 cz), for the drag mesh.
+
+    CVXS_Voxel::CalcTotalForce places the corners at +-(1 + eps) s / 2 along each local axis, eps
+    the strain of the voxel's link on that side (_end_strain; 0 without a link) and s the nominal
+    size (not the thermal one), turned by the voxel's orientation and added to its position. Called
+    before the link pass, so eps is the previous step's strain, as evosoro's corners lag the bonds.
+    """
+    h = 0.5 * voxel_size
+    # half extents on the +x, -x, +y, -y, +z, -z sides
+    e0 = _half_extent(i, 0, h, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel)
+    e1 = _half_extent(i, 1, h, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel)
+    e2 = _half_extent(i, 2, h, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel)
+    e3 = _half_extent(i, 3, h, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel)
+    e4 = _half_extent(i, 4, h, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel)
+    e5 = _half_extent(i, 5, h, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel)
+    qw, qx, qy, qz = voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3]
+    for c in range(8):
+        ox = e0 if c & 1 else -e1
+        oy = e2 if c & 2 else -e3
+        oz = e4 if c & 4 else -e5
+        rx, ry, rz = qrot(qw, qx, qy, qz, ox, oy, oz)
+        voxel_corner[i, c, 0] = voxel_pos[i, 0] + rx
+        voxel_corner[i, c, 1] = voxel_pos[i, 1] + ry
+        voxel_corner[i, c, 2] = voxel_pos[i, 2] + rz
+
+
+@njit(inline="always", **_NJ)
+def _mesh_vertex(i, c, voxel_nbr, voxel_corner):
+    """The surface-mesh vertex at voxel i's corner c: the mean of the corners that the (up to 8)
+    voxels sharing that lattice point have there, in voxel order (VX_MeshUtil::GetCurVLoc, weights 1).
+    The cell at offset o (o_a in {c_a - 1, c_a}) meets the point at its corner 7 - b, b_a = o_a - c_a + 1."""
+    cx, cy, cz = c & 1, (c >> 1) & 1, c >> 2
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    n = 0
+    for b in range(8):
+        j = voxel_nbr[i, (cx + (b & 1)) + 3 * (cy + ((b >> 1) & 1)) + 9 * (cz + (b >> 2))]
+        if j >= 0:
+            sx += voxel_corner[j, 7 - b, 0]
+            sy += voxel_corner[j, 7 - b, 1]
+            sz += voxel_corner[j, 7 - b, 2]
+            n += 1
+    return sx / n, sy / n, sz / n  # n >= 1: voxel i itself (b = 7 - c)
+
+
+@njit(inline="always", **_NJ)
+def _face_corners(d):
+    """The corners (a, p, q, r) of voxel i's face d (+x, -x, +y, -y, +z, -z) that make its two mesh
+    triangles (a, p, q) and (a, q, r), split on the diagonal a-q from the corner with the two
+    in-face coordinates low to the one with both high (VX_MeshUtil::LinkSimVoxels). Their normal
+    (p - a) x (q - a), resp. (q - a) x (r - a), points out of the face times (+1, -1, ...)[d]."""
+    if d == 0:
+        return 1, 3, 7, 5
+    if d == 1:
+        return 0, 2, 6, 4
+    if d == 2:
+        return 2, 6, 7, 3
+    if d == 3:
+        return 0, 4, 5, 1
+    if d == 4:
+        return 4, 5, 7, 6
+    return 0, 1, 3, 2
+
+
+@njit(inline="always", **_NJ)
+def _facet_drag(coef, vx, vy, vz, sign, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Drag on the mesh triangle (a, b, c) of a voxel moving at v: with n the unit normal
+    sign (b - a) x (c - a) and A = |(b - a) x (c - a)| / 2, F = -coef A (v . n)^2 n when v . n > 0
+    (the facet moves into the fluid), else 0. CVX_Sim::Integrate's facet drag,
+    -coef A |v_n|^2 v_n / |v_n| with v_n the projection of v on n, for the facets within 90 degrees of v."""
+    ux, uy, uz = bx - ax, by - ay, bz - az
+    wx, wy, wz = cx - ax, cy - ay, cz - az
+    nx = sign * (uy * wz - uz * wy)
+    ny = sign * (uz * wx - ux * wz)
+    nz = sign * (ux * wy - uy * wx)
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if norm == 0.0:
+        return 0.0, 0.0, 0.0
+    nx, ny, nz = nx / norm, ny / norm, nz / norm
+    u = vx * nx + vy * ny + vz * nz
+    if not u > 0.0:
+        return 0.0, 0.0, 0.0
+    f = coef * (0.5 * norm) * u * u
+    return -f * nx, -f * ny, -f * nz
+
+
+@njit(inline="always", **_NJ)
+def _surface_drag(i, coef, vx, vy, vz, voxel_nbr, voxel_corner):
+    """Quadratic fluid drag on voxel i (global frame): its share of evosoro _voxcad_land_water's drag
+    on the deformed surface mesh.
+
+    Each face of voxel i whose lattice neighbour is empty is two triangles of the mesh (_face_corners)
+    whose vertices are shared with the neighbouring voxels (_mesh_vertex, from the corners the corner
+    pass wrote at the start of the step); each triangle takes _facet_drag at voxel i's velocity v,
+    coef = Scene.drag (kg/m^3). A rigid, unstrained voxel's face gives -coef s^2 (v . n)^2 n. Voxel i
+    only reads: no race with the other voxels of the pass.
     """
     sx = 0.0
     sy = 0.0
     sz = 0.0
     for d in range(6):
-        if voxel_links[i, d] >= 0:
+        stride = 1 if d < 2 else (3 if d < 4 else 9)
+        if voxel_nbr[i, NBR_SELF + stride if (d & 1) == 0 else NBR_SELF - stride] >= 0:
             continue
-        sign = 1.0 if (d & 1) == 0 else -1.0  # faces +x, -x, +y, -y, +z, -z
-        a = d >> 1
-        nx, ny, nz = qrot(qw, qx, qy, qz, sign if a == 0 else 0.0, sign if a == 1 else 0.0,
-                          sign if a == 2 else 0.0)
-        u = vx * nx + vy * ny + vz * nz
-        if u > 0.0:
-            f = c_area * u * u
-            sx -= f * nx
-            sy -= f * ny
-            sz -= f * nz
+        sign = 1.0 if (d & 1) == 0 else -1.0
+        ca, cp, cq, cr = _face_corners(d)
+        ax, ay, az = _mesh_vertex(i, ca, voxel_nbr, voxel_corner)
+        px, py, pz = _mesh_vertex(i, cp, voxel_nbr, voxel_corner)
+        qx, qy, qz = _mesh_vertex(i, cq, voxel_nbr, voxel_corner)
+        rx, ry, rz = _mesh_vertex(i, cr, voxel_nbr, voxel_corner)
+        fx, fy, fz = _facet_drag(coef, vx, vy, vz, sign, ax, ay, az, px, py, pz, qx, qy, qz)
+        sx, sy, sz = sx + fx, sy + fy, sz + fz
+        fx, fy, fz = _facet_drag(coef, vx, vy, vz, sign, ax, ay, az, qx, qy, qz, rx, ry, rz)
+        sx, sy, sz = sx + fx, sy + fy, sz + fz
     return sx, sy, sz
 
 

@@ -35,6 +35,9 @@ class Model(NamedTuple):
     # (n_voxels,) int32, row of mat_voxel (0-based; the scene's palette index unless it has voxel_stiffness)
     voxel_mat: np.ndarray
     voxel_links: np.ndarray  # (n_voxels, 6) int32, link per face (+x, -x, +y, -y, +z, -z) or -1
+    # (n_voxels, 27) int32, the voxel at lattice offset (dx, dy, dz) in {-1, 0, 1}^3, column
+    # 13 + dx + 3 dy + 9 dz, or -1 (the drag mesh's neighbours); (0, 27) without F_DRAG
+    voxel_nbr: np.ndarray
     voxel_dof: np.ndarray  # (n_voxels,) int32, fixed-DOF bitmask
     # (n_voxels, VE_COLS) float64, force, moment, displacement, rotation; (0, VE_COLS) when the
     # scene has no fixed voxel and no load (features without F_FIXED and F_LOADS)
@@ -75,6 +78,9 @@ class State(NamedTuple):
     # (n_voxels,) float32, length factor 1 + cte T (what the step kernels read); (0,) without F_THERMAL
     voxel_len: np.ndarray
     voxel_col: np.ndarray  # (n_voxels, 3) N, contact force of this step; (0, 3) without F_COLLIDE
+    # (n_voxels, 8, 3) m, the voxel's corners c = cx + 2 cy + 4 cz on the drag mesh (global), written at
+    # the start of each step; (0, 8, 3) without F_DRAG
+    voxel_corner: np.ndarray
     link_state: np.ndarray  # (n_links, LS_COLS)
     link_flags: np.ndarray  # (n_links,) int32
     link_out: np.ndarray  # (n_links, 4, 3): F on neg, F on pos, M on neg, M on pos (local frames)

@@ -166,8 +166,10 @@ class Scene:
     gravity: float = 0.0  # m/s^2, acting along -z; STANDARD_GRAVITY for 1 g
     floor: bool = False
     collisions: bool = False
-    # kg/m^3: quadratic drag of a surrounding fluid on every exposed voxel face moving into it,
-    # F = -drag x face area x (v . n)^2 n (evosoro _voxcad_land_water's AggregateDragCoefficient); 0: none
+    # kg/m^3: quadratic drag of a surrounding fluid on the body's deformed surface mesh (two triangles
+    # per exposed voxel face, vertices shared with the neighbours), each triangle moving into it taking
+    # F = -drag x area x (v . n)^2 n, v its voxel's velocity (evosoro _voxcad_land_water's
+    # AggregateDragCoefficient); 0: none
     drag: float = 0.0
     # Two rules of the VoxCAD-era Voxelyze (CVXS_Voxel) that evosoro bundles in both its engines, where
     # Voxelyze 0.9 (the default) differs; the VXA reader sets them for evosoro files (docs/vxa-dialects.md).

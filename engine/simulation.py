@@ -11,13 +11,22 @@ from typing import Any
 import numba
 import numpy as np
 
-from engine.builder import Model, State, build_model, initial_state, phase_table, wide_link_state
+from engine.builder import (
+    Model,
+    State,
+    build_model,
+    initial_state,
+    lattice_neighbours,
+    phase_table,
+    wide_link_state,
+)
 from engine.drivers import ENERGY_GROWTH, NON_FINITE, OK, RUNAWAY, STRAIN_LIMIT, _advance, literal_entry
 from engine.errors import SceneError
 from engine.layout import (
     F_ALL,
     F_COLLIDE,
     F_CONTACT_PASS,
+    F_DRAG,
     F_FIXED,
     F_LINK_PASS,
     F_LOADS,
@@ -181,6 +190,9 @@ class Simulation:
             self.model = m = m._replace(voxel_ext=np.zeros((m.n_voxels, VE_COLS)))
         if bits & F_COLLIDE and s.voxel_col.shape[0] == 0:
             self.state = s = s._replace(voxel_col=np.zeros((m.n_voxels, 3)))
+        if bits & F_DRAG and m.voxel_nbr.shape[0] == 0:  # the drag mesh's tables
+            self.model = m = m._replace(voxel_nbr=lattice_neighbours(m.voxel_index))
+            self.state = s = s._replace(voxel_corner=np.zeros((m.n_voxels, 8, 3)))
         if bits & F_WIDE_LINKS and s.link_state.shape[1] < LS_COLS_FULL:  # volume effects, plasticity
             self.state = s = s._replace(link_state=wide_link_state(m, s.link_state))
         if bits & F_THERMAL and m.voxel_phase.shape[0] == 0:  # the actuation tables, left empty too
@@ -285,8 +297,8 @@ class Simulation:
         if not self.parallel:
             numba.set_num_threads(1)
         try:
-            args = (1 if self.features & F_POISSON else None, int(n), self.steps, CHECK_EVERY, self.strain_limit,
-                    self.model, self.state)
+            args = (1 if self.features & F_POISSON else None, 1 if self.features & F_DRAG else None, int(n),
+                    self.steps, CHECK_EVERY, self.strain_limit, self.model, self.state)
             done, code, bad = self._driver(args)(*self.pass_features, *args)
         finally:
             numba.set_num_threads(threads)

@@ -3,11 +3,11 @@
 One launch advances every robot of the batch by a chunk of steps. Block r runs robot r, its threads
 stride over the robot's links, surface voxels and voxels, and the passes of a step are separated by
 barriers (cuda.syncthreads) in Voxelyze's doTimeStep order (physics.md section 3), as the CPU batch
-runs them (engine.drivers._batch_robots / _run_robot): temperatures, link forces, the drift test and
-candidate rebuild, contact forces, voxels, the transverse pass, then the divergence check and the
-COM / KE sample at the CPU batch's steps. Every element is written by one thread only and each voxel
-gathers its own link forces, so no atomics are needed and a result does not depend on the order
-threads run in.
+runs them (engine.drivers._batch_robots / _run_robot): temperatures, the drag mesh's corners, link
+forces, the drift test and candidate rebuild, contact forces, voxels, the transverse pass, then the
+divergence check and the COM / KE sample at the CPU batch's steps. Every element is written by one
+thread only and each voxel gathers its own link forces, so no atomics are needed and a result does
+not depend on the order threads run in.
 
 Each robot keeps its own step count, time step and switches; a robot that has diverged or reached
 its step count leaves the loop. The feature bits are constants of the kernel (one kernel per set of
@@ -24,6 +24,7 @@ from engine.drivers import (
     OK,
     _check,
     _contacts_serial,
+    _corners_serial,
     _finish,
     _links_serial,
     _record,
@@ -36,9 +37,11 @@ from engine.gpu.device import on_device
 from engine.kernels import _set_temperatures
 from engine.layout import (
     F_COLLIDE,
+    F_DRAG,
     F_THERMAL,
     RP_ACTUATED,
     RP_COLLISIONS,
+    RP_DRAG,
     RP_DT,
     RP_REBUILD_DRIFT,
     RP_VOXEL_SIZE,
@@ -51,6 +54,7 @@ from engine.layout import (
 )
 
 # The CPU batch's serial passes over [lo, hi), called here for one element each (hi = lo + 1).
+corners = on_device(_corners_serial)
 links = on_device(_links_serial)
 contacts = on_device(_contacts_serial)
 voxels = on_device(_voxels_serial)
@@ -73,6 +77,7 @@ def robots_kernel(features: int, poisson: bool):
     feat = int(features)
     thermal = (feat & F_THERMAL) != 0
     collide_on = (feat & F_COLLIDE) != 0
+    drag_on = (feat & F_DRAG) != 0
 
     @cuda.jit
     def _advance_robots(step0, n_chunk, robot_steps, robot_sample_every, check_every, strain_limit, model, state,
@@ -103,10 +108,15 @@ def robots_kernel(features: int, poisson: bool):
         end = min(step0 + n_chunk, n_steps)
         actuated = thermal and p[RP_ACTUATED] != 0.0
         collide = collide_on and p[RP_COLLISIONS] != 0.0 and s1 > s0
+        drag = drag_on and p[RP_DRAG] != 0.0
         for step in range(step0, end):
             if actuated:
                 if t == 0:  # the robot's temperatures: one sine and cosine serve all its voxels
                     set_temperatures(r, step * dt, model, state)
+                cuda.syncthreads()
+            if drag:  # the drag mesh's corners, from the last step's strains: complete before links rewrite them
+                for i in range(v0 + t, v1, block):
+                    corners(feat, p, i, i + 1, model, state)
                 cuda.syncthreads()
             for k in range(l0 + t, l1, block):
                 links(feat, s, k, k + 1, model, state)

@@ -19,8 +19,15 @@ from engine.layout import (
     F_FLOOR,
     F_GRAVITY,
     LF_LARGE,
+    LF_VEL_VALID,
+    LS_ANG2,
     LS_STRAIN,
+    ML_A2,
+    ML_SA2,
+    MV_C_BOND,
+    RB_CHECK,
 )
+from engine.quat import qmul, to_rotvec
 from engine.scenefile import parse_scene_text, scene_from_dict, scene_to_dict
 from engine.vxa import parse_vxa, read_vxa, scene_to_vxa
 
@@ -116,6 +123,34 @@ def test_cvxs_bond_mode_leaves_small_angles_once_the_voxels_turn_apart():
         sim.step(1)
         flags[mode] = int(sim.state.link_flags[0]) & LF_LARGE
     assert flags == {"cvxs": LF_LARGE, "voxelyze": 0}
+
+
+def test_cvxs_mode_change_damps_the_next_step_across_both_steps():
+    """CVXS_BondInternal::UpdateBond skips the damping in the step of a mode change and keeps the last
+    step's bond kinematics, so the next step damps the difference across two steps: a link twisted
+    0.03 rad about its axis right after a step at rest goes large with the bare torsion a2 theta, and
+    the step after takes a2 theta + (c/2) sqrt(a2 L^2/6) (theta - 0) / 2, theta the twist then (the
+    rotation vector of the voxels' relative turn, as the link computes it)."""
+    sim = Simulation(Scene(np.ones((2, 1, 1), int), [SPINNER], voxel_size=S, bond_mode="cvxs"))
+    a2, sa2 = sim.model.mat_link[0, ML_A2], sim.model.mat_link[0, ML_SA2]
+    c = sim.model.mat_voxel[0, MV_C_BOND]
+
+    def twist():
+        q = sim.state.voxel_q
+        return to_rotvec(*qmul(q[0, 0], -q[0, 1], -q[0, 2], -q[0, 3], *q[1]))[0]
+
+    sim.step(1)  # at rest: zero kinematics kept, damping valid from here on
+    sim.state.voxel_q[1] = [math.cos(0.015), math.sin(0.015), 0.0, 0.0]
+    sim.state.robot_budget[0, RB_CHECK] = 0.0  # the hand-set twist is a source of energy: no energy guard
+    theta = twist()
+    assert sim.step(1)
+    assert int(sim.state.link_flags[0]) & (LF_LARGE | LF_VEL_VALID) == LF_LARGE | LF_VEL_VALID
+    assert np.array_equal(sim.state.link_state[0, LS_ANG2:LS_ANG2 + 3], np.zeros(3))  # the step before's
+    assert sim.state.link_out[0, 2, 0] == pytest.approx(a2 * theta, rel=1e-9)  # no damping in the change
+    theta = twist()
+    assert sim.step(1)
+    assert int(sim.state.link_flags[0]) & LF_LARGE
+    assert sim.state.link_out[0, 2, 0] == pytest.approx(theta * (a2 + 0.25 * c * sa2), rel=1e-9)
 
 
 def test_without_the_rules_nothing_is_compiled_in():

@@ -54,6 +54,7 @@ def test_feature_bits_follow_the_scene(kw, bits):
 def test_unused_tables_are_left_empty_and_filled_on_demand():
     sim = Simulation(_scene())
     assert sim.model.voxel_ext.shape == (0, 12) and sim.state.voxel_col.shape == (0, 3)
+    assert sim.model.voxel_nbr.shape == (0, 27) and sim.state.voxel_corner.shape == (0, 8, 3)
     sim.set_force(0, (0.0, 0.0, -1e-3))
     assert sim.features & F_LOADS and sim.model.voxel_ext.shape == (27, 12)
     sim.step(5)
@@ -109,6 +110,7 @@ def test_batch_with_mixed_features_equals_lone_runs():
                                     BoundaryCondition(where=Box((2, 0, 0), (3, 3, 3)), force=(0, 0, -1e-2))],
                stop_steps=150),
         _scene(grid=_u_shape(), collisions=True, gravity=STANDARD_GRAVITY, floor=True, stop_steps=150),
+        _scene(gravity=STANDARD_GRAVITY, drag=1000.0, stop_steps=150),  # a fluid: the corner pass, drag
     ]
     batch = simulate_batch(scenes)
     for scene, res in zip(scenes, batch, strict=True):

@@ -25,7 +25,8 @@ POSITION_TOL = 1e-9  # m, the issue's bound on final positions (the simulator gi
 def _scenes(collide_loose: bool = True):
     """A mixed batch: a linked U of two materials on the floor, actuated and self-colliding; loose
     voxels (no links) that expand into contact; a 1 MPa / 1 GPa pair at 3x the reference step, which
-    diverges; and a short free-floating pair. Small bodies and few steps: the simulator is slow."""
+    diverges; a short free-floating pair; and a block sinking through a fluid (drag on its surface
+    mesh, the corner pass). Small bodies and few steps: the simulator is slow."""
     from engine import Material, Scene
     from engine.scene import STANDARD_GRAVITY, Actuation
 
@@ -48,6 +49,8 @@ def _scenes(collide_loose: bool = True):
               actuation=Actuation(amplitude=5.0, period=0.02, base=15.0), stop_steps=50, **env),
         Scene(grid=pair, materials=[soft, hard], dt_rule="reference", dt_frac=3.0, stop_steps=80, **env),
         Scene(grid=pair, materials=[soft, stiff], voxel_size=0.01, stop_steps=45),
+        Scene(grid=pair, materials=[soft, stiff], voxel_size=0.01, gravity=STANDARD_GRAVITY, drag=1000.0,
+              stop_steps=40),
     ]
 
 
@@ -88,7 +91,7 @@ GPU_RUNS = ["cuda", "cuda7"]  # one launch; launches of 7 steps
 
 @pytest.mark.parametrize("gpu", GPU_RUNS)
 def test_simulated_gpu_positions_equal_the_cpu_batch(runs, gpu):
-    for r in range(4):
+    for r in range(5):
         assert np.abs(runs[f"{gpu}_{r}_pos"] - runs[f"cpu_{r}_pos"]).max() <= POSITION_TOL, r
         assert np.abs(runs[f"{gpu}_{r}_q"] - runs[f"cpu_{r}_q"]).max() <= 1e-9, r
         np.testing.assert_array_equal(runs[f"{gpu}_{r}_t"], runs[f"cpu_{r}_t"])
@@ -97,13 +100,13 @@ def test_simulated_gpu_positions_equal_the_cpu_batch(runs, gpu):
 
 @pytest.mark.parametrize("gpu", GPU_RUNS)
 def test_statuses_steps_and_divergence_equal_the_cpu_batch(runs, gpu):
-    metas = [(list(runs[f"cpu_{r}_meta"]), list(runs[f"{gpu}_{r}_meta"])) for r in range(4)]
+    metas = [(list(runs[f"cpu_{r}_meta"]), list(runs[f"{gpu}_{r}_meta"])) for r in range(5)]
     for cpu, sim in metas:
         assert sim == cpu
     statuses = [cpu[0] for cpu, _ in metas]
-    assert statuses == ["ok", "ok", "diverged", "ok"], metas  # the batch does hold a diverging robot
+    assert statuses == ["ok", "ok", "diverged", "ok", "ok"], metas  # the batch does hold a diverging robot
     steps = [int(cpu[1]) for cpu, _ in metas]
-    assert steps[0] == 60 and steps[1] == 50 and steps[2] < 80 and steps[3] == 45  # own step counts
+    assert steps[0] == 60 and steps[1] == 50 and steps[2] < 80 and steps[3] == 45 and steps[4] == 40  # own counts
 
 
 def test_the_loose_voxels_do_collide(runs):
@@ -116,12 +119,12 @@ def test_unknown_backend_and_missing_device_are_clear_errors(monkeypatch):
     from engine.errors import SceneError
 
     with pytest.raises(SceneError, match="backend 'tpu'"):
-        simulate_batch(_scenes()[3:], backend="tpu")
+        simulate_batch(_scenes()[3:4], backend="tpu")
     import engine.gpu.batch
 
     monkeypatch.setattr(engine.gpu.batch, "cuda_available", lambda: False)
     with pytest.raises(RuntimeError, match="no CUDA device"):
-        simulate_batch(_scenes()[3:], steps=2, backend="cuda")
+        simulate_batch(_scenes()[3:4], steps=2, backend="cuda")
 
 
 if __name__ == "__main__":

@@ -159,7 +159,7 @@ def test_evosoro_walker_settles_in_place_then_walks_straight():
       6 voxels x CTE 0.01 x 14 degC = 0.84 voxel.
     - Under evosoro's size cap (voxels only shrink) it barely moves: evosoro's voxelyzeMain gives
       (+0.00575, +0.00002) voxel (EVOSORO_FINAL_DIST); ours, with evosoro's CVXS rules
-      (docs/vxa-dialects.md), (+0.00607, +0.00001). Under Voxelyze 0.9's rules it went -0.0090 along
+      (docs/vxa-dialects.md), (+0.00626, +0.00001). Under Voxelyze 0.9's rules it went -0.0090 along
       x (the direction hangs on the floor friction rule, test_evosoro_crawlers_stay_put_under_its_size_cap),
       and with the CVXS rules but Voxelyze 0.9's small-angle switch it drifted -0.0006 sideways.
     """
@@ -173,8 +173,9 @@ def test_evosoro_walker_settles_in_place_then_walks_straight():
     assert abs(travel[0]) / cycles < 6 * 0.01 * 14
     assert abs(travel[1]) < 0.05 * abs(travel[0])
     assert travel[0] == pytest.approx(0.00575, rel=0.25)  # issue 22's floor: 25 % of evosoro's
-    # pinned: +0.00607 voxel in 5 cycles (0.43 without the cap, as VoxCAD would run it)
-    assert travel[0] == pytest.approx(0.00607, rel=0.05)
+    # pinned: +0.00626 voxel in 5 cycles (0.43 without the cap, as VoxCAD would run it); +0.00607
+    # before the CVXS damping at mode changes (the stale kinematics, kernels._link_forces)
+    assert travel[0] == pytest.approx(0.00626, rel=0.05)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -294,7 +295,8 @@ def test_evosoro_example_1_walks_a_sensible_distance():
     """Example_1: 1 s at TempPeriod 0.025 s (40 cycles) of a 10-voxel-long body with CTE 0.01 and
     14 degC: a cycle's stride cannot exceed the body's stroke, 10 x 0.14 = 1.4 voxels. Under evosoro's
     size cap (GrowthAmplitude 0: voxels only shrink) it barely moves: evosoro's voxelyzeMain 0.0796
-    voxel (EVOSORO_FINAL_DIST), ours 0.0734 with evosoro's CVXS rules (0.0289 under Voxelyze 0.9's,
+    voxel (EVOSORO_FINAL_DIST), ours 0.0794 with evosoro's CVXS rules (0.0734 before the damping at
+    their mode changes, kernels._link_forces; 0.0289 under Voxelyze 0.9's,
     0.676 without the cap), within 25 % of evosoro's (issue 22's floor)."""
     scene = _load(SHARED / "evosoro" / "Example_1.vxa")
     assert scene.actuation.max_length_factor == 1.0
@@ -302,7 +304,7 @@ def test_evosoro_example_1_walks_a_sensible_distance():
     travel = np.hypot(*(end[:2] - c0[:2])) / scene.voxel_size
     assert travel / 40 < 1.4
     assert travel == pytest.approx(0.0796, rel=0.25)  # issue 22's floor
-    assert travel == pytest.approx(0.0734, rel=0.05)  # pinned (voxels)
+    assert travel == pytest.approx(0.0794, rel=0.05)  # pinned (voxels)
 
 
 @needs_shared
@@ -378,14 +380,14 @@ def test_evosoro_walkers_travel_as_voxelyzemain_under_its_size_cap(name):
 
 
 @pytest.mark.parametrize(("name", "cycles", "stroke", "ours"), [
-    pytest.param("evosoro_walker", 5, 6 * 0.14, 0.00607, id="evosoro_walker"),
-    pytest.param("Example_1", 40, 10 * 0.14, 0.0734, id="Example_1", marks=needs_shared),
+    pytest.param("evosoro_walker", 5, 6 * 0.14, 0.00626, id="evosoro_walker"),
+    pytest.param("Example_1", 40, 10 * 0.14, 0.0794, id="Example_1", marks=needs_shared),
 ])
 def test_evosoro_crawlers_stay_put_under_its_size_cap(name, cycles, stroke, ours):
     """Contracting only, these two barely move in voxelyzeMain: 0.14% of the stroke bound (a stride per
     cycle no longer than the body's stroke, 6 or 10 voxels x CTE 0.01 x 14 degC) over their cycles;
     without the cap ours go 0.43 and 0.676 voxel (51% and 1.2% of the bound). Ours, capped as read and
-    with evosoro's CVXS rules, stay under 0.25%: walker 0.0061 (evosoro 0.0058), Example_1 0.073
+    with evosoro's CVXS rules, stay under 0.25%: walker 0.0063 (evosoro 0.0058), Example_1 0.079
     (evosoro 0.080), pinned; both within 25 % of evosoro's (issue 22's floor). Under Voxelyze 0.9's
     rules they went 0.0090 and 0.029. The direction and the exact figure
     hang on model details in which evosoro's VoxCAD-era simulator and Voxelyze 0.9 differ
