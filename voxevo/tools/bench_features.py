@@ -8,7 +8,7 @@ use is not in its kernels. This benchmark shows what that buys, on one block:
 - "<feature> unused": the bare scene, its kernels compiled with that feature's code in but the
   feature inert (zero gravity, a floor far below, zero amplitude, no fixed DOF, zero loads, one
   material): the cost a single kernel with run-time switches would make every scene pay;
-- "<feature> used": the feature doing its work;
+- "<feature> used": the feature doing its work ("poisson": the volume effects of a material with nu = 0.35);
 - "all unused": every feature compiled in, all inert (the one-kernel engine);
 - "collisions, no pair in range": self-collision switched on for a lone block, whose surface voxels
   are all hop-excluded from each other: what the engine itself runs for such a scene.
@@ -21,6 +21,7 @@ noise of the measurement (where arrays land in memory moves a simulation's speed
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 
@@ -28,7 +29,7 @@ import numpy as np
 
 from engine.layout import F_ALL, F_FLOOR, FEATURE_NAMES
 
-FEATURES = ("gravity", "floor", "collisions", "actuation", "fixed", "loads", "materials")
+FEATURES = ("gravity", "floor", "collisions", "actuation", "fixed", "loads", "materials", "poisson")
 BIT = {name: bit for bit, name in FEATURE_NAMES.items()}
 
 
@@ -82,6 +83,8 @@ def feature_cases(shape, features=FEATURES) -> list[tuple[str, object]]:
         "loads": make(boundary_conditions=[BoundaryCondition(where=top, force=(0.0, 0.0, -0.01))]),
         "materials": make(grid=two, materials=[block_material(),
                                                Material(name="stiff", youngs_modulus=1e7, density=1e3)]),
+        # volume effects: every link's stress and area from its voxels' transverse strains (physics.md 11.3)
+        "poisson": make(materials=[dataclasses.replace(block_material(), poissons_ratio=0.35)], volume_effects=True),
     }
     for name in features:
         bit = BIT[name]
