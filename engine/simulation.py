@@ -193,8 +193,6 @@ class Simulation:
         if bits & F_DRAG and m.voxel_nbr.shape[0] == 0:  # the drag mesh's tables
             self.model = m = m._replace(voxel_nbr=lattice_neighbours(m.voxel_index))
             self.state = s = s._replace(voxel_corner=np.zeros((m.n_voxels, 8, 3)))
-        if bits & F_POISSON and s.voxel_pstrain.shape[0] == 0:
-            self.state = s = s._replace(voxel_pstrain=np.zeros((m.n_voxels, 3)))
         if bits & F_WIDE_LINKS and s.link_state.shape[1] < LS_COLS_FULL:  # volume effects, plasticity
             self.state = s = s._replace(link_state=wide_link_state(m, s.link_state))
         if bits & F_THERMAL and m.voxel_phase.shape[0] == 0:  # the actuation tables, left empty too
