@@ -12,9 +12,12 @@ hash of all of KERNEL_SOURCES, so a change to any of them recompiles every engin
 from __future__ import annotations
 
 import hashlib
+import inspect
 import os
 
+from numba import types
 from numba.core.caching import CacheImpl, _CacheLocator
+from numba.extending import overload
 
 # The files whose contents end up in compiled engine code (beside each function's own file);
 # model.py: the field order of the named tuples the kernels index.
@@ -26,6 +29,49 @@ NJ = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}
 # fastmath explicit: called from the contracted step drivers, these would otherwise inherit it
 # (Numba passes unset options to callees), so their numbers would depend on who compiled first.
 NJ_PLAIN = {"cache": True, "error_model": "numpy", "fastmath": False}
+
+
+def only_with(bit: int, absent=None):
+    """Decorator: a kernel function whose body is compiled only into variants with feature `bit`.
+
+    For an @njit(inline="always") function f with a parameter `features` that every caller calls
+    under its own test of `bit` (layout.F_*; `if features & F_DRAG and ...: f(...)`). Numba copies
+    an inlined function's code into its caller before it drops the branches that a literal feature
+    set makes dead, so a variant without `bit` still typed, analysed and lowered f's body; measured
+    on the drivers, the optional physics doubled the compile time of every scene. Here the call is
+    resolved when Numba types it: where `features` is a literal without `bit` it becomes a function
+    that returns `absent` (a constant of f's return type; never run, the caller's test is false),
+    otherwise f itself, inlined as before. So the numbers are the same, and a variant compiles only
+    what its features use. Called from Python, it is f.
+    """
+
+    def deco(present):
+        py_func = present.py_func
+        sig = inspect.signature(py_func)
+        at = list(sig.parameters).index("features")
+
+        def gated(*args):
+            return present(*args)
+
+        def off(*args):  # Numba reads the parameters from __signature__, the arguments arrive as args
+            return absent
+
+        def typing(*args):
+            f = args[at]
+            if isinstance(f, types.IntegerLiteral) and not f.literal_value & bit:
+                return off
+            return py_func
+
+        for fn in (gated, off, typing):
+            fn.__signature__ = sig
+        gated.__name__ = gated.__qualname__ = py_func.__name__
+        gated.__doc__ = py_func.__doc__
+        gated.__wrapped__ = present
+        overload(gated, inline="always", prefer_literal=True,
+                 jit_options={"error_model": "numpy", "fastmath": {"contract"}})(typing)
+        return gated
+
+    return deco
 
 
 def sources_stamp(directory: str = ENGINE_DIR) -> str:

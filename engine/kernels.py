@@ -24,6 +24,7 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 from engine.jit import NJ as _NJ  # registers the kernel sources' cache stamp (engine.jit)
+from engine.jit import only_with
 from engine.layout import (
     F_COLLIDE,
     F_CVXS_BOND_MODE,
@@ -192,8 +193,9 @@ CVXS_SMALL_W = math.cos(0.5 * 1.732e-2)
 CVXS_SMALLISH_W = math.cos(0.5 * 1.1 * 1.732e-2)
 
 
+@only_with(F_CVXS_BOND_MODE, absent=False)
 @njit(inline="always", **_NJ)
-def _cvxs_large(large, dx, side, rest, q2w):
+def _cvxs_large(features, large, dx, side, rest, q2w):
     """Whether a link is in large-angle mode after this step by CVXS_BondInternal::CalcLinForce's rule:
     a large link turns small when the relative rotation, the turn and the extension are all under
     their limits; a small one turns large when any passes 1.1 x its limit. Voxelyze 0.9 tests the
@@ -249,7 +251,7 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
     side = abs(dz) + abs(dy)
     switched = False  # CVXS rule: the mode changed this step
     if (features & F_CVXS_BOND_MODE) and mat_voxel[mn, MV_CVXS_BOND_MODE] != 0.0:
-        if _cvxs_large(large, dx, side, rest, q2w) != large:
+        if _cvxs_large(features, large, dx, side, rest, q2w) != large:
             large = not large
             flags = (flags | LF_LARGE) if large else (flags & ~LF_LARGE)
             switched = True
@@ -298,7 +300,7 @@ def _link_forces(k, features, voxel_pos, voxel_q, voxel_len, voxel_mat, mat_voxe
     plastic = (features & F_NONLINEAR) != 0 and mat_link[ml, ML_NPTS] > 0.0
     stress = 0.0
     if plastic:
-        stress = _plastic_stress(k, ml, strain, poisson, mat_link, link_state)
+        stress = _plastic_stress(features, k, ml, strain, poisson, mat_link, link_state)
     elif strain > st[k, LS_MAX_STRAIN]:
         st[k, LS_MAX_STRAIN] = strain
     fail = mat_link[ml, ML_FAIL_STRAIN]
@@ -396,8 +398,9 @@ def _curve_stress(m, ml, strain, nu, tsum):
     return 0.0
 
 
+@only_with(F_NONLINEAR, absent=0.0)
 @njit(inline="always", **_NJ)
-def _plastic_stress(k, ml, strain, poisson, m, st):
+def _plastic_stress(features, k, ml, strain, poisson, m, st):
     """Stress of a nonlinear link (CVX_Link::updateStrain, section 12): past its largest strain so
     far it follows the curve and records the plastic offset; below, it unloads along E from that
     offset. Updates LS_MAX_STRAIN and LS_OFFSET."""
@@ -634,7 +637,7 @@ def _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, vox
     if (features & F_GRAVITY) and gravity:
         fz -= mt[mi, MV_WEIGHT]
     if (features & F_DRAG) and p[RP_DRAG] != 0.0:
-        dgx, dgy, dgz = _surface_drag(i, p[RP_DRAG], vx, vy, vz, voxel_nbr, voxel_corner)
+        dgx, dgy, dgz = _surface_drag(features, i, p[RP_DRAG], vx, vy, vz, voxel_nbr, voxel_corner)
         fx, fy, fz = fx + dgx, fy + dgy, fz + dgz
     # floor contact and Coulomb friction (section 7)
     frx = 0.0
@@ -647,7 +650,7 @@ def _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, vox
         else:
             pen = float(f32(0.0 - voxel_pos[i, 2]))
         if (features & F_CVXS_FRICTION) and cvxs:
-            fx, fy, fz, stop = _cvxs_floor(pen, dt, mt[mi, MV_MASS], mt[mi, MV_K_PEN], mt[mi, MV_C_COLL],
+            fx, fy, fz, stop = _cvxs_floor(features, pen, dt, mt[mi, MV_MASS], mt[mi, MV_K_PEN], mt[mi, MV_C_COLL],
                                            mt[mi, MV_MU_S], mt[mi, MV_MU_K], vx, vy, vz, fx, fy, fz)
             voxel_static[i] = stop
             if stop:
@@ -719,8 +722,9 @@ def _voxel_step(i, features, p, voxel_mat, mat_voxel, voxel_links, link_out, vox
     voxel_q[i, 0], voxel_q[i, 1], voxel_q[i, 2], voxel_q[i, 3] = qw, qx, qy, qz
 
 
+@only_with(F_CVXS_FRICTION, absent=(0.0, 0.0, 0.0, False))
 @njit(inline="always", **_NJ)
-def _cvxs_floor(pen, dt, mass, k_pen, c_coll, mu_s, mu_k, vx, vy, vz, fx, fy, fz):
+def _cvxs_floor(features, pen, dt, mass, k_pen, c_coll, mu_s, mu_k, vx, vy, vz, fx, fy, fz):
     """Floor contact by the VoxCAD-era rule (CVXS_Voxel::CalcFloorEffect, evosoro's two engines).
 
     Returns the force (fx, fy, fz) with the floor's share and whether the voxel stops (static: no
@@ -784,6 +788,7 @@ def _half_extent(i, d, h, features, voxel_links, link_ends, link_state, voxel_ma
     return (1.0 + _end_strain(k, d & 1, features, link_ends, link_state, voxel_mat, mat_voxel)) * h
 
 
+@only_with(F_DRAG)
 @njit(inline="always", **_NJ)
 def _voxel_corners(i, features, voxel_size, voxel_links, link_ends, link_state, voxel_mat, mat_voxel, voxel_pos,
                    voxel_q,
@@ -876,8 +881,9 @@ def _facet_drag(coef, vx, vy, vz, sign, ax, ay, az, bx, by, bz, cx, cy, cz):
     return -f * nx, -f * ny, -f * nz
 
 
+@only_with(F_DRAG, absent=(0.0, 0.0, 0.0))
 @njit(inline="always", **_NJ)
-def _surface_drag(i, coef, vx, vy, vz, voxel_nbr, voxel_corner):
+def _surface_drag(features, i, coef, vx, vy, vz, voxel_nbr, voxel_corner):
     """Quadratic fluid drag on voxel i (global frame): its share of evosoro _voxcad_land_water's drag
     on the deformed surface mesh.
 

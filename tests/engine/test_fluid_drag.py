@@ -76,7 +76,7 @@ def _drag(sim, i, v):
     for j in range(m.n_voxels):
         _voxel_corners(j, sim.features, S, m.voxel_links, m.link_ends, st.link_state, m.voxel_mat, m.mat_voxel,
                        st.voxel_pos, st.voxel_q, st.voxel_corner)
-    return np.array(_surface_drag(i, C, *v, m.voxel_nbr, st.voxel_corner))
+    return np.array(_surface_drag(sim.features, i, C, *v, m.voxel_nbr, st.voxel_corner))
 
 
 def test_a_turned_voxel_drags_on_its_two_leading_faces():
