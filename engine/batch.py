@@ -86,7 +86,8 @@ def concat_states(models: list[Model], states: list[State]) -> State:
         states = [s._replace(link_state=wide_link_state(m, s.link_state)) for s, m in zip(states, models, strict=True)]
     special = {"voxel_col": _per_voxel([s.voxel_col for s in states], models, 0.0),  # contact forces
                "voxel_corner": _per_voxel([s.voxel_corner for s in states], models, 0.0),  # drag mesh corners
-               "voxel_len": _per_voxel([s.voxel_len for s in states], models, 1.0)}  # length factors at T = 0
+               "voxel_len": _per_voxel([s.voxel_len for s in states], models, 1.0),  # length factors at T = 0
+               "voxel_pstrain": _per_voxel([s.voxel_pstrain for s in states], models, 0.0)}  # volume effects' strains
     return State(**{f: special[f] if f in special else np.concatenate([getattr(s, f) for s in states])
                     for f in State._fields})
 

@@ -471,6 +471,7 @@ def initial_state(model: Model) -> State:
         voxel_len=np.ones(n if model.features & F_THERMAL else 0, np.float32),
         voxel_col=np.zeros((n if model.features & F_COLLIDE else 0, 3)),
         voxel_corner=np.zeros((n if model.features & F_DRAG else 0, 8, 3)),  # written before each step's use
+        voxel_pstrain=np.zeros((n if model.features & F_POISSON else 0, 3)),
         link_state=wide_link_state(model, np.zeros((nl, LS_COLS))) if model.features & F_WIDE_LINKS
         else np.zeros((nl, LS_COLS)),
         link_flags=np.zeros(nl, np.int32), link_out=np.zeros((nl, 4, 3)), surf_watch=np.full((ns, 3), np.inf),

@@ -29,12 +29,14 @@ from engine.kernels import (
     _link_transverse,
     _set_temperatures,
     _voxel_corners,
+    _voxel_poisson,
     _voxel_step,
 )
 from engine.layout import (
     F_COLLIDE,
     F_DRAG,
     F_FIXED,
+    F_POISSON,
     F_THERMAL,
     LF_FAILED,
     LS_STRAIN,
@@ -73,6 +75,7 @@ from engine.model import (  # state arrays by index (engine.model)
     S_VOXEL_LEN,
     S_VOXEL_MOM,
     S_VOXEL_POS,
+    S_VOXEL_PSTRAIN,
     S_VOXEL_Q,
     S_VOXEL_STATIC,
 )
@@ -249,13 +252,15 @@ def _links_pass(features, s, l0, l1, model, state):
 @njit(parallel=True, **_NJ)
 def _transverse_pass(features, s, l0, l1, model, state):
     """Transverse areas and strain sums of links [l0, l1) for the next force pass (volume effects), in
-    parallel: each link writes only its own LS_AREA and LS_TSUM and reads LS_STRAIN, not written here."""
+    parallel: each link writes only its own LS_AREA and LS_TSUM and reads its voxels' strains of this step
+    (State.voxel_pstrain, from the voxel pass), not written here."""
     link_state = state[S_LINK_STATE]
-    voxel_links, link_ends, link_mat, mat_link = model.voxel_links, model.link_ends, model.link_mat, model.mat_link
-    voxel_mat, mat_voxel, voxel_dof, voxel_ext = model.voxel_mat, model.mat_voxel, model.voxel_dof, model.voxel_ext
+    voxel_pstrain = state[S_VOXEL_PSTRAIN]
+    link_ends, link_mat, mat_link, voxel_mat, mat_voxel = (model.link_ends, model.link_mat, model.mat_link,
+                                                           model.voxel_mat, model.mat_voxel)
     for k in prange(l0, l1):
-        _link_transverse(k, features, s, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel,
-                         voxel_dof, voxel_ext, link_state)
+        _link_transverse(k, features, s, link_ends, link_mat, mat_link, voxel_mat, mat_voxel, voxel_pstrain,
+                         link_state)
 
 
 @njit(parallel=True, **_NJ)
@@ -302,8 +307,11 @@ def _voxels_pass(features, p, v0, v1, model, state):
     voxel_ang = state[S_VOXEL_ANG]
     voxel_static = state[S_VOXEL_STATIC]
     voxel_corner = state[S_VOXEL_CORNER]
+    link_state = state[S_LINK_STATE]
+    voxel_pstrain = state[S_VOXEL_PSTRAIN]
     voxel_mat, mat_voxel, voxel_links, voxel_ext = model.voxel_mat, model.mat_voxel, model.voxel_links, model.voxel_ext
-    voxel_dof, voxel_rest_pos, voxel_nbr = model.voxel_dof, model.voxel_rest_pos, model.voxel_nbr
+    voxel_dof, voxel_rest_pos, voxel_nbr, link_ends = (model.voxel_dof, model.voxel_rest_pos, model.voxel_nbr,
+                                                       model.link_ends)
     for i in prange(v0, v1):
         dof = voxel_dof[i] if features & F_FIXED else 0
         if dof != 63:
@@ -311,6 +319,9 @@ def _voxels_pass(features, p, v0, v1, model, state):
                         voxel_nbr, voxel_corner, voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
         if dof != 0:
             _fix_voxel(i, dof, voxel_ext, voxel_rest_pos, voxel_pos, voxel_mom, voxel_q, voxel_ang)
+        if features & F_POISSON:  # the voxel's strains of this step, for the transverse pass
+            _voxel_poisson(i, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel, voxel_dof, voxel_ext,
+                           voxel_pstrain)
 
 
 # A robot of a batch: the same loops, serial, inlined into the batch's parallel loop over robots.
@@ -332,11 +343,12 @@ def _links_serial(features, s, l0, l1, model, state):
 @njit(inline="always", **_NJ)
 def _transverse_serial(features, s, l0, l1, model, state):
     link_state = state[S_LINK_STATE]
-    voxel_links, link_ends, link_mat, mat_link = model.voxel_links, model.link_ends, model.link_mat, model.mat_link
-    voxel_mat, mat_voxel, voxel_dof, voxel_ext = model.voxel_mat, model.mat_voxel, model.voxel_dof, model.voxel_ext
+    voxel_pstrain = state[S_VOXEL_PSTRAIN]
+    link_ends, link_mat, mat_link, voxel_mat, mat_voxel = (model.link_ends, model.link_mat, model.mat_link,
+                                                           model.voxel_mat, model.mat_voxel)
     for k in range(l0, l1):
-        _link_transverse(k, features, s, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel,
-                         voxel_dof, voxel_ext, link_state)
+        _link_transverse(k, features, s, link_ends, link_mat, mat_link, voxel_mat, mat_voxel, voxel_pstrain,
+                         link_state)
 
 
 @njit(inline="always", **_NJ)
@@ -380,8 +392,11 @@ def _voxels_serial(features, p, v0, v1, model, state):
     voxel_ang = state[S_VOXEL_ANG]
     voxel_static = state[S_VOXEL_STATIC]
     voxel_corner = state[S_VOXEL_CORNER]
+    link_state = state[S_LINK_STATE]
+    voxel_pstrain = state[S_VOXEL_PSTRAIN]
     voxel_mat, mat_voxel, voxel_links, voxel_ext = model.voxel_mat, model.mat_voxel, model.voxel_links, model.voxel_ext
-    voxel_dof, voxel_rest_pos, voxel_nbr = model.voxel_dof, model.voxel_rest_pos, model.voxel_nbr
+    voxel_dof, voxel_rest_pos, voxel_nbr, link_ends = (model.voxel_dof, model.voxel_rest_pos, model.voxel_nbr,
+                                                       model.link_ends)
     for i in range(v0, v1):
         dof = voxel_dof[i] if features & F_FIXED else 0
         if dof != 63:
@@ -389,6 +404,9 @@ def _voxels_serial(features, p, v0, v1, model, state):
                         voxel_nbr, voxel_corner, voxel_pos, voxel_mom, voxel_q, voxel_ang, voxel_static)
         if dof != 0:
             _fix_voxel(i, dof, voxel_ext, voxel_rest_pos, voxel_pos, voxel_mom, voxel_q, voxel_ang)
+        if features & F_POISSON:  # the voxel's strains of this step, for the transverse pass
+            _voxel_poisson(i, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel, voxel_dof, voxel_ext,
+                           voxel_pstrain)
 
 
 @njit(inline="always", **_NJ)

@@ -14,9 +14,11 @@ from __future__ import annotations
 import hashlib
 import inspect
 import os
+import warnings
 
 from numba import types
 from numba.core.caching import CacheImpl, _CacheLocator
+from numba.core.errors import NumbaIRAssumptionWarning
 from numba.extending import overload
 
 # The files whose contents end up in compiled engine code (beside each function's own file);
@@ -72,6 +74,14 @@ def only_with(bit: int, absent=None):
         return gated
 
     return deco
+
+
+# Inlined at typing time into the batch's parallel robot loop, a function with loops of its own
+# (_voxel_poisson) trips a pedantic check of Numba's parfor lowering, "variable '...' is not in
+# scope", once per loop variable, on every compile of such a variant. The check only reports; the
+# code it compiles gives the numbers of the code before only_with, bit for bit (the lone == batch
+# and golden tests, and a Poisson block compared before and after).
+warnings.filterwarnings("ignore", message=r"variable '.*' is not in scope", category=NumbaIRAssumptionWarning)
 
 
 def sources_stamp(directory: str = ENGINE_DIR) -> str:

@@ -492,38 +492,55 @@ def _poisson_strain(i, nu, features, voxel_links, link_ends, link_state, voxel_m
     return e0, e1, e2
 
 
+@only_with(F_POISSON)
 @njit(inline="always", **_NJ)
-def _voxel_transverse(v, axis, s2, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel,
-                      voxel_dof, voxel_ext):
-    """Voxel v's transverse area and strain sum across a link on `axis` (CVX_Voxel::transverseArea,
-    ::transverseStrainSum): s^2 and 0 for a material with nu = 0."""
-    mv = voxel_mat[v] if features & F_MULTI else voxel_mat[0]
+def _voxel_poisson(i, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel, voxel_dof, voxel_ext,
+                   # output
+                   voxel_pstrain):
+    """Voxel i's strain per axis for the volume effects (_poisson_strain), from the link strains of
+    this step's link pass, into voxel_pstrain[i] for the transverse pass; nothing for nu = 0.
+
+    The voxel pass calls it, once per voxel: the transverse pass used to work it out at both ends of
+    every link, up to six times per voxel. It reads only LS_STRAIN, which the voxel pass does not
+    write, and writes only row i: voxels run in any order."""
+    mv = voxel_mat[i] if features & F_MULTI else voxel_mat[0]
     nu = mat_voxel[mv, MV_NU]
-    if nu == 0.0:
+    if nu != 0.0:
+        e0, e1, e2 = _poisson_strain(i, nu, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel,
+                                     voxel_dof, voxel_ext)
+        voxel_pstrain[i, 0] = e0
+        voxel_pstrain[i, 1] = e1
+        voxel_pstrain[i, 2] = e2
+
+
+@njit(inline="always", **_NJ)
+def _voxel_transverse(v, axis, s2, features, voxel_mat, mat_voxel, voxel_pstrain):
+    """Voxel v's transverse area and strain sum across a link on `axis` (CVX_Voxel::transverseArea,
+    ::transverseStrainSum) from its strains of this step (_voxel_poisson): s^2 and 0 for a material
+    with nu = 0."""
+    mv = voxel_mat[v] if features & F_MULTI else voxel_mat[0]
+    if mat_voxel[mv, MV_NU] == 0.0:
         return s2, 0.0
-    e0, e1, e2 = _poisson_strain(v, nu, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel,
-                                 voxel_dof, voxel_ext)
     if axis == 0:
-        eb, ec = e1, e2
+        eb, ec = voxel_pstrain[v, 1], voxel_pstrain[v, 2]
     elif axis == 1:
-        eb, ec = e0, e2
+        eb, ec = voxel_pstrain[v, 0], voxel_pstrain[v, 2]
     else:
-        eb, ec = e0, e1
+        eb, ec = voxel_pstrain[v, 0], voxel_pstrain[v, 1]
     return float(f32(s2 * (1.0 + eb) * (1.0 + ec))), float(f32(eb + ec))
 
 
 @njit(inline="always", **_NJ)
-def _link_transverse(k, features, voxel_size, voxel_links, link_ends, link_mat, mat_link, voxel_mat, mat_voxel,
-                     voxel_dof, voxel_ext,
+def _link_transverse(k, features, voxel_size, link_ends, link_mat, mat_link, voxel_mat, mat_voxel, voxel_pstrain,
                      # outputs
                      link_state):
     """Transverse area and strain sum of link k for its next force pass (CVX_Link::updateTransverseInfo):
-    the mean of its two voxels', from the link strains of the pass just done.
+    the mean of its two voxels', from their strains of the step just done (voxel_pstrain).
 
     Voxelyze fills each voxel's Poisson cache lazily inside the link loop, so a link sees this
     step's strains of links earlier in its list and last step's of the rest (a race under OpenMP).
     Here every link sees the last pass's strains of all links: it writes only its own LS_AREA and
-    LS_TSUM and reads only LS_STRAIN, which this pass does not write, so links run in any order.
+    LS_TSUM and reads the voxels' strains, which this pass does not write, so links run in any order.
     """
     ml = link_mat[k] if features & F_MULTI else link_mat[0]
     if mat_link[ml, ML_NU] == 0.0:  # both materials nu = 0: s^2 and 0, the values set at reset
@@ -531,10 +548,8 @@ def _link_transverse(k, features, voxel_size, voxel_links, link_ends, link_mat, 
     n, p, axis = link_ends[k, 0], link_ends[k, 1], link_ends[k, 2]
     s32 = f32(voxel_size)
     s2 = float(f32(s32 * s32))
-    an, sn = _voxel_transverse(n, axis, s2, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel,
-                               voxel_dof, voxel_ext)
-    ap, sp = _voxel_transverse(p, axis, s2, features, voxel_links, link_ends, link_state, voxel_mat, mat_voxel,
-                               voxel_dof, voxel_ext)
+    an, sn = _voxel_transverse(n, axis, s2, features, voxel_mat, mat_voxel, voxel_pstrain)
+    ap, sp = _voxel_transverse(p, axis, s2, features, voxel_mat, mat_voxel, voxel_pstrain)
     link_state[k, LS_AREA] = float(f32(0.5 * f32(an + ap)))
     link_state[k, LS_TSUM] = float(f32(0.5 * f32(sn + sp)))
 

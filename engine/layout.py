@@ -137,3 +137,6 @@ F_WIDE_LINKS = F_POISSON | F_NONLINEAR  # features that need the LS_COLS_FULL li
 # bits each pass of a step reads (the rest do not change its code)
 F_LINK_PASS = F_THERMAL | F_MULTI | F_POISSON | F_NONLINEAR | F_CVXS_STRAIN | F_CVXS_BOND_MODE
 F_CONTACT_PASS = F_THERMAL | F_MULTI | F_CVXS_CONTACT
+# the voxel pass, and the corner and transverse passes and the step loop that take its bits
+F_VOXEL_PASS = (F_GRAVITY | F_FLOOR | F_COLLIDE | F_THERMAL | F_FIXED | F_LOADS | F_MULTI | F_POISSON | F_DRAG
+                | F_CVXS_FRICTION)

@@ -81,6 +81,9 @@ class State(NamedTuple):
     # (n_voxels, 8, 3) m, the voxel's corners c = cx + 2 cy + 4 cz on the drag mesh (global), written at
     # the start of each step; (0, 8, 3) without F_DRAG
     voxel_corner: np.ndarray
+    # (n_voxels, 3) float64, the voxel's strain per axis for the volume effects, from this step's link
+    # strains (kernels._voxel_poisson; read by the transverse pass); (0, 3) without F_POISSON
+    voxel_pstrain: np.ndarray
     link_state: np.ndarray  # (n_links, LS_COLS)
     link_flags: np.ndarray  # (n_links,) int32
     link_out: np.ndarray  # (n_links, 4, 3): F on neg, F on pos, M on neg, M on pos (local frames)

@@ -32,6 +32,7 @@ from engine.layout import (
     F_LOADS,
     F_POISSON,
     F_THERMAL,
+    F_VOXEL_PASS,
     F_WIDE_LINKS,
     LF_FAILED,
     LS_COLS_FULL,
@@ -193,6 +194,8 @@ class Simulation:
         if bits & F_DRAG and m.voxel_nbr.shape[0] == 0:  # the drag mesh's tables
             self.model = m = m._replace(voxel_nbr=lattice_neighbours(m.voxel_index))
             self.state = s = s._replace(voxel_corner=np.zeros((m.n_voxels, 8, 3)))
+        if bits & F_POISSON and s.voxel_pstrain.shape[0] == 0:
+            self.state = s = s._replace(voxel_pstrain=np.zeros((m.n_voxels, 3)))
         if bits & F_WIDE_LINKS and s.link_state.shape[1] < LS_COLS_FULL:  # volume effects, plasticity
             self.state = s = s._replace(link_state=wide_link_state(m, s.link_state))
         if bits & F_THERMAL and m.voxel_phase.shape[0] == 0:  # the actuation tables, left empty too
@@ -313,7 +316,7 @@ class Simulation:
     def pass_features(self) -> tuple[int, int, int]:
         """The feature bits each pass of the driver is compiled for: links, contacts, voxels."""
         f = self.features
-        return f & F_LINK_PASS, f & F_CONTACT_PASS, f
+        return f & F_LINK_PASS, f & F_CONTACT_PASS, f & F_VOXEL_PASS
 
     def _driver(self, args: tuple):
         """The step driver compiled for this scene's features (kept: Numba's literal dispatch would

@@ -142,6 +142,7 @@ def robots_kernel(features: int, poisson: bool):
             for i in range(v0 + t, v1, block):
                 voxels(feat, p, i, i + 1, model, state)
             if poisson:  # transverse info for the next step, from this step's strains
+                cuda.syncthreads()  # every voxel's strains (voxel loop) before the links read them
                 for k in range(l0 + t, l1, block):
                     transverse(feat, s, k, k + 1, model, state)
             cuda.syncthreads()
