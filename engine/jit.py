@@ -69,8 +69,8 @@ def only_with(bit: int, absent=None):
         gated.__name__ = gated.__qualname__ = py_func.__name__
         gated.__doc__ = py_func.__doc__
         gated.__wrapped__ = present
-        overload(gated, inline="always", prefer_literal=True,
-                 jit_options={"error_model": "numpy", "fastmath": {"contract"}})(typing)
+        # no jit_options: the body is inlined and lowered with its caller's options (CPU or CUDA)
+        overload(gated, inline="always", prefer_literal=True)(typing)
         return gated
 
     return deco

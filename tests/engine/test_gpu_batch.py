@@ -10,6 +10,7 @@ The simulator must be chosen before Numba's CUDA target is imported, so the batc
 process with NUMBA_ENABLE_CUDASIM=1 (this file run as a script), which writes both results to an .npz.
 """
 
+import fcntl
 import os
 import subprocess
 import sys
@@ -75,13 +76,30 @@ def _child(out: str) -> None:
     np.savez(out, **data)
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    out = tmp_path_factory.mktemp("gpu") / "runs.npz"
+def _run_child(out: Path) -> None:
     env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", PYTHONPATH=str(ROOT))
-    proc = subprocess.run([sys.executable, __file__, str(out)], env=env, cwd=ROOT,
+    part = out.with_suffix(".part.npz")
+    proc = subprocess.run([sys.executable, __file__, str(part)], env=env, cwd=ROOT,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-4000:]
+    part.rename(out)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, worker_id):
+    """The child's results, made once per test session: under pytest-xdist the first worker to need
+    them runs the child (minutes on a cold Numba cache) while the others wait on a lock in the
+    session's shared temporary folder, then read the same file."""
+    if worker_id == "master":  # one process: the module fixture runs once anyway
+        out = tmp_path_factory.mktemp("gpu") / "runs.npz"
+        _run_child(out)
+    else:
+        shared = tmp_path_factory.getbasetemp().parent  # this session's folder, above each worker's
+        out = shared / "gpu_runs.npz"
+        with open(shared / "gpu_runs.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not out.exists():
+                _run_child(out)
     with np.load(out) as f:
         return {k: f[k] for k in f.files}
 
