@@ -505,7 +505,8 @@ def _run_batch(features, poisson, robot_steps, robot_sample_every, check_every, 
 def _batch_robots(features, poisson, robot_steps, robot_sample_every, check_every, strain_limit, model, state, out):
     """The robot loop of _run_batch (features arrives as a literal). Each robot steps in chunks that
     end at its sample times, as Simulation.run steps a lone scene (the same divergence checks). The
-    serial corner pass is inlined whatever the features: without F_DRAG its call is dead code."""
+    serial corner pass is inlined whatever the features; its body (kernels._voxel_corners,
+    only_with(F_DRAG)) is compiled only into a batch with fluid drag."""
     # Robots are taken one at a time from a shared queue, longest first: a thread that finishes a robot
     # takes the next, so the short robots fill the gaps of the long ones (Numba's prange hands each
     # thread a fixed block; run-time costs differ from any estimate by up to 2x). Each thread's first

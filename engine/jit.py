@@ -39,8 +39,8 @@ def only_with(bit: int, absent=None):
     For an @njit(inline="always") function f with a parameter `features` that every caller calls
     under its own test of `bit` (layout.F_*; `if features & F_DRAG and ...: f(...)`). Numba copies
     an inlined function's code into its caller before it drops the branches that a literal feature
-    set makes dead, so a variant without `bit` still typed, analysed and lowered f's body; measured
-    on the drivers, the optional physics doubled the compile time of every scene. Here the call is
+    set makes dead, so a variant without `bit` still typed, analysed and lowered f's body (the
+    optional physics made a 3x3x3 block without features compile in 49 s instead of 24 s). Here the call is
     resolved when Numba types it: where `features` is a literal without `bit` it becomes a function
     that returns `absent` (a constant of f's return type; never run, the caller's test is false),
     otherwise f itself, inlined as before. So the numbers are the same, and a variant compiles only
